@@ -1,0 +1,65 @@
+cmake_minimum_required(VERSION 3.18)
+project(gsvloc VERSION 0.1.0 LANGUAGES CXX)
+
+option(GSVLOC_BUILD_PYTHON "Build the gsvloc._core Python extension" ON)
+option(GSVLOC_BUILD_TESTS "Build the GoogleTest unit tests (run with ctest)" OFF)
+option(GSVLOC_BUILD_BENCH "Build the Google Benchmark microbenchmarks" OFF)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+# --- Dependencies (Debian 12 packages; see third_party_notes.md) -------------
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Ceres 2.0 REQUIRED)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann)
+find_package(flann CONFIG REQUIRED)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(PkgConfig REQUIRED)
+# GeographicLib ships no CMake package config on Debian; pkg-config does.
+pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
+
+# --- Core library (no pybind11 here) -----------------------------------------
+add_library(gsvloc_core STATIC
+  cpp/src/backproject.cc
+  cpp/src/build_info.cc
+  cpp/src/camera.cc
+)
+target_include_directories(gsvloc_core PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>)
+target_link_libraries(gsvloc_core PUBLIC
+  Eigen3::Eigen
+  Ceres::ceres
+  ${OpenCV_LIBS}
+  flann::flann_cpp
+  PkgConfig::GEOGRAPHICLIB
+  OpenMP::OpenMP_CXX)
+target_compile_definitions(gsvloc_core PUBLIC GSVLOC_VERSION="${PROJECT_VERSION}")
+# Both flags let the back-projection row loop vectorise (sqrt without errno,
+# selects without FP-trap semantics); the core reads neither errno nor FP traps.
+target_compile_options(gsvloc_core PRIVATE -Wall -Wextra -fno-math-errno
+  -fno-trapping-math)
+
+# --- Python extension ---------------------------------------------------------
+if(GSVLOC_BUILD_PYTHON)
+  find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
+  find_package(pybind11 CONFIG REQUIRED)
+  pybind11_add_module(_core MODULE cpp/bindings/module.cc)
+  target_link_libraries(_core PRIVATE gsvloc_core)
+  install(TARGETS _core LIBRARY DESTINATION gsvloc)
+endif()
+
+# --- C++ unit tests -------------------------------------------------------------
+if(GSVLOC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(cpp/tests)
+endif()
+
+# --- Microbenchmarks ------------------------------------------------------------
+if(GSVLOC_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,470 @@
+// The only pybind11 code of gsvloc: builds the module gsvloc._core.
+// No Ceres, OpenCV or FLANN type crosses this boundary: NumPy arrays and
+// gsvloc types only. std::invalid_argument becomes ValueError; other core
+// failures become gsvloc.GsvlocError.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <cmath>
+#include <cstdint>
+#include <vector>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include "gsvloc/backproject.h"
+#include "gsvloc/build_info.h"
+#include "gsvloc/camera.h"
+
+namespace py = pybind11;
+
+namespace gsvloc {
+namespace {
+
+std::string ShapeString(const py::array& array) {
+  std::ostringstream out;
+  out << "(";
+  for (py::ssize_t i = 0; i < array.ndim(); ++i) {
+    if (i > 0) out << ", ";
+    out << array.shape(i);
+  }
+  if (array.ndim() == 1) out << ",";
+  out << ")";
+  return out.str();
+}
+
+std::string DescribeArray(const py::array& array) {
+  return py::str(array.dtype()).cast<std::string>() + " with shape " +
+         ShapeString(array);
+}
+
+Camera MakeCamera(double fx, double fy, double cx, double cy, int width,
+                  int height) {
+  Camera camera;
+  camera.fx = fx;
+  camera.fy = fy;
+  camera.cx = cx;
+  camera.cy = cy;
+  camera.width = width;
+  camera.height = height;
+  std::string error;
+  if (!camera.Check(&error)) throw std::invalid_argument("Camera: " + error);
+  return camera;
+}
+
+template <typename T>
+ImageView<T> ViewOf(const py::array& array) {
+  ImageView<T> view;
+  view.data = static_cast<const T*>(array.data());
+  view.height = static_cast<int>(array.shape(0));
+  view.width = static_cast<int>(array.shape(1));
+  view.channels = array.ndim() == 3 ? static_cast<int>(array.shape(2)) : 1;
+  const auto item = static_cast<py::ssize_t>(sizeof(T));
+  view.row_stride = array.strides(0) / item;
+  view.col_stride = array.strides(1) / item;
+  view.channel_stride = array.ndim() == 3 ? array.strides(2) / item : 1;
+  return view;
+}
+
+template <typename T>
+py::array Render(py::array pano, const Camera& camera,
+                 const BackprojectOptions& options) {
+  const bool strides_ok = [&] {
+    for (py::ssize_t i = 0; i < pano.ndim(); ++i) {
+      if (pano.strides(i) % static_cast<py::ssize_t>(sizeof(T)) != 0) {
+        return false;
+      }
+    }
+    return true;
+  }();
+  if (!strides_ok) {
+    // Strides that are not a whole number of elements: gather from a copy.
+    pano = py::array_t<T, py::array::c_style | py::array::forcecast>::ensure(
+        pano);
+  }
+  std::vector<py::ssize_t> shape = {camera.height, camera.width};
+  if (pano.ndim() == 3) shape.push_back(pano.shape(2));
+  py::array_t<T> out(shape);
+  const ImageView<T> view = ViewOf<T>(pano);
+  T* out_data = out.mutable_data();
+  {
+    py::gil_scoped_release release;
+    Backproject(view, camera, options, out_data);
+  }
+  return std::move(out);
+}
+
+py::array BackprojectPy(const py::object& pano_obj, const Camera& camera,
+                        double heading_deg, double pitch_deg, double roll_deg,
+                        double pano_heading_deg, int num_threads) {
+  if (!py::isinstance<py::array>(pano_obj)) {
+    throw std::invalid_argument(
+        "backproject: pano must be a numpy.ndarray (got " +
+        py::str(py::type::handle_of(pano_obj).attr("__name__"))
+            .cast<std::string>() +
+        ")");
+  }
+  py::array pano = py::reinterpret_borrow<py::array>(pano_obj);
+  const bool is_u8 = pano.dtype().equal(py::dtype::of<std::uint8_t>());
+  const bool is_f32 = pano.dtype().equal(py::dtype::of<float>());
+  const bool ndim_ok = pano.ndim() == 2 ||
+                       (pano.ndim() == 3 && (pano.shape(2) == 1 ||
+                                             pano.shape(2) == 3 ||
+                                             pano.shape(2) == 4));
+  if (!(is_u8 || is_f32) || !ndim_ok) {
+    throw std::invalid_argument(
+        "backproject: pano must be HxW or HxWxC (C = 1, 3 or 4) uint8/float32 "
+        "(got " + DescribeArray(pano) + ")");
+  }
+  if (pano.shape(0) == 0 || pano.shape(1) == 0) {
+    throw std::invalid_argument(
+        "backproject: pano must not be empty (got " + DescribeArray(pano) +
+        ")");
+  }
+  if (pano.shape(0) > INT32_MAX || pano.shape(1) > INT32_MAX) {
+    throw std::invalid_argument("backproject: pano is too large (got " +
+                                DescribeArray(pano) + ")");
+  }
+  BackprojectOptions options;
+  options.heading_deg = heading_deg;
+  options.pitch_deg = pitch_deg;
+  options.roll_deg = roll_deg;
+  options.pano_heading_deg = pano_heading_deg;
+  options.num_threads = num_threads;
+  std::string error;
+  if (!options.Check(&error)) {
+    throw std::invalid_argument("backproject: " + error);
+  }
+  if (!camera.Check(&error)) {
+    throw std::invalid_argument("backproject: invalid camera: " + error);
+  }
+  return is_u8 ? Render<std::uint8_t>(pano, camera, options)
+               : Render<float>(pano, camera, options);
+}
+
+void CheckPanoSize(const char* fn, int pano_width, int pano_height) {
+  if (pano_width <= 0 || pano_height <= 0) {
+    std::ostringstream msg;
+    msg << fn << ": pano_width and pano_height must be positive (got "
+        << pano_width << "x" << pano_height << ")";
+    throw std::invalid_argument(msg.str());
+  }
+}
+
+void CheckFinite(const char* fn, const char* name, double value) {
+  if (!std::isfinite(value)) {
+    std::ostringstream msg;
+    msg << fn << ": " << name << " must be finite (got " << value << ")";
+    throw std::invalid_argument(msg.str());
+  }
+}
+
+using RowsArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+// Converts obj to float64 and checks that it is (N, k) or (k,).
+RowsArray Rows(const char* fn, const char* name, const py::object& obj, int k) {
+  RowsArray array = RowsArray::ensure(obj);
+  if (!array) {
+    throw std::invalid_argument(std::string(fn) + ": " + name +
+                                " must be convertible to a float array");
+  }
+  const bool ok = (array.ndim() == 1 && array.shape(0) == k) ||
+                  (array.ndim() == 2 && array.shape(1) == k);
+  if (!ok) {
+    std::ostringstream msg;
+    msg << fn << ": " << name << " must have shape (N, " << k << ") or (" << k
+        << ",) (got shape " << ShapeString(array) << ")";
+    throw std::invalid_argument(msg.str());
+  }
+  return array;
+}
+
+py::array PanoPixelFromEnuDirectionPy(const py::object& dirs_obj,
+                                      int pano_width, int pano_height,
+                                      double pano_heading_deg) {
+  const char* fn = "pano_pixel_from_enu_direction";
+  CheckPanoSize(fn, pano_width, pano_height);
+  CheckFinite(fn, "pano_heading_deg", pano_heading_deg);
+  const RowsArray dirs = Rows(fn, "dirs_enu", dirs_obj, 3);
+  const bool single = dirs.ndim() == 1;
+  const py::ssize_t n = single ? 1 : dirs.shape(0);
+  const double* in = dirs.data();
+  py::array_t<double> out({n, py::ssize_t{2}});
+  auto o = out.mutable_unchecked<2>();
+  for (py::ssize_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d d(in[3 * i], in[3 * i + 1], in[3 * i + 2]);
+    if (!d.allFinite() || d.squaredNorm() == 0.0) {
+      std::ostringstream msg;
+      msg << fn << ": dirs_enu[" << i
+          << "] must be finite and non-zero (got [" << d.transpose() << "])";
+      throw std::invalid_argument(msg.str());
+    }
+    const Eigen::Vector2d uv =
+        PanoPixelFromEnuDirection(d, pano_width, pano_height, pano_heading_deg);
+    o(i, 0) = uv.x();
+    o(i, 1) = uv.y();
+  }
+  if (single) return out.reshape({py::ssize_t{2}});
+  return std::move(out);
+}
+
+py::array EnuDirectionFromPanoPixelPy(const py::object& uv_obj, int pano_width,
+                                      int pano_height,
+                                      double pano_heading_deg) {
+  const char* fn = "enu_direction_from_pano_pixel";
+  CheckPanoSize(fn, pano_width, pano_height);
+  CheckFinite(fn, "pano_heading_deg", pano_heading_deg);
+  const RowsArray uv = Rows(fn, "uv", uv_obj, 2);
+  const bool single = uv.ndim() == 1;
+  const py::ssize_t n = single ? 1 : uv.shape(0);
+  const double* in = uv.data();
+  py::array_t<double> out({n, py::ssize_t{3}});
+  auto o = out.mutable_unchecked<2>();
+  for (py::ssize_t i = 0; i < n; ++i) {
+    const Eigen::Vector2d p(in[2 * i], in[2 * i + 1]);
+    if (!p.allFinite()) {
+      std::ostringstream msg;
+      msg << fn << ": uv[" << i << "] must be finite (got [" << p.transpose()
+          << "])";
+      throw std::invalid_argument(msg.str());
+    }
+    const Eigen::Vector3d d =
+        EnuDirectionFromPanoPixel(p, pano_width, pano_height, pano_heading_deg);
+    o(i, 0) = d.x();
+    o(i, 1) = d.y();
+    o(i, 2) = d.z();
+  }
+  if (single) return out.reshape({py::ssize_t{3}});
+  return std::move(out);
+}
+
+py::array EnuFromVirtualCamPy(double heading_deg, double pitch_deg,
+                              double roll_deg) {
+  const char* fn = "enu_from_virtual_cam";
+  CheckFinite(fn, "heading_deg", heading_deg);
+  CheckFinite(fn, "pitch_deg", pitch_deg);
+  CheckFinite(fn, "roll_deg", roll_deg);
+  const Eigen::Matrix3d m = EnuFromVirtualCam(heading_deg, pitch_deg, roll_deg);
+  py::array_t<double> out({py::ssize_t{3}, py::ssize_t{3}});
+  auto o = out.mutable_unchecked<2>();
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) o(r, c) = m(r, c);
+  }
+  return std::move(out);
+}
+
+std::string CameraRepr(const Camera& c) {
+  std::ostringstream out;
+  out.precision(17);
+  out << "Camera(fx=" << c.fx << ", fy=" << c.fy << ", cx=" << c.cx
+      << ", cy=" << c.cy << ", width=" << c.width << ", height=" << c.height
+      << ")";
+  return out.str();
+}
+
+}  // namespace
+}  // namespace gsvloc
+
+PYBIND11_MODULE(_core, m) {
+  using gsvloc::Camera;
+  m.doc() = "gsvloc native core (C++): back-projection and geometry.";
+
+  static py::exception<std::runtime_error> gsvloc_error(m, "GsvlocError",
+                                                        PyExc_RuntimeError);
+  py::register_exception_translator([](std::exception_ptr p) {
+    try {
+      if (p) std::rethrow_exception(p);
+    } catch (const std::invalid_argument& e) {
+      PyErr_SetString(PyExc_ValueError, e.what());
+    } catch (const std::bad_alloc&) {
+      throw;
+    } catch (const std::runtime_error& e) {
+      py::set_error(gsvloc_error, e.what());
+    }
+  });
+
+  py::class_<Camera>(m, "Camera", R"doc(
+Pinhole camera intrinsics (no distortion).
+
+Convention:
+    OpenCV pinhole: camera x right, y down, z forward. Pixel centres are at
+    integer coordinates; pixel (x, y) has the ray
+    ((x - cx) / fx, (y - cy) / fy, 1). fx, fy, cx, cy in pixels; width and
+    height in pixels. Instances are immutable.
+
+Args:
+    fx, fy: focal lengths in pixels, > 0.
+    cx, cy: principal point in pixels.
+    width, height: image size in pixels, > 0.
+
+Raises:
+    ValueError: on a non-finite value, a non-positive focal length or size.
+)doc")
+      .def(py::init(&gsvloc::MakeCamera), py::arg("fx"), py::arg("fy"),
+           py::arg("cx"), py::arg("cy"), py::arg("width"), py::arg("height"))
+      .def_static("from_fov", &Camera::FromFov, py::arg("hfov_deg"),
+                  py::arg("width"), py::arg("height"), R"doc(
+Camera with square pixels and the principal point at the image centre.
+
+fx = fy = (width / 2) / tan(hfov_deg / 2), cx = (width - 1) / 2,
+cy = (height - 1) / 2, so hfov_deg spans the outer pixel edges.
+
+Args:
+    hfov_deg: horizontal field of view in degrees, in (0, 180).
+    width, height: image size in pixels, > 0.
+
+Raises:
+    ValueError: when hfov_deg or a size is out of range.
+)doc")
+      .def_readonly("fx", &Camera::fx, "Focal length along x, pixels.")
+      .def_readonly("fy", &Camera::fy, "Focal length along y, pixels.")
+      .def_readonly("cx", &Camera::cx, "Principal point x, pixels.")
+      .def_readonly("cy", &Camera::cy, "Principal point y, pixels.")
+      .def_readonly("width", &Camera::width, "Image width, pixels.")
+      .def_readonly("height", &Camera::height, "Image height, pixels.")
+      .def_property_readonly("hfov_deg", &Camera::HfovDeg,
+                             "Horizontal field of view between the outer pixel "
+                             "edges, degrees.")
+      .def_property_readonly("vfov_deg", &Camera::VfovDeg,
+                             "Vertical field of view between the outer pixel "
+                             "edges, degrees.")
+      .def_property_readonly(
+          "K",
+          [](const Camera& c) {
+            py::array_t<double> k({py::ssize_t{3}, py::ssize_t{3}});
+            auto o = k.mutable_unchecked<2>();
+            const double values[3][3] = {
+                {c.fx, 0.0, c.cx}, {0.0, c.fy, c.cy}, {0.0, 0.0, 1.0}};
+            for (int r = 0; r < 3; ++r) {
+              for (int col = 0; col < 3; ++col) o(r, col) = values[r][col];
+            }
+            return k;
+          },
+          "The 3x3 intrinsic matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] "
+          "(float64).")
+      .def("__repr__", &gsvloc::CameraRepr)
+      .def("__eq__",
+           [](const Camera& a, const Camera& b) {
+             return a.fx == b.fx && a.fy == b.fy && a.cx == b.cx &&
+                    a.cy == b.cy && a.width == b.width && a.height == b.height;
+           },
+           py::is_operator())
+      .def("__hash__",
+           [](const Camera& c) {
+             return py::hash(py::make_tuple(c.fx, c.fy, c.cx, c.cy, c.width,
+                                            c.height));
+           })
+      .def(py::pickle(
+          [](const Camera& c) {
+            return py::make_tuple(c.fx, c.fy, c.cx, c.cy, c.width, c.height);
+          },
+          [](const py::tuple& t) {
+            if (t.size() != 6) {
+              throw std::invalid_argument("Camera: bad pickle state");
+            }
+            return gsvloc::MakeCamera(t[0].cast<double>(), t[1].cast<double>(),
+                                      t[2].cast<double>(), t[3].cast<double>(),
+                                      t[4].cast<int>(), t[5].cast<int>());
+          }));
+
+  m.def("backproject", &gsvloc::BackprojectPy, py::arg("pano"),
+        py::arg("camera"), py::arg("heading_deg"), py::arg("pitch_deg") = 0.0,
+        py::arg("roll_deg") = 0.0, py::arg("pano_heading_deg") = 0.0,
+        py::kw_only(), py::arg("num_threads") = 0, R"doc(
+Render a rectilinear (gnomonic) view of an equirectangular panorama.
+
+Convention:
+    World is local ENU (x east, y north, z up); headings are degrees clockwise
+    from true north. A direction with azimuth a and elevation e (deg, up
+    positive) lands at panorama pixel
+    u = wrap(a - pano_heading_deg) / 360 * W + W / 2 - 0.5,
+    v = (90 - e) / 180 * H - 0.5, wrap() into [-180, 180), pixel centres at
+    integers; row 0 is the zenith side. The camera ray
+    ((x - cx) / fx, (y - cy) / fy, 1) is rotated by Rz(roll_deg), then mapped
+    to ENU by the columns right = (cos h, -sin h, 0),
+    down = -(right x forward), forward = (sin h cos p, cos h cos p, sin p).
+    Sampling is bilinear, wraps across the seam and clamps to the edge rows.
+    A panorama that is not 2:1 is accepted and sampled with the same formulas
+    (its pixels are then not square in angle). Full details and a worked
+    example: docs/conventions.md.
+
+Args:
+    pano: (H, W) or (H, W, C) array, C in {1, 3, 4}, uint8 or float32, any
+        strides.
+    camera: gsvloc.Camera of the output view.
+    heading_deg: heading of the optical axis, degrees clockwise from north.
+    pitch_deg: elevation of the optical axis, degrees, positive looks up.
+    roll_deg: roll about the optical axis, degrees.
+    pano_heading_deg: heading of the panorama's centre column, degrees.
+    num_threads: worker threads; 0 uses OpenMP's default (OMP_NUM_THREADS).
+
+Returns:
+    (camera.height, camera.width) or (camera.height, camera.width, C) array
+    of the panorama's dtype (uint8 is rounded to nearest). The GIL is released
+    while rendering.
+
+Raises:
+    ValueError: on a wrong ndim, dtype or channel count, an empty panorama,
+        a non-finite angle or an invalid camera.
+)doc");
+
+  m.def("enu_from_virtual_cam", &gsvloc::EnuFromVirtualCamPy,
+        py::arg("heading_deg"), py::arg("pitch_deg") = 0.0,
+        py::arg("roll_deg") = 0.0, R"doc(
+Rotation mapping virtual-camera rays (OpenCV axes) to ENU, roll included.
+
+Convention:
+    Columns of enu_from_cam * Rz(roll)^T are right, down and forward as in
+    backproject(); enu_from_cam @ ray_cam gives the ENU direction of a camera
+    ray. Angles in degrees.
+
+Returns:
+    (3, 3) float64 rotation matrix enu_from_cam.
+)doc");
+
+  m.def("pano_pixel_from_enu_direction", &gsvloc::PanoPixelFromEnuDirectionPy,
+        py::arg("dirs_enu"), py::arg("pano_width"), py::arg("pano_height"),
+        py::arg("pano_heading_deg") = 0.0, R"doc(
+Continuous panorama pixel coordinates of ENU directions.
+
+Convention:
+    The panorama convention of backproject(): u in [-0.5, W - 0.5),
+    v in [-0.5, H - 0.5], pixel centres at integers. Directions need not be
+    unit length.
+
+Args:
+    dirs_enu: (N, 3) or (3,) directions in ENU, finite and non-zero.
+    pano_width, pano_height: panorama size W, H in pixels.
+    pano_heading_deg: heading of the panorama's centre column, degrees.
+
+Returns:
+    (N, 2) or (2,) float64 array of (u, v).
+)doc");
+
+  m.def("enu_direction_from_pano_pixel", &gsvloc::EnuDirectionFromPanoPixelPy,
+        py::arg("uv"), py::arg("pano_width"), py::arg("pano_height"),
+        py::arg("pano_heading_deg") = 0.0, R"doc(
+Unit ENU directions of continuous panorama pixel coordinates.
+
+The inverse of pano_pixel_from_enu_direction().
+
+Args:
+    uv: (N, 2) or (2,) pixel coordinates (u, v).
+    pano_width, pano_height: panorama size W, H in pixels.
+    pano_heading_deg: heading of the panorama's centre column, degrees.
+
+Returns:
+    (N, 3) or (3,) float64 unit directions in ENU.
+)doc");
+
+  m.def("build_info", &gsvloc::BuildInfo, R"doc(
+Versions of gsvloc and of the native libraries the core was built against.
+
+Returns:
+    dict with keys gsvloc, eigen, ceres, opencv (runtime), flann,
+    geographiclib, openmp and compiler.
+)doc");
+
+  m.attr("__version__") = GSVLOC_VERSION;
+}

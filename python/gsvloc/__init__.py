@@ -1,0 +1,41 @@
+"""gsvloc: localize a car from one smartphone against Street View panoramas.
+
+The geometry and image kernels live in the native module ``gsvloc._core``
+(C++: Eigen, Ceres, OpenCV, FLANN, GeographicLib); this package re-exports
+them and adds thin Python orchestration on top. Every frame and angle
+convention is in docs/conventions.md.
+"""
+
+try:
+    from gsvloc import _core
+except ImportError as exc:  # pragma: no cover - exercised in a subprocess test
+    raise ImportError(
+        "gsvloc's native module gsvloc._core is missing or failed to load "
+        f"({exc}). Build and install it from the source tree with "
+        "`scripts/dev.sh` (development set-up: system libraries, .venv, "
+        "editable build) or `pip install .` (needs the Debian packages listed "
+        "in third_party_notes.md)."
+    ) from exc
+
+from gsvloc._core import (
+    Camera,
+    GsvlocError,
+    backproject,
+    build_info,
+    enu_direction_from_pano_pixel,
+    enu_from_virtual_cam,
+    pano_pixel_from_enu_direction,
+)
+
+__version__ = _core.__version__
+
+__all__ = [
+    "Camera",
+    "GsvlocError",
+    "__version__",
+    "backproject",
+    "build_info",
+    "enu_direction_from_pano_pixel",
+    "enu_from_virtual_cam",
+    "pano_pixel_from_enu_direction",
+]

@@ -1,0 +1,133 @@
+"""The ``gsvloc`` command line.
+
+Exit codes: 0 success, 1 internal failure, 2 user error (bad arguments, a
+missing or malformed input file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import gsvloc
+from gsvloc.io import InputError, read_image, write_image_atomic, write_json_atomic
+
+log = logging.getLogger("gsvloc")
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USER_ERROR = 2
+
+# (name, heading_deg, pitch_deg, roll_deg) of the demo's views.
+DEMO_VIEWS = [(f"heading_{h:03d}", float(h), 0.0, 0.0) for h in range(0, 360, 45)] + [
+    ("look_up_30", 0.0, 30.0, 0.0),
+    ("look_down_30", 0.0, -30.0, 0.0),
+    ("roll_15", 90.0, 0.0, 15.0),
+    ("seam_180", 180.0, 0.0, 0.0),
+]
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
+    if width <= 0 or height <= 0:
+        raise argparse.ArgumentTypeError(f"sizes must be positive, got {text!r}")
+    return width, height
+
+
+def _contact_sheet(images: list[np.ndarray], columns: int = 4, thumb_width: int = 320) -> np.ndarray:
+    import cv2
+
+    thumbs = []
+    for image in images:
+        scale = thumb_width / image.shape[1]
+        thumbs.append(cv2.resize(image, (thumb_width, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA))
+    rows = []
+    for start in range(0, len(thumbs), columns):
+        row = thumbs[start : start + columns]
+        row += [np.zeros_like(thumbs[0])] * (columns - len(row))
+        rows.append(np.hstack(row))
+    return np.vstack(rows)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    pano = read_image(args.pano)
+    width, height = args.size
+    camera = gsvloc.Camera.from_fov(args.hfov_deg, width, height)
+    out_dir = Path(args.out)
+    log.info("panorama %s: %dx%d, %d channel(s)", args.pano, pano.shape[1], pano.shape[0],
+             1 if pano.ndim == 2 else pano.shape[2])
+    views, images, times_ms = [], [], []
+    for name, heading_deg, pitch_deg, roll_deg in DEMO_VIEWS:
+        start = time.perf_counter()
+        view = gsvloc.backproject(pano, camera, heading_deg, pitch_deg, roll_deg, args.pano_heading_deg)
+        times_ms.append((time.perf_counter() - start) * 1e3)
+        path = write_image_atomic(out_dir / f"{name}.png", view)
+        images.append(view)
+        views.append({"file": path.name, "heading_deg": heading_deg, "pitch_deg": pitch_deg,
+                      "roll_deg": roll_deg, "time_ms": round(times_ms[-1], 3)})
+        log.info("%-14s heading %6.1f pitch %5.1f roll %5.1f -> %s", name, heading_deg, pitch_deg, roll_deg, path)
+    write_image_atomic(out_dir / "contact_sheet.jpg", _contact_sheet(images))
+    write_json_atomic(out_dir / "views.json", {
+        "pano": str(args.pano),
+        "pano_size": [int(pano.shape[1]), int(pano.shape[0])],
+        "pano_heading_deg": args.pano_heading_deg,
+        "camera": {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy,
+                   "width": camera.width, "height": camera.height, "hfov_deg": args.hfov_deg},
+        "views": views,
+        "versions": gsvloc.build_info(),
+    })
+    if not args.quiet:
+        print(f"rendered {len(views)} views of {width}x{height} at hfov {args.hfov_deg:g} deg "
+              f"from a {pano.shape[1]}x{pano.shape[0]} panorama into {out_dir}/ "
+              f"(median {np.median(times_ms):.1f} ms per view); contact sheet: {out_dir / 'contact_sheet.jpg'}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gsvloc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"gsvloc {gsvloc.__version__}")
+    common = argparse.ArgumentParser(add_help=False)
+    verbosity = common.add_mutually_exclusive_group()
+    verbosity.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    verbosity.add_argument("-v", "--verbose", action="store_true", help="print progress details")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    demo = sub.add_parser("demo", parents=[common], help="render virtual-camera views of a panorama",
+                          description="Render a set of rectilinear views (8 headings, pitched, rolled and "
+                                      "across the seam) of an equirectangular panorama, with a contact sheet "
+                                      "and views.json.")
+    demo.add_argument("--pano", required=True, type=Path, help="equirectangular panorama image (2:1)")
+    demo.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    demo.add_argument("--size", type=_parse_size, default=(1280, 720), help="view size WIDTHxHEIGHT (default 1280x720)")
+    demo.add_argument("--hfov-deg", type=float, default=90.0, help="horizontal field of view, deg (default 90)")
+    demo.add_argument("--pano-heading-deg", type=float, default=0.0,
+                      help="heading of the panorama's centre column, deg (default 0)")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING if args.quiet else logging.DEBUG if args.verbose else logging.INFO
+    logging.basicConfig(level=level, format="%(message)s")
+    try:
+        return args.func(args)
+    except (InputError, ValueError) as exc:
+        print(f"gsvloc {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print(f"gsvloc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""File input and output shared by every gsvloc command.
+
+Every writer is atomic: it writes a temporary file beside the target and
+renames it into place, so an interrupted run never leaves a truncated file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+
+class InputError(ValueError):
+    """A user-supplied file or argument is missing or malformed."""
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
+    """Write ``obj`` as indented JSON, atomically."""
+    return write_bytes_atomic(path, (json.dumps(obj, indent=2) + "\n").encode())
+
+
+def write_image_atomic(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Encode ``image`` (OpenCV channel order) by the path's suffix and write it atomically."""
+    path = Path(path)
+    ok, buf = cv2.imencode(path.suffix, image)
+    if not ok:
+        raise InputError(f"write_image_atomic: cannot encode an image as {path.suffix!r}")
+    return write_bytes_atomic(path, buf.tobytes())
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file as uint8 in OpenCV channel order (BGR or BGRA or grey).
+
+    Raises:
+        InputError: when the file is missing or not a decodable image.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"read_image: no such file: {path}")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None or image.size == 0:
+        raise InputError(f"read_image: cannot decode {path} as an image")
+    if image.dtype == np.uint16:
+        image = np.round(image / 257.0).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        raise InputError(f"read_image: {path} has {image.dtype} pixels; expected 8 or 16 bit")
+    return image

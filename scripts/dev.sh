@@ -1,0 +1,115 @@
+#!/usr/bin/env bash
+# gsvloc developer entry point.
+#
+#   scripts/dev.sh          set up: system packages (when missing), .venv, editable build, C++ tests
+#   scripts/dev.sh test     set up, then run every test: ctest (GoogleTest) and pytest
+#   scripts/dev.sh demo     set up, then run the demo (writes into out/)
+#   scripts/dev.sh bench    set up, then run the benchmarks and print their tables
+#
+# Works on a bare Debian 12 machine with python3 and git (as root, or with sudo).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+VENV="$ROOT/.venv"
+BUILD="$ROOT/build"
+PY="$VENV/bin/python"
+SHARED="$ROOT/../shared"
+
+APT_PACKAGES=(
+  build-essential cmake ninja-build pkg-config git ca-certificates
+  python3-venv python3-dev
+  libeigen3-dev libceres-dev libopencv-dev libflann-dev libgeographiclib-dev
+  libgtest-dev libbenchmark-dev
+)
+
+say() { printf '[dev.sh] %s\n' "$*" >&2; }
+die() { say "error: $*"; exit 1; }
+
+ensure_system_packages() {
+  command -v dpkg-query >/dev/null || die "this script needs a Debian-based system (dpkg-query not found)"
+  local missing=() pkg
+  for pkg in "${APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+  done
+  [ "${#missing[@]}" -eq 0 ] && return 0
+  local sudo=()
+  if [ "$(id -u)" -ne 0 ]; then
+    command -v sudo >/dev/null || die "missing packages (${missing[*]}) and not root; install them or run as root"
+    sudo=(sudo)
+  fi
+  say "installing system packages: ${missing[*]}"
+  "${sudo[@]}" apt-get update
+  DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y --no-install-recommends "${missing[@]}"
+}
+
+# Python dependencies are reinstalled only when pyproject.toml or this script change.
+deps_stamp() { cat pyproject.toml scripts/dev.sh | sha256sum | cut -d' ' -f1; }
+
+ensure_venv() {
+  if [ ! -x "$PY" ]; then
+    say "creating $VENV with $(command -v python3) ($(python3 --version))"
+    python3 -m venv "$VENV"
+  fi
+  local stamp_file="$VENV/.gsvloc-deps" stamp
+  stamp="$(deps_stamp)"
+  local -a pip=("$PY" -m pip install --disable-pip-version-check -q)
+  local -a build_flags=(
+    --no-build-isolation
+    "-Cbuild-dir=$BUILD"
+    "-Ccmake.define.GSVLOC_BUILD_TESTS=ON"
+    "-Ccmake.define.GSVLOC_BUILD_BENCH=ON"
+  )
+  if [ "$(cat "$stamp_file" 2>/dev/null)" != "$stamp" ]; then
+    say "installing Python build and test dependencies into $VENV"
+    "${pip[@]}" --upgrade "pip>=23"
+    "${pip[@]}" "scikit-build-core>=0.10" "pybind11>=2.12"
+    say "building gsvloc (C++ core, bindings, tests, benchmarks) in $BUILD"
+    "${pip[@]}" "${build_flags[@]}" -e ".[test,bench]"
+    echo "$stamp" > "$stamp_file"
+  else
+    say "rebuilding gsvloc in $BUILD"
+    "${pip[@]}" "${build_flags[@]}" --no-deps -e .
+  fi
+}
+
+setup() {
+  ensure_system_packages
+  ensure_venv
+}
+
+run_tests() {
+  local failed=0
+  say "C++ tests (ctest)"
+  ctest --test-dir "$BUILD" --output-on-failure --no-tests=error -j "$(nproc)" || failed=1
+  say "Python tests (pytest)"
+  # pytest exits 5 when it collects no test: that counts as a failure too.
+  "$PY" -m pytest "$@" || failed=1
+  if [ "$failed" -ne 0 ]; then
+    say "FAILED"
+    return 1
+  fi
+  say "all tests passed"
+}
+
+run_demo() {
+  "$VENV/bin/gsvloc" demo --pano "$SHARED/data/equirect/taipei_street_6656x3328.jpg" --out "$ROOT/out" "$@"
+}
+
+run_bench() {
+  say "C++ microbenchmarks (Google Benchmark)"
+  "$BUILD/bench/backproject_bench" --benchmark_min_time=0.2
+  say "Python side-by-side benchmarks"
+  "$PY" bench/bench_backproject.py "$@"
+}
+
+cmd="${1:-setup}"
+[ "$#" -gt 0 ] && shift
+case "$cmd" in
+  setup) setup ;;
+  test) setup; run_tests "$@" ;;
+  demo) setup; run_demo "$@" ;;
+  bench) setup; run_bench "$@" ;;
+  -h|--help|help) sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//' ;;
+  *) die "unknown command '$cmd' (expected: setup, test, demo, bench)" ;;
+esac
