@@ -52,12 +52,12 @@ inline float FastAtan2(float y, float x) {
 }
 
 // Continuous panorama coordinates of one output row. The ENU direction of
-// pixel x is base + x * step. u comes out in [offset - W/2, offset + W/2]
-// (not yet wrapped), v in [-0.5, H - 0.5].
+// pixel x is base + x * step. u comes out wrapped into [0, W) and v in
+// [-0.5, H - 0.5], so that the gather can floor by truncation.
 __attribute__((target_clones("arch=x86-64-v3", "default"))) void RowCoords(
     const float* __restrict base, const float* __restrict step, int width,
     float u_scale, float u_offset, float v_scale, float v_offset,
-    float* __restrict u, float* __restrict v) {
+    float pano_width, float* __restrict u, float* __restrict v) {
   const float b0 = base[0], b1 = base[1], b2 = base[2];
   const float s0 = step[0], s1 = step[1], s2 = step[2];
 #pragma omp simd
@@ -67,13 +67,17 @@ __attribute__((target_clones("arch=x86-64-v3", "default"))) void RowCoords(
     const float north = b1 + xf * s1;
     const float up = b2 + xf * s2;
     const float horiz = std::sqrt(east * east + north * north);
-    u[x] = FastAtan2(east, north) * u_scale + u_offset;
+    // u_offset is in [0, W) and the azimuth term in [-W/2, W/2].
+    float uf = FastAtan2(east, north) * u_scale + u_offset;
+    uf = uf < 0.0f ? uf + pano_width : uf;
+    uf = uf >= pano_width ? uf - pano_width : uf;
+    u[x] = uf;
     v[x] = v_offset - FastAtan2(up, horiz) * v_scale;
   }
 }
 
-// The four taps of a bilinear sample at continuous (u, v), with horizontal
-// wrap-around and vertical clamping. u must lie in [-W/2 - 1, 3W/2].
+// The four taps of a bilinear sample at (u, v) from RowCoords: u in [0, W)
+// wraps horizontally, v in [-0.5, H - 0.5] clamps to the edge rows.
 struct Taps {
   std::ptrdiff_t row0, row1;  // Row offsets, elements.
   int col0, col1;             // Columns in [0, W).
@@ -82,20 +86,17 @@ struct Taps {
 
 template <typename T>
 inline Taps TapsAt(const ImageView<T>& pano, float uf, float vf) {
-  const float u0f = std::floor(uf);
-  const float v0f = std::floor(vf);
   Taps taps;
-  taps.ax = uf - u0f;
-  taps.ay = vf - v0f;
-  const int pw = pano.width;
-  int x0 = static_cast<int>(u0f);
-  x0 = x0 < 0 ? x0 + pw : x0;
-  x0 = x0 >= pw ? x0 - pw : x0;
+  // Both are non-negative here, so truncation floors.
+  const int x0 = std::min(static_cast<int>(uf), pano.width - 1);
+  const float v1 = vf + 1.0f;
+  const int y1 = static_cast<int>(v1);
+  taps.ax = uf - static_cast<float>(x0);
+  taps.ay = v1 - static_cast<float>(y1);
   taps.col0 = x0;
-  taps.col1 = x0 + 1 == pw ? 0 : x0 + 1;
-  const int y0 = static_cast<int>(v0f);
-  taps.row0 = std::clamp(y0, 0, pano.height - 1) * pano.row_stride;
-  taps.row1 = std::clamp(y0 + 1, 0, pano.height - 1) * pano.row_stride;
+  taps.col1 = x0 + 1 == pano.width ? 0 : x0 + 1;
+  taps.row0 = std::clamp(y1 - 1, 0, pano.height - 1) * pano.row_stride;
+  taps.row1 = std::min(y1, pano.height - 1) * pano.row_stride;
   return taps;
 }
 
@@ -272,7 +273,8 @@ void BackprojectImpl(const ImageView<T>& pano, const Camera& camera,
                                static_cast<float>(base.y()),
                                static_cast<float>(base.z())};
       RowCoords(base_f, step_f, width, u_scale, static_cast<float>(u_offset),
-                v_scale, v_offset, u.data(), v.data());
+                v_scale, v_offset, static_cast<float>(pw), u.data(),
+                v.data());
       gather(pano, u.data(), v.data(), width, out + y * out_row);
     }
   }

@@ -1,0 +1,34 @@
+"""Shared fixtures. Real data is read in place from ../shared/data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+TAIPEI_PANO = SHARED_DATA / "equirect" / "taipei_street_6656x3328.jpg"
+
+
+def shared_file(path: Path) -> Path:
+    """Return ``path``, failing loudly (never skipping) when the shared data is absent."""
+    if not path.is_file():
+        pytest.fail(f"shared test data is missing: {path} (lay ../shared beside the repository)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def taipei_pano() -> np.ndarray:
+    """The real 6656x3328 street panorama, uint8 BGR."""
+    image = cv2.imread(str(shared_file(TAIPEI_PANO)), cv2.IMREAD_COLOR)
+    assert image is not None and image.shape == (3328, 6656, 3)
+    return image
+
+
+@pytest.fixture(scope="session")
+def taipei_small(taipei_pano) -> np.ndarray:
+    """The real panorama reduced to 2048x1024 for the many-pose tests."""
+    return cv2.resize(taipei_pano, (2048, 1024), interpolation=cv2.INTER_AREA)
