@@ -3,7 +3,7 @@
 #include <omp.h>
 
 #if defined(__SSE2__)
-#include <emmintrin.h>
+#include <immintrin.h>
 #endif
 
 #include <algorithm>
@@ -100,15 +100,23 @@ inline Taps TapsAt(const ImageView<T>& pano, float uf, float vf) {
   return taps;
 }
 
-// Bilinear gather of one output row. kPacked means col_stride == C and
-// channel_stride == 1, which lets the compiler fold the address arithmetic.
+// Per-thread buffers for one output row.
+struct RowScratch {
+  explicit RowScratch(int width)
+      : u(width), v(width), offset(width), dx(width), dy(width) {}
+  std::vector<float> u, v;  // Panorama coordinates; weights after RowTaps.
+  std::vector<std::int32_t> offset, dx, dy;  // See RowTaps.
+};
+
+// Bilinear gather of one output row, any type, channel count and strides.
+// kPacked means col_stride == C and channel_stride == 1, which lets the
+// compiler fold the address arithmetic.
 template <typename T, int C, bool kPacked>
-void GatherRow(const ImageView<T>& pano, const float* u, const float* v,
-               int width, T* out) {
+void GatherRow(const ImageView<T>& pano, RowScratch& row, int width, T* out) {
   const std::ptrdiff_t cs = kPacked ? C : pano.col_stride;
   const std::ptrdiff_t chs = kPacked ? 1 : pano.channel_stride;
   for (int x = 0; x < width; ++x) {
-    const Taps t = TapsAt(pano, u[x], v[x]);
+    const Taps t = TapsAt(pano, row.u[x], row.v[x]);
     const T* p00 = pano.data + t.row0 + t.col0 * cs;
     const T* p01 = pano.data + t.row0 + t.col1 * cs;
     const T* p10 = pano.data + t.row1 + t.col0 * cs;
@@ -131,44 +139,109 @@ void GatherRow(const ImageView<T>& pano, const float* u, const float* v,
   }
 }
 
-#if defined(__SSE2__)
-// One 3- or 4-channel uint8 pixel as four float lanes. Reads exactly C bytes,
-// so the last pixel of a buffer is safe.
+// TapsAt for a whole row of a packed panorama, vectorised. Replaces u and v
+// by the weights ax and ay, and writes, in elements from pano.data: offset of
+// the top-left tap, dx from the left to the right tap (C, or -(W - 1) * C at
+// the seam) and dy from the top to the bottom row (row_stride, or 0 at the
+// clamped edges). The caller ensures every offset fits in int32.
+__attribute__((target_clones("arch=x86-64-v3", "default"))) void RowTaps(
+    int width, int pano_width, int pano_height, int channels, int row_stride,
+    float* __restrict u, float* __restrict v, std::int32_t* __restrict offset,
+    std::int32_t* __restrict dx, std::int32_t* __restrict dy) {
+  const std::int32_t seam_dx = (1 - pano_width) * channels;
+#pragma omp simd
+  for (int x = 0; x < width; ++x) {
+    std::int32_t x0 = static_cast<std::int32_t>(u[x]);  // u >= 0: floors
+    x0 = x0 < pano_width - 1 ? x0 : pano_width - 1;
+    const float v1 = v[x] + 1.0f;
+    const std::int32_t y1 = static_cast<std::int32_t>(v1);  // v1 > 0
+    std::int32_t y0 = y1 - 1;
+    y0 = y0 < 0 ? 0 : y0;
+    y0 = y0 < pano_height - 1 ? y0 : pano_height - 1;
+    const std::int32_t y1c = y1 < pano_height - 1 ? y1 : pano_height - 1;
+    u[x] = u[x] - static_cast<float>(x0);
+    v[x] = v1 - static_cast<float>(y1);
+    offset[x] = y0 * row_stride + x0 * channels;
+    dx[x] = x0 == pano_width - 1 ? seam_dx : channels;
+    dy[x] = (y1c - y0) * row_stride;
+  }
+}
+
+// The packed uint8 layout that the SIMD gathers handle.
+struct PackedU8 {
+  const std::uint8_t* data;
+  // Offsets up to this one may start an 8-byte read that stays inside the
+  // panorama's memory.
+  std::int32_t max_wide_offset;
+};
+
+// Whether RowTaps' int32 offsets can address every pixel of `pano`.
+bool FitsInt32(const ImageView<std::uint8_t>& pano) {
+  const double span = std::abs(static_cast<double>(pano.row_stride)) *
+                          pano.height +
+                      static_cast<double>(pano.width) * pano.channels + 16.0;
+  return span < 2147483647.0;
+}
+
+PackedU8 MakePackedU8(const ImageView<std::uint8_t>& pano) {
+  const std::ptrdiff_t top =
+      pano.row_stride > 0 ? pano.row_stride * (pano.height - 1) : 0;
+  const std::ptrdiff_t end =
+      top + static_cast<std::ptrdiff_t>(pano.width) * pano.channels;
+  return {pano.data, static_cast<std::int32_t>(end - 8)};
+}
+
+// C bytes of one pixel, assembled in a register (a short memcpy into a wider
+// slot would stall on store forwarding). Never reads past the pixel.
 template <int C>
-inline __m128 LoadPixelU8(const std::uint8_t* p) {
+inline std::uint32_t PixelBits(const std::uint8_t* p) {
   std::uint32_t bits;
   if constexpr (C == 4) {
     std::memcpy(&bits, p, 4);
   } else {
-    // Assemble in a register: a 3-byte memcpy into a 4-byte slot would stall
-    // on store forwarding.
     std::uint16_t low;
     std::memcpy(&low, p, 2);
     bits = low | (static_cast<std::uint32_t>(p[2]) << 16);
   }
+  return bits;
+}
+
+template <int C>
+inline void StorePixel(std::uint8_t* o, std::uint32_t bits) {
+  if constexpr (C == 4) {
+    std::memcpy(o, &bits, 4);
+  } else {
+    const std::uint16_t low = static_cast<std::uint16_t>(bits);
+    std::memcpy(o, &low, 2);
+    o[2] = static_cast<std::uint8_t>(bits >> 16);
+  }
+}
+
+#if defined(__SSE2__)
+template <int C>
+inline __m128 PixelLanes(const std::uint8_t* p) {
   const __m128i zero = _mm_setzero_si128();
-  __m128i lanes = _mm_cvtsi32_si128(static_cast<int>(bits));
+  __m128i lanes = _mm_cvtsi32_si128(static_cast<int>(PixelBits<C>(p)));
   lanes = _mm_unpacklo_epi8(lanes, zero);
   lanes = _mm_unpacklo_epi16(lanes, zero);
   return _mm_cvtepi32_ps(lanes);
 }
 
-// The packed 3- and 4-channel uint8 case, all channels of a pixel at once.
-// Same arithmetic as GatherRow, so both give identical bytes.
+// Packed 3- and 4-channel uint8 after RowTaps: all channels of a pixel in the
+// lanes of one SSE2 register. Same arithmetic as GatherRow.
 template <int C>
-void GatherRowU8Simd(const ImageView<std::uint8_t>& pano, const float* u,
-                     const float* v, int width, std::uint8_t* out) {
+void GatherPackedU8Sse2(const PackedU8& pano, const RowScratch& row, int width,
+                        std::uint8_t* out) {
   const __m128 half = _mm_set1_ps(0.5f);
   for (int x = 0; x < width; ++x) {
-    const Taps t = TapsAt(pano, u[x], v[x]);
-    const std::uint8_t* r0 = pano.data + t.row0;
-    const std::uint8_t* r1 = pano.data + t.row1;
-    const __m128 a = LoadPixelU8<C>(r0 + t.col0 * C);
-    const __m128 b = LoadPixelU8<C>(r0 + t.col1 * C);
-    const __m128 d = LoadPixelU8<C>(r1 + t.col0 * C);
-    const __m128 e = LoadPixelU8<C>(r1 + t.col1 * C);
-    const __m128 ax = _mm_set1_ps(t.ax);
-    const __m128 ay = _mm_set1_ps(t.ay);
+    const std::uint8_t* p0 = pano.data + row.offset[x];
+    const std::uint8_t* p1 = p0 + row.dy[x];
+    const __m128 a = PixelLanes<C>(p0);
+    const __m128 b = PixelLanes<C>(p0 + row.dx[x]);
+    const __m128 d = PixelLanes<C>(p1);
+    const __m128 e = PixelLanes<C>(p1 + row.dx[x]);
+    const __m128 ax = _mm_set1_ps(row.u[x]);
+    const __m128 ay = _mm_set1_ps(row.v[x]);
     const __m128 top = _mm_add_ps(a, _mm_mul_ps(ax, _mm_sub_ps(b, a)));
     const __m128 bottom = _mm_add_ps(d, _mm_mul_ps(ax, _mm_sub_ps(e, d)));
     const __m128 value =
@@ -176,23 +249,114 @@ void GatherRowU8Simd(const ImageView<std::uint8_t>& pano, const float* u,
     __m128i bytes = _mm_cvttps_epi32(_mm_add_ps(value, half));
     bytes = _mm_packs_epi32(bytes, bytes);
     bytes = _mm_packus_epi16(bytes, bytes);
-    const std::uint32_t bits =
-        static_cast<std::uint32_t>(_mm_cvtsi128_si32(bytes));
-    std::memcpy(out + static_cast<std::ptrdiff_t>(x) * C, &bits, C);
+    StorePixel<C>(out + static_cast<std::ptrdiff_t>(x) * C,
+                  static_cast<std::uint32_t>(_mm_cvtsi128_si32(bytes)));
+  }
+}
+
+// Left and right taps of one panorama row as 8 bytes: left pixel in bytes
+// [0, C), right pixel in [C, 2C). One wide read where it stays inside the
+// panorama and the pair does not straddle the seam.
+template <int C>
+__attribute__((target("avx2,fma"))) inline __m128i PairBytes(
+    const PackedU8& pano, std::int32_t offset, std::int32_t dx) {
+  const std::uint8_t* p = pano.data + offset;
+  if (dx == C && offset <= pano.max_wide_offset) {
+    return _mm_loadl_epi64(reinterpret_cast<const __m128i*>(p));
+  }
+  const std::uint64_t bits =
+      PixelBits<C>(p) |
+      (static_cast<std::uint64_t>(PixelBits<C>(p + dx)) << (8 * C));
+  return _mm_cvtsi64_si128(static_cast<long long>(bits));
+}
+
+// Packed 3- and 4-channel uint8 after RowTaps on AVX2: both rows' taps in one
+// register, top and bottom interpolated together. Same arithmetic as
+// GatherRow up to the rounding of the intermediate sums.
+template <int C>
+__attribute__((target("avx2,fma"))) void GatherPackedU8Avx2(
+    const PackedU8& pano, const RowScratch& row, int width,
+    std::uint8_t* out) {
+  // Bytes [top-left | bottom-left | top-right | bottom-right], each pixel
+  // zero-padded to 4 lanes.
+  constexpr char Z = static_cast<char>(0x80);
+  const __m128i order =
+      C == 4 ? _mm_setr_epi8(0, 1, 2, 3, 8, 9, 10, 11, 4, 5, 6, 7, 12, 13, 14,
+                             15)
+             : _mm_setr_epi8(0, 1, 2, Z, 8, 9, 10, Z, 3, 4, 5, Z, 11, 12, 13,
+                             Z);
+  const __m128 half = _mm_set1_ps(0.5f);
+  for (int x = 0; x < width; ++x) {
+    const std::int32_t offset = row.offset[x];
+    const std::int32_t dx = row.dx[x];
+    const __m128i top_pair = PairBytes<C>(pano, offset, dx);
+    const __m128i bottom_pair = PairBytes<C>(pano, offset + row.dy[x], dx);
+    const __m128i taps =
+        _mm_shuffle_epi8(_mm_unpacklo_epi64(top_pair, bottom_pair), order);
+    const __m256 left = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(taps));
+    const __m256 right = _mm256_cvtepi32_ps(
+        _mm256_cvtepu8_epi32(_mm_unpackhi_epi64(taps, taps)));
+    const __m256 ax = _mm256_set1_ps(row.u[x]);
+    const __m256 rows =
+        _mm256_add_ps(left, _mm256_mul_ps(ax, _mm256_sub_ps(right, left)));
+    const __m128 top = _mm256_castps256_ps128(rows);
+    const __m128 bottom = _mm256_extractf128_ps(rows, 1);
+    const __m128 ay = _mm_set1_ps(row.v[x]);
+    const __m128 value =
+        _mm_add_ps(top, _mm_mul_ps(ay, _mm_sub_ps(bottom, top)));
+    __m128i bytes = _mm_cvttps_epi32(_mm_add_ps(value, half));
+    bytes = _mm_packs_epi32(bytes, bytes);
+    bytes = _mm_packus_epi16(bytes, bytes);
+    StorePixel<C>(out + static_cast<std::ptrdiff_t>(x) * C,
+                  static_cast<std::uint32_t>(_mm_cvtsi128_si32(bytes)));
   }
 }
 #endif  // __SSE2__
 
 template <typename T>
-using GatherFn = void (*)(const ImageView<T>&, const float*, const float*, int,
-                          T*);
+using GatherFn = void (*)(const ImageView<T>&, RowScratch&, int, T*);
+
+// RowTaps followed by a SIMD gather, for packed 3- and 4-channel uint8.
+template <int C, bool kAvx2>
+void GatherRowPackedU8(const ImageView<std::uint8_t>& pano, RowScratch& row,
+                       int width, std::uint8_t* out) {
+  RowTaps(width, pano.width, pano.height, C,
+          static_cast<int>(pano.row_stride), row.u.data(), row.v.data(),
+          row.offset.data(), row.dx.data(), row.dy.data());
+  const PackedU8 packed = MakePackedU8(pano);
+#if defined(__SSE2__)
+  if constexpr (kAvx2) {
+    GatherPackedU8Avx2<C>(packed, row, width, out);
+  } else {
+    GatherPackedU8Sse2<C>(packed, row, width, out);
+  }
+#endif
+}
+
+bool CpuHasAvx2() {
+#if defined(__x86_64__) || defined(__i386__)
+  static const bool has =
+      __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return has;
+#else
+  return false;
+#endif
+}
 
 template <typename T, int C>
-GatherFn<T> PickGather(const ImageView<T>& pano) {
+GatherFn<T> PickGather(const ImageView<T>& pano, BackprojectKernel kernel) {
   const bool packed = pano.col_stride == C && pano.channel_stride == 1;
 #if defined(__SSE2__)
   if constexpr (std::is_same_v<T, std::uint8_t> && C >= 3) {
-    if (packed) return &GatherRowU8Simd<C>;
+    if (packed && FitsInt32(pano)) {
+      if (kernel == BackprojectKernel::kAvx2 ||
+          (kernel == BackprojectKernel::kAuto && CpuHasAvx2())) {
+        return &GatherRowPackedU8<C, true>;
+      }
+      if (kernel != BackprojectKernel::kPortable) {
+        return &GatherRowPackedU8<C, false>;
+      }
+    }
   }
 #endif
   return packed ? &GatherRow<T, C, true> : &GatherRow<T, C, false>;
@@ -251,9 +415,9 @@ void BackprojectImpl(const ImageView<T>& pano, const Camera& camera,
 
   GatherFn<T> gather = nullptr;
   switch (pano.channels) {
-    case 1: gather = PickGather<T, 1>(pano); break;
-    case 3: gather = PickGather<T, 3>(pano); break;
-    default: gather = PickGather<T, 4>(pano); break;
+    case 1: gather = PickGather<T, 1>(pano, options.kernel); break;
+    case 3: gather = PickGather<T, 3>(pano, options.kernel); break;
+    default: gather = PickGather<T, 4>(pano, options.kernel); break;
   }
 
   const int width = camera.width;
@@ -264,8 +428,7 @@ void BackprojectImpl(const ImageView<T>& pano, const Camera& camera,
                                  pano.channels;
 #pragma omp parallel num_threads(num_threads)
   {
-    std::vector<float> u(width);
-    std::vector<float> v(width);
+    RowScratch row(width);
 #pragma omp for schedule(dynamic, 8)
     for (int y = 0; y < height; ++y) {
       const Eigen::Vector3d base = base0 + row_step * (y - camera.cy);
@@ -273,9 +436,9 @@ void BackprojectImpl(const ImageView<T>& pano, const Camera& camera,
                                static_cast<float>(base.y()),
                                static_cast<float>(base.z())};
       RowCoords(base_f, step_f, width, u_scale, static_cast<float>(u_offset),
-                v_scale, v_offset, static_cast<float>(pw), u.data(),
-                v.data());
-      gather(pano, u.data(), v.data(), width, out + y * out_row);
+                v_scale, v_offset, static_cast<float>(pw), row.u.data(),
+                row.v.data());
+      gather(pano, row, width, out + y * out_row);
     }
   }
 }
@@ -306,7 +469,31 @@ bool BackprojectOptions::Check(std::string* error) const {
     msg << "num_threads must be >= 0 (got " << num_threads << ")";
     return fail(msg.str());
   }
+  if (!KernelSupported(kernel)) {
+    return fail("kernel is not supported by this CPU");
+  }
   return true;
+}
+
+bool KernelSupported(BackprojectKernel kernel) {
+  switch (kernel) {
+    case BackprojectKernel::kAuto:
+    case BackprojectKernel::kPortable:
+      return true;
+    case BackprojectKernel::kSse2:
+#if defined(__SSE2__)
+      return true;
+#else
+      return false;
+#endif
+    case BackprojectKernel::kAvx2:
+#if defined(__SSE2__)
+      return CpuHasAvx2();
+#else
+      return false;
+#endif
+  }
+  return false;
 }
 
 Eigen::Matrix3d EnuFromVirtualCam(double heading_deg, double pitch_deg,

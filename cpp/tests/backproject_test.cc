@@ -5,6 +5,7 @@
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Dense>
@@ -198,6 +199,53 @@ TEST(Backproject, StridedViewEqualsPackedCopy) {
   EXPECT_EQ(a, b);
 }
 
+// The SIMD kernels read 8 bytes at a time where that stays inside the
+// panorama; tiny panoramas and views of the last row and the seam exercise
+// their edges (run under AddressSanitizer to check the reads).
+TEST(Backproject, KernelsAgree) {
+  std::mt19937 rng(11);
+  const std::vector<BackprojectKernel> kernels = {
+      BackprojectKernel::kPortable, BackprojectKernel::kSse2,
+      BackprojectKernel::kAvx2};
+  for (const int channels : {3, 4}) {
+    for (const auto& size : std::vector<std::pair<int, int>>{
+             {4, 2}, {5, 3}, {64, 32}, {1001, 500}}) {
+      const int pw = size.first, ph = size.second;
+      std::vector<std::uint8_t> pano(static_cast<size_t>(pw) * ph * channels);
+      for (auto& p : pano) p = static_cast<std::uint8_t>(rng() & 0xff);
+      const auto view =
+          ImageView<std::uint8_t>::Packed(pano.data(), ph, pw, channels);
+      const Camera camera = Camera::FromFov(100.0, 97, 61);
+      for (const auto& pose : std::vector<Eigen::Vector3d>{
+               {0, 0, 0}, {180, -89.9, 0}, {179, -60, 10}, {-90, 89, 0}}) {
+        BackprojectOptions options;
+        options.heading_deg = pose.x();
+        options.pitch_deg = pose.y();
+        options.roll_deg = pose.z();
+        std::vector<std::vector<std::uint8_t>> outs;
+        for (const BackprojectKernel kernel : kernels) {
+          if (!KernelSupported(kernel)) continue;
+          options.kernel = kernel;
+          outs.emplace_back(
+              static_cast<size_t>(camera.width) * camera.height * channels);
+          Backproject(view, camera, options, outs.back().data());
+        }
+        ASSERT_GE(outs.size(), 1u);
+        for (size_t k = 1; k < outs.size(); ++k) {
+          int differ = 0;
+          for (size_t i = 0; i < outs[0].size(); ++i) {
+            const int d = std::abs(int{outs[0][i]} - int{outs[k][i]});
+            ASSERT_LE(d, 1) << "kernel " << k << " pixel " << i;
+            differ += d != 0;
+          }
+          EXPECT_LT(differ, static_cast<int>(outs[0].size() / 500 + 1))
+              << "kernel " << k << " pano " << pw << "x" << ph;
+        }
+      }
+    }
+  }
+}
+
 TEST(Backproject, RejectsBadInput) {
   std::vector<std::uint8_t> pano(16 * 8 * 2);
   const Camera camera = Camera::FromFov(60.0, 8, 8);
@@ -222,6 +270,11 @@ TEST(Backproject, RejectsBadInput) {
   EXPECT_THROW(Backproject(good, camera, options, out.data()),
                std::invalid_argument);
   options.num_threads = 0;
+  if (!KernelSupported(BackprojectKernel::kAvx2)) {
+    options.kernel = BackprojectKernel::kAvx2;
+    EXPECT_FALSE(options.Check(nullptr));
+    options.kernel = BackprojectKernel::kAuto;
+  }
   // Invalid camera.
   Camera bad = camera;
   bad.fx = -1.0;

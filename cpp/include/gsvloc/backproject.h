@@ -56,6 +56,20 @@ struct ImageView {
   }
 };
 
+// Which gather implementation renders the view. kAuto picks the fastest one
+// this CPU and panorama layout allow; the others exist so that tests and
+// benchmarks can compare them. All give the same pixels up to the rounding of
+// intermediate sums (at most one level in uint8).
+enum class BackprojectKernel {
+  kAuto,
+  kPortable,  // Plain C++, any type, layout and CPU.
+  kSse2,      // Packed uint8 with 3 or 4 channels, x86-64.
+  kAvx2,      // Packed uint8 with 3 or 4 channels, x86-64 with AVX2 and FMA.
+};
+
+// Whether `kernel` can run on this CPU (kAuto and kPortable always can).
+bool KernelSupported(BackprojectKernel kernel);
+
 struct BackprojectOptions {
   // Heading of the virtual camera's optical axis, deg clockwise from north.
   double heading_deg = 0.0;
@@ -67,8 +81,12 @@ struct BackprojectOptions {
   double pano_heading_deg = 0.0;
   // Worker threads; 0 uses the OpenMP default (OMP_NUM_THREADS).
   int num_threads = 0;
+  // Gather implementation. A SIMD kernel that cannot serve the panorama's
+  // dtype or layout falls back to kPortable.
+  BackprojectKernel kernel = BackprojectKernel::kAuto;
 
-  // True when every angle is finite and num_threads >= 0.
+  // True when every angle is finite, num_threads >= 0 and the kernel is
+  // supported by this CPU.
   bool Check(std::string* error) const;
 };
 
