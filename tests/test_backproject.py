@@ -412,3 +412,17 @@ def test_geometry_helpers_reject_bad_input(call, fragment):
     with pytest.raises(ValueError) as info:
         call()
     assert fragment in str(info.value)
+
+
+def test_worked_example_in_the_conventions_page():
+    """docs/conventions.md walks one pixel through the formulas; keep it true."""
+    camera = gsvloc.Camera.from_fov(90, 640, 480)
+    ray = [(479.5 - camera.cx) / camera.fx, (79.5 - camera.cy) / camera.fy, 1.0]
+    enu_from_cam = gsvloc.enu_from_virtual_cam(75, 10, 0)
+    d = enu_from_cam @ ray
+    np.testing.assert_allclose(enu_from_cam[:, 0], [0.2588, -0.9659, 0], atol=1e-4)
+    np.testing.assert_allclose(enu_from_cam[:, 1], [0.1677, 0.0449, -0.9848], atol=1e-4)
+    np.testing.assert_allclose(enu_from_cam[:, 2], [0.9513, 0.2549, 0.1736], atol=1e-4)
+    np.testing.assert_allclose(d, [0.9968, -0.2505, 0.6661], atol=1e-4)
+    np.testing.assert_allclose(gsvloc.pano_pixel_from_enu_direction(d, 2048, 1024, 30.0), [1445.099, 324.081],
+                               atol=1e-3)
