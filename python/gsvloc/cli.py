@@ -23,12 +23,13 @@ EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USER_ERROR = 2
 
-# (name, heading_deg, pitch_deg, roll_deg) of the demo's views.
+# (name, heading_deg, pitch_deg, roll_deg) of the demo's views. Headings are absolute;
+# with the default pano heading of 0, heading 180 straddles the panorama's seam.
 DEMO_VIEWS = [(f"heading_{h:03d}", float(h), 0.0, 0.0) for h in range(0, 360, 45)] + [
     ("look_up_30", 0.0, 30.0, 0.0),
     ("look_down_30", 0.0, -30.0, 0.0),
     ("roll_15", 90.0, 0.0, 15.0),
-    ("seam_180", 180.0, 0.0, 0.0),
+    ("roll_-15_pitch_10", 270.0, 10.0, -15.0),
 ]
 
 
@@ -42,13 +43,17 @@ def _parse_size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def _contact_sheet(images: list[np.ndarray], columns: int = 4, thumb_width: int = 320) -> np.ndarray:
+def _contact_sheet(images: list[np.ndarray], labels: list[str], columns: int = 4, thumb_width: int = 320) -> np.ndarray:
+    """Labelled thumbnails of ``images`` in a grid."""
     import cv2
 
     thumbs = []
-    for image in images:
+    for image, label in zip(images, labels):
         scale = thumb_width / image.shape[1]
-        thumbs.append(cv2.resize(image, (thumb_width, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA))
+        thumb = cv2.resize(image, (thumb_width, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+        for color, weight in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+            cv2.putText(thumb, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, color, weight, cv2.LINE_AA)
+        thumbs.append(thumb)
     rows = []
     for start in range(0, len(thumbs), columns):
         row = thumbs[start : start + columns]
@@ -74,7 +79,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         views.append({"file": path.name, "heading_deg": heading_deg, "pitch_deg": pitch_deg,
                       "roll_deg": roll_deg, "time_ms": round(times_ms[-1], 3)})
         log.info("%-14s heading %6.1f pitch %5.1f roll %5.1f -> %s", name, heading_deg, pitch_deg, roll_deg, path)
-    write_image_atomic(out_dir / "contact_sheet.jpg", _contact_sheet(images))
+    write_image_atomic(out_dir / "contact_sheet.jpg", _contact_sheet(images, [v["file"][:-4] for v in views]))
     write_json_atomic(out_dir / "views.json", {
         "pano": str(args.pano),
         "pano_size": [int(pano.shape[1]), int(pano.shape[0])],
