@@ -132,13 +132,7 @@ py::array BackprojectPy(const py::object& pano_obj, const Camera& camera,
   options.roll_deg = roll_deg;
   options.pano_heading_deg = pano_heading_deg;
   options.num_threads = num_threads;
-  std::string error;
-  if (!options.Check(&error)) {
-    throw std::invalid_argument("backproject: " + error);
-  }
-  if (!camera.Check(&error)) {
-    throw std::invalid_argument("backproject: invalid camera: " + error);
-  }
+  // Backproject() checks the options and the camera before it renders.
   return is_u8 ? Render<std::uint8_t>(pano, camera, options)
                : Render<float>(pano, camera, options);
 }
@@ -162,22 +156,33 @@ void CheckFinite(const char* fn, const char* name, double value) {
 
 using RowsArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
-// Converts obj to float64 and checks that it is (N, k) or (k,).
-RowsArray Rows(const char* fn, const char* name, const py::object& obj, int k) {
-  RowsArray array = RowsArray::ensure(obj);
-  if (!array) {
+// Applies `map` to each row of `obj`, an (N, kIn) or (kIn,) float array, and
+// returns (N, kOut) or (kOut,) float64. `map(i, in, out)` reads kIn values
+// and writes kOut; it throws std::invalid_argument for a bad row.
+template <int kIn, int kOut, typename Map>
+py::array MapRows(const char* fn, const char* name, const py::object& obj,
+                  Map&& map) {
+  const RowsArray in = RowsArray::ensure(obj);
+  if (!in) {
     throw std::invalid_argument(std::string(fn) + ": " + name +
                                 " must be convertible to a float array");
   }
-  const bool ok = (array.ndim() == 1 && array.shape(0) == k) ||
-                  (array.ndim() == 2 && array.shape(1) == k);
-  if (!ok) {
+  const bool single = in.ndim() == 1 && in.shape(0) == kIn;
+  if (!single && !(in.ndim() == 2 && in.shape(1) == kIn)) {
     std::ostringstream msg;
-    msg << fn << ": " << name << " must have shape (N, " << k << ") or (" << k
-        << ",) (got shape " << ShapeString(array) << ")";
+    msg << fn << ": " << name << " must have shape (N, " << kIn << ") or ("
+        << kIn << ",) (got shape " << ShapeString(in) << ")";
     throw std::invalid_argument(msg.str());
   }
-  return array;
+  const py::ssize_t n = single ? 1 : in.shape(0);
+  py::array_t<double> out({n, py::ssize_t{kOut}});
+  const double* src = in.data();
+  double* dst = out.mutable_data();
+  for (py::ssize_t i = 0; i < n; ++i) {
+    map(i, src + kIn * i, dst + kOut * i);
+  }
+  if (single) return out.reshape({py::ssize_t{kOut}});
+  return std::move(out);
 }
 
 py::array PanoPixelFromEnuDirectionPy(const py::object& dirs_obj,
@@ -186,27 +191,20 @@ py::array PanoPixelFromEnuDirectionPy(const py::object& dirs_obj,
   const char* fn = "pano_pixel_from_enu_direction";
   CheckPanoSize(fn, pano_width, pano_height);
   CheckFinite(fn, "pano_heading_deg", pano_heading_deg);
-  const RowsArray dirs = Rows(fn, "dirs_enu", dirs_obj, 3);
-  const bool single = dirs.ndim() == 1;
-  const py::ssize_t n = single ? 1 : dirs.shape(0);
-  const double* in = dirs.data();
-  py::array_t<double> out({n, py::ssize_t{2}});
-  auto o = out.mutable_unchecked<2>();
-  for (py::ssize_t i = 0; i < n; ++i) {
-    const Eigen::Vector3d d(in[3 * i], in[3 * i + 1], in[3 * i + 2]);
-    if (!d.allFinite() || d.squaredNorm() == 0.0) {
-      std::ostringstream msg;
-      msg << fn << ": dirs_enu[" << i
-          << "] must be finite and non-zero (got [" << d.transpose() << "])";
-      throw std::invalid_argument(msg.str());
-    }
-    const Eigen::Vector2d uv =
-        PanoPixelFromEnuDirection(d, pano_width, pano_height, pano_heading_deg);
-    o(i, 0) = uv.x();
-    o(i, 1) = uv.y();
-  }
-  if (single) return out.reshape({py::ssize_t{2}});
-  return std::move(out);
+  return MapRows<3, 2>(
+      fn, "dirs_enu", dirs_obj,
+      [&](py::ssize_t i, const double* in, double* out) {
+        const Eigen::Vector3d d(in[0], in[1], in[2]);
+        if (!d.allFinite() || d.squaredNorm() == 0.0) {
+          std::ostringstream msg;
+          msg << fn << ": dirs_enu[" << i
+              << "] must be finite and non-zero (got [" << d.transpose()
+              << "])";
+          throw std::invalid_argument(msg.str());
+        }
+        Eigen::Map<Eigen::Vector2d>{out} = PanoPixelFromEnuDirection(
+            d, pano_width, pano_height, pano_heading_deg);
+      });
 }
 
 py::array EnuDirectionFromPanoPixelPy(const py::object& uv_obj, int pano_width,
@@ -215,28 +213,18 @@ py::array EnuDirectionFromPanoPixelPy(const py::object& uv_obj, int pano_width,
   const char* fn = "enu_direction_from_pano_pixel";
   CheckPanoSize(fn, pano_width, pano_height);
   CheckFinite(fn, "pano_heading_deg", pano_heading_deg);
-  const RowsArray uv = Rows(fn, "uv", uv_obj, 2);
-  const bool single = uv.ndim() == 1;
-  const py::ssize_t n = single ? 1 : uv.shape(0);
-  const double* in = uv.data();
-  py::array_t<double> out({n, py::ssize_t{3}});
-  auto o = out.mutable_unchecked<2>();
-  for (py::ssize_t i = 0; i < n; ++i) {
-    const Eigen::Vector2d p(in[2 * i], in[2 * i + 1]);
-    if (!p.allFinite()) {
-      std::ostringstream msg;
-      msg << fn << ": uv[" << i << "] must be finite (got [" << p.transpose()
-          << "])";
-      throw std::invalid_argument(msg.str());
-    }
-    const Eigen::Vector3d d =
-        EnuDirectionFromPanoPixel(p, pano_width, pano_height, pano_heading_deg);
-    o(i, 0) = d.x();
-    o(i, 1) = d.y();
-    o(i, 2) = d.z();
-  }
-  if (single) return out.reshape({py::ssize_t{3}});
-  return std::move(out);
+  return MapRows<2, 3>(
+      fn, "uv", uv_obj, [&](py::ssize_t i, const double* in, double* out) {
+        const Eigen::Vector2d uv(in[0], in[1]);
+        if (!uv.allFinite()) {
+          std::ostringstream msg;
+          msg << fn << ": uv[" << i << "] must be finite (got ["
+              << uv.transpose() << "])";
+          throw std::invalid_argument(msg.str());
+        }
+        Eigen::Map<Eigen::Vector3d>{out} = EnuDirectionFromPanoPixel(
+            uv, pano_width, pano_height, pano_heading_deg);
+      });
 }
 
 py::array EnuFromVirtualCamPy(double heading_deg, double pitch_deg,

@@ -227,12 +227,24 @@ inline __m128 PixelLanes(const std::uint8_t* p) {
   return _mm_cvtepi32_ps(lanes);
 }
 
+// The last step of both SIMD gathers: top + ay * (bottom - top) per channel
+// lane, rounded to nearest, saturated to uint8 and stored as C bytes.
+template <int C>
+inline void BlendRowsAndStore(__m128 top, __m128 bottom, float ay,
+                              std::uint8_t* out) {
+  const __m128 value =
+      _mm_add_ps(top, _mm_mul_ps(_mm_set1_ps(ay), _mm_sub_ps(bottom, top)));
+  __m128i bytes = _mm_cvttps_epi32(_mm_add_ps(value, _mm_set1_ps(0.5f)));
+  bytes = _mm_packs_epi32(bytes, bytes);
+  bytes = _mm_packus_epi16(bytes, bytes);
+  StorePixel<C>(out, static_cast<std::uint32_t>(_mm_cvtsi128_si32(bytes)));
+}
+
 // Packed 3- and 4-channel uint8 after RowTaps: all channels of a pixel in the
 // lanes of one SSE2 register. Same arithmetic as GatherRow.
 template <int C>
 void GatherPackedU8Sse2(const PackedU8& pano, const RowScratch& row, int width,
                         std::uint8_t* out) {
-  const __m128 half = _mm_set1_ps(0.5f);
   for (int x = 0; x < width; ++x) {
     const std::uint8_t* p0 = pano.data + row.offset[x];
     const std::uint8_t* p1 = p0 + row.dy[x];
@@ -241,16 +253,10 @@ void GatherPackedU8Sse2(const PackedU8& pano, const RowScratch& row, int width,
     const __m128 d = PixelLanes<C>(p1);
     const __m128 e = PixelLanes<C>(p1 + row.dx[x]);
     const __m128 ax = _mm_set1_ps(row.u[x]);
-    const __m128 ay = _mm_set1_ps(row.v[x]);
     const __m128 top = _mm_add_ps(a, _mm_mul_ps(ax, _mm_sub_ps(b, a)));
     const __m128 bottom = _mm_add_ps(d, _mm_mul_ps(ax, _mm_sub_ps(e, d)));
-    const __m128 value =
-        _mm_add_ps(top, _mm_mul_ps(ay, _mm_sub_ps(bottom, top)));
-    __m128i bytes = _mm_cvttps_epi32(_mm_add_ps(value, half));
-    bytes = _mm_packs_epi32(bytes, bytes);
-    bytes = _mm_packus_epi16(bytes, bytes);
-    StorePixel<C>(out + static_cast<std::ptrdiff_t>(x) * C,
-                  static_cast<std::uint32_t>(_mm_cvtsi128_si32(bytes)));
+    BlendRowsAndStore<C>(top, bottom, row.v[x],
+                         out + static_cast<std::ptrdiff_t>(x) * C);
   }
 }
 
@@ -285,7 +291,6 @@ __attribute__((target("avx2,fma"))) void GatherPackedU8Avx2(
                              15)
              : _mm_setr_epi8(0, 1, 2, Z, 8, 9, 10, Z, 3, 4, 5, Z, 11, 12, 13,
                              Z);
-  const __m128 half = _mm_set1_ps(0.5f);
   for (int x = 0; x < width; ++x) {
     const std::int32_t offset = row.offset[x];
     const std::int32_t dx = row.dx[x];
@@ -299,16 +304,9 @@ __attribute__((target("avx2,fma"))) void GatherPackedU8Avx2(
     const __m256 ax = _mm256_set1_ps(row.u[x]);
     const __m256 rows =
         _mm256_add_ps(left, _mm256_mul_ps(ax, _mm256_sub_ps(right, left)));
-    const __m128 top = _mm256_castps256_ps128(rows);
-    const __m128 bottom = _mm256_extractf128_ps(rows, 1);
-    const __m128 ay = _mm_set1_ps(row.v[x]);
-    const __m128 value =
-        _mm_add_ps(top, _mm_mul_ps(ay, _mm_sub_ps(bottom, top)));
-    __m128i bytes = _mm_cvttps_epi32(_mm_add_ps(value, half));
-    bytes = _mm_packs_epi32(bytes, bytes);
-    bytes = _mm_packus_epi16(bytes, bytes);
-    StorePixel<C>(out + static_cast<std::ptrdiff_t>(x) * C,
-                  static_cast<std::uint32_t>(_mm_cvtsi128_si32(bytes)));
+    BlendRowsAndStore<C>(_mm256_castps256_ps128(rows),
+                         _mm256_extractf128_ps(rows, 1), row.v[x],
+                         out + static_cast<std::ptrdiff_t>(x) * C);
   }
 }
 #endif  // __SSE2__
@@ -370,7 +368,7 @@ void CheckInputs(const ImageView<T>& pano, const Camera& camera,
     throw std::invalid_argument("backproject: invalid camera: " + error);
   }
   if (!options.Check(&error)) {
-    throw std::invalid_argument("backproject: invalid options: " + error);
+    throw std::invalid_argument("backproject: " + error);
   }
   if (pano.data == nullptr || pano.height <= 0 || pano.width <= 0) {
     std::ostringstream msg;
