@@ -1,0 +1,201 @@
+"""In-memory tables shared by the dataset readers, the simulator and later stages.
+
+Every table is a frozen dataclass of NumPy arrays (and lists of strings),
+one row per sample, validated on construction: equal lengths, the documented
+shapes, finite values where they must be finite. Readers of other formats
+(the ARKit logger, comma2k19, KITTI) bring their data into these same types.
+
+Convention:
+    Times ``t_s`` are seconds on the recording's clock, increasing.
+    Geodetic order is (lat_deg, lon_deg, alt_m) on WGS-84. Quaternions are
+    (w, x, y, z). Device axes for IMU data are documented in
+    docs/dataset-format.md (forward, right, down).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+
+def _as_array(name: str, owner: str, value, shape_tail: tuple[int, ...], dtype=np.float64) -> np.ndarray:
+    array = np.asarray(value, dtype=dtype)
+    if array.ndim != 1 + len(shape_tail) or array.shape[1:] != shape_tail:
+        want = "(N" + "".join(f", {k}" for k in shape_tail) + ")"
+        raise ValueError(f"{owner}: {name} must have shape {want} (got {array.shape})")
+    return array
+
+
+def _check_same_length(owner: str, obj) -> int:
+    lengths = {f.name: len(getattr(obj, f.name)) for f in fields(obj) if not f.name.startswith("_")}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"{owner}: columns must have equal lengths (got {lengths})")
+    return next(iter(lengths.values()), 0)
+
+
+def _check_finite(owner: str, name: str, array: np.ndarray) -> None:
+    if array.size and not np.all(np.isfinite(array)):
+        bad = int(np.argwhere(~np.isfinite(array.reshape(len(array), -1)).all(axis=1))[0][0])
+        raise ValueError(f"{owner}: {name}[{bad}] is not finite")
+
+
+def _check_increasing(owner: str, t_s: np.ndarray, strict: bool = True) -> None:
+    d = np.diff(t_s)
+    bad = np.flatnonzero(d <= 0 if strict else d < 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise ValueError(f"{owner}: t_s must increase (t_s[{i}] = {t_s[i]} after {t_s[i - 1]})")
+
+
+@dataclass(frozen=True)
+class ImuSamples:
+    """IMU samples in the device frame (x forward, y right, z down).
+
+    ``accel_m_s2`` is specific force (at rest, level: (0, 0, -9.81)); ``gyro_rad_s`` the
+    angular rate about the device axes.
+    """
+
+    t_s: np.ndarray
+    accel_m_s2: np.ndarray
+    gyro_rad_s: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "t_s", _as_array("t_s", "ImuSamples", self.t_s, ()))
+        object.__setattr__(self, "accel_m_s2", _as_array("accel_m_s2", "ImuSamples", self.accel_m_s2, (3,)))
+        object.__setattr__(self, "gyro_rad_s", _as_array("gyro_rad_s", "ImuSamples", self.gyro_rad_s, (3,)))
+        _check_same_length("ImuSamples", self)
+        for name in ("t_s", "accel_m_s2", "gyro_rad_s"):
+            _check_finite("ImuSamples", name, getattr(self, name))
+        _check_increasing("ImuSamples", self.t_s)
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True)
+class GpsFixes:
+    """GNSS fixes. A dropout is a missing row, never a NaN."""
+
+    t_s: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_m: np.ndarray
+    horizontal_accuracy_m: np.ndarray
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _as_array(f.name, "GpsFixes", getattr(self, f.name), ()))
+            _check_finite("GpsFixes", f.name, getattr(self, f.name))
+        _check_same_length("GpsFixes", self)
+        _check_increasing("GpsFixes", self.t_s)
+        if np.any(self.horizontal_accuracy_m <= 0):
+            raise ValueError("GpsFixes: horizontal_accuracy_m must be positive")
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True)
+class PoseSeries:
+    """Timestamped 6-DoF poses ``world_from_sensor``: position and (w, x, y, z) quaternion.
+
+    ``frame`` names the convention of the world and sensor axes, e.g. "arkit" (world y up,
+    gravity aligned; camera x right, y up, z backwards), "enu_cam" (ENU world, OpenCV
+    camera) or "kitti" (first camera frame; OpenCV camera).
+    """
+
+    t_s: np.ndarray
+    position_m: np.ndarray
+    quat_wxyz: np.ndarray
+    frame: str = "arkit"
+
+    def __post_init__(self):
+        object.__setattr__(self, "t_s", _as_array("t_s", "PoseSeries", self.t_s, ()))
+        object.__setattr__(self, "position_m", _as_array("position_m", "PoseSeries", self.position_m, (3,)))
+        q = _as_array("quat_wxyz", "PoseSeries", self.quat_wxyz, (4,))
+        for name, array in (("t_s", self.t_s), ("position_m", self.position_m), ("quat_wxyz", q)):
+            _check_finite("PoseSeries", name, array)
+        norms = np.linalg.norm(q, axis=1)
+        if np.any(np.abs(norms - 1.0) > 1e-3):
+            i = int(np.argmax(np.abs(norms - 1.0)))
+            raise ValueError(f"PoseSeries: quat_wxyz[{i}] is not a unit quaternion (norm {norms[i]:.6f})")
+        object.__setattr__(self, "quat_wxyz", q / norms[:, None])
+        lengths = {len(self.t_s), len(self.position_m), len(self.quat_wxyz)}
+        if len(lengths) > 1:
+            raise ValueError("PoseSeries: columns must have equal lengths")
+        _check_increasing("PoseSeries", self.t_s)
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True)
+class GeoPoses:
+    """Timestamped geodetic poses: position and heading/pitch/roll.
+
+    For a camera, heading, pitch and roll are those of the virtual-camera convention
+    (docs/conventions.md): ``enu_from_cam = gsvloc.enu_from_virtual_cam(heading, pitch, roll)``.
+    ``frame`` holds each row's frame index (or -1).
+    """
+
+    frame: np.ndarray
+    t_s: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_m: np.ndarray
+    heading_deg: np.ndarray
+    pitch_deg: np.ndarray
+    roll_deg: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "frame", _as_array("frame", "GeoPoses", self.frame, (), dtype=np.int64))
+        for f in fields(self)[1:]:
+            object.__setattr__(self, f.name, _as_array(f.name, "GeoPoses", getattr(self, f.name), ()))
+            _check_finite("GeoPoses", f.name, getattr(self, f.name))
+        _check_same_length("GeoPoses", self)
+        _check_increasing("GeoPoses", self.t_s)
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True)
+class PanoramaRecord:
+    """One panorama's metadata. ``heading_deg`` is the heading of its centre column."""
+
+    pano_id: str
+    file: str
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    heading_deg: float
+    pitch_deg: float = 0.0
+    roll_deg: float = 0.0
+    captured: str = ""
+
+    def __post_init__(self):
+        if not self.pano_id or any(c in self.pano_id for c in "\n\r,"):
+            raise ValueError(f"PanoramaRecord: pano_id must be non-empty without commas or newlines "
+                             f"(got {self.pano_id!r})")
+        for name in ("lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg"):
+            value = float(getattr(self, name))
+            if not np.isfinite(value):
+                raise ValueError(f"PanoramaRecord {self.pano_id}: {name} must be finite (got {value})")
+            object.__setattr__(self, name, value)
+        if not -90.0 <= self.lat_deg <= 90.0 or not -180.0 <= self.lon_deg <= 180.0:
+            raise ValueError(f"PanoramaRecord {self.pano_id}: lat/lon out of range "
+                             f"({self.lat_deg}, {self.lon_deg})")
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """One phone frame: index, time and image file (relative to the dataset's frames/)."""
+
+    frame: int
+    t_s: float
+    file: str
+
+
+PANORAMA_COLUMNS = ["pano_id", "file", "lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg",
+                    "captured"]
