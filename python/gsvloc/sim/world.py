@@ -1,0 +1,359 @@
+"""Procedural street scene along a route: ground, road markings, facades.
+
+The scene is a `gsvloc._core.Scene` of textured rectangles that the C++ ray
+caster renders into phone frames and panoramas. Everything is deterministic
+for a given `numpy.random.Generator`.
+
+Textures come in two kinds, and both are always present:
+
+- crops of real photographs read at run time from a folder of images (by
+  default ``../shared/data``): shop fronts, walls, street scenes;
+- procedural facades whose window grid repeats exactly, floor after floor and
+  bay after bay. Repeated windows are the hard case for matching.
+
+Convention:
+    Local ENU metres (x east, y north, z up), ground at z = 0. The route is a
+    dense (M, 2) polyline of the road's centreline. Textures are BGR uint8.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from gsvloc import _core
+
+# Real photographs used for textures, relative to the data folder. Only one
+# image of each shared pair is used.
+PHOTO_FILES = [
+    "equirect/taipei_street_6656x3328.jpg",
+    "pairs/graf/img1.png",
+    "pairs/churchill/1.png",
+    "pairs/ace/Ace_0.png",
+    "pairs/ace/Ace_1.png",
+    "kitti06/image_2_000012.png",
+]
+MARKING_LIFT_M = 0.01  # road markings float this far above the road (no z-fighting)
+ROAD_LIFT_M = 0.005  # the road above the ground under it
+
+
+@dataclass(frozen=True)
+class WorldOptions:
+    """Street layout. Lengths in metres."""
+
+    road_width_m: float = 8.0  # kerb to kerb, two lanes
+    sidewalk_width_m: float = 3.0
+    setback_max_m: float = 3.0  # extra setback of a facade behind the sidewalk, uniform in [0, max]
+    building_width_m: tuple[float, float] = (8.0, 24.0)  # frontage range
+    building_depth_m: tuple[float, float] = (8.0, 14.0)
+    building_height_m: tuple[float, float] = (6.0, 30.0)
+    gap_probability: float = 0.15  # chance of an empty lot instead of a building
+    photo_facade_fraction: float = 0.35  # facades textured with real photo crops
+    road_piece_m: float = 2.0  # length of the rectangles that pave the road
+    dash_length_m: float = 3.0  # centre-line dashes
+    dash_gap_m: float = 5.0
+    ground_margin_m: float = 150.0  # ground extends this far past the route
+
+    def check(self) -> None:
+        for name in ("road_width_m", "sidewalk_width_m", "road_piece_m", "dash_length_m", "dash_gap_m",
+                     "ground_margin_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"WorldOptions: {name} must be positive (got {getattr(self, name)})")
+        for name in ("building_width_m", "building_depth_m", "building_height_m"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ValueError(f"WorldOptions: {name} must be a range 0 < lo <= hi (got {(lo, hi)})")
+        for name in ("gap_probability", "photo_facade_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"WorldOptions: {name} must be in [0, 1] (got {getattr(self, name)})")
+        if self.setback_max_m < 0:
+            raise ValueError(f"WorldOptions: setback_max_m must be >= 0 (got {self.setback_max_m})")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class World:
+    """A built scene and what the simulator needs to know about it."""
+
+    scene: _core.Scene
+    facades: list[dict] = field(default_factory=list)  # per front facade: corners, texture kind
+    num_photo_textures: int = 0
+    num_window_textures: int = 0
+
+
+def default_photo_dir() -> Path | None:
+    """The folder of real photographs: $GSVLOC_PHOTO_DIR, else ../shared/data beside the checkout or cwd."""
+    env = os.environ.get("GSVLOC_PHOTO_DIR")
+    candidates = [Path(env)] if env else []
+    candidates += [Path.cwd().parent / "shared" / "data", Path(__file__).resolve().parents[3].parent / "shared" / "data"]
+    for path in candidates:
+        if any((path / f).is_file() for f in PHOTO_FILES):
+            return path
+    return None
+
+
+def load_photos(photo_dir: Path) -> list[np.ndarray]:
+    """The real photographs of ``photo_dir`` that exist (at least one must)."""
+    photos = []
+    for name in PHOTO_FILES:
+        path = Path(photo_dir) / name
+        if path.is_file():
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if image is None:
+                raise ValueError(f"load_photos: cannot decode {path}")
+            photos.append(image)
+    if not photos:
+        raise ValueError(f"load_photos: none of {PHOTO_FILES} found under {photo_dir}")
+    return photos
+
+
+# --- Textures ------------------------------------------------------------------------------------
+
+
+def photo_crop(photos: list[np.ndarray], rng: np.random.Generator, aspect: float, size_px: int = 512) -> np.ndarray:
+    """A random crop of a random photograph with width / height = aspect, resized to size_px wide."""
+    image = photos[rng.integers(len(photos))]
+    h, w = image.shape[:2]
+    if w >= 2 * h:  # an equirectangular panorama: keep to the band around the horizon
+        band = image[int(0.25 * h): int(0.6 * h)]
+    else:
+        band = image
+    bh, bw = band.shape[:2]
+    crop_h = int(min(bh, bw / aspect) * rng.uniform(0.5, 1.0))
+    crop_w = max(8, int(crop_h * aspect))
+    crop_h = max(8, crop_h)
+    y = rng.integers(0, bh - crop_h + 1)
+    x = rng.integers(0, bw - crop_w + 1)
+    crop = band[y: y + crop_h, x: x + crop_w]
+    out_size = (size_px, max(8, int(size_px / aspect)))
+    shrink = out_size[0] < crop.shape[1]
+    return cv2.resize(crop, out_size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def _noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) -> np.ndarray:
+    """Smooth noise in about [-1, 1]."""
+    n = rng.normal(size=shape).astype(np.float32)
+    n = cv2.GaussianBlur(n, (0, 0), scale_px)
+    return n / (np.abs(n).max() + 1e-6)
+
+
+def window_bay(rng: np.random.Generator, px_per_m: int = 64) -> tuple[np.ndarray, float, float]:
+    """One repeating facade bay: a window in a wall. Returns (BGR image, bay width m, floor height m)."""
+    bay_w = rng.uniform(2.5, 4.0)
+    floor_h = rng.uniform(3.0, 3.6)
+    w, h = int(bay_w * px_per_m), int(floor_h * px_per_m)
+    wall = rng.uniform(90, 220, size=3)
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = wall
+    img += 18.0 * _noise(rng, (h, w), 3.0)[..., None]
+    ww, wh = rng.uniform(0.45, 0.7) * w, rng.uniform(0.45, 0.65) * h
+    x0, y0 = int((w - ww) / 2), int(h * rng.uniform(0.15, 0.3))
+    x1, y1 = int(x0 + ww), int(y0 + wh)
+    frame = rng.uniform(30, 240, size=3)
+    glass = rng.uniform(20, 90, size=3)
+    t = max(2, px_per_m // 16)
+    img[y0 - t: y1 + t, x0 - t: x1 + t] = frame
+    img[y0:y1, x0:x1] = glass
+    # mullions and a sill: structure inside the window
+    img[y0:y1, (x0 + x1) // 2 - t // 2: (x0 + x1) // 2 + t // 2 + 1] = frame
+    img[y1 + t: y1 + 3 * t, x0 - 2 * t: x1 + 2 * t] = np.clip(frame * 0.8, 0, 255)
+    img[y0: y0 + (y1 - y0) // 3, x0:x1] += 40.0  # reflection
+    return np.clip(img, 0, 255).astype(np.uint8), bay_w, floor_h
+
+
+def asphalt(rng: np.random.Generator, size_px: int = 256) -> np.ndarray:
+    base = 70 + 25 * _noise(rng, (size_px, size_px), 1.0) + 15 * _noise(rng, (size_px, size_px), 6.0)
+    return np.clip(np.repeat(base[..., None], 3, axis=2), 0, 255).astype(np.uint8)
+
+
+def paving(rng: np.random.Generator, size_px: int = 128) -> np.ndarray:
+    """Sidewalk slabs: a 2x2 grid of stones with joints."""
+    img = 150 + 20 * _noise(rng, (size_px, size_px), 2.0)
+    img[:: size_px // 2, :] = 90
+    img[:, :: size_px // 2] = 90
+    return np.clip(np.repeat(img[..., None], 3, axis=2) * [1.0, 1.02, 1.05], 0, 255).astype(np.uint8)
+
+
+def grass(rng: np.random.Generator, size_px: int = 256) -> np.ndarray:
+    g = _noise(rng, (size_px, size_px), 1.5) * 30 + _noise(rng, (size_px, size_px), 8.0) * 20
+    img = np.stack([60 + g * 0.5, 110 + g, 70 + g * 0.6], axis=-1)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def plain(color) -> np.ndarray:
+    return np.full((4, 4, 3), color, np.uint8)
+
+
+# --- Geometry ------------------------------------------------------------------------------------
+
+
+def polyline_frames(polyline: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arc length, unit tangents and left normals at each vertex of an (M, 2) polyline."""
+    d = np.diff(polyline, axis=0)
+    seg = np.linalg.norm(d, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    tangent = np.gradient(polyline, axis=0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)  # left of travel
+    return s, tangent, normal
+
+
+def _interp(s_query, s, values):
+    return np.stack([np.interp(s_query, s, values[:, k]) for k in range(values.shape[1])], axis=-1)
+
+
+def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Distance from each (N, 2) point to the (M, 2) polyline."""
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    best = np.full(len(points), np.inf)
+    for start in range(0, len(a), 512):  # bounded memory
+        aa, bb = a[start: start + 512], ab[start: start + 512]
+        ap = points[:, None, :] - aa[None]
+        t = np.clip(np.einsum("nmk,mk->nm", ap, bb) / np.maximum(np.einsum("mk,mk->m", bb, bb), 1e-12), 0, 1)
+        closest = aa[None] + t[..., None] * bb[None]
+        best = np.minimum(best, np.linalg.norm(points[:, None, :] - closest, axis=2).min(axis=1))
+    return best
+
+
+def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list[np.ndarray],
+                options: WorldOptions = WorldOptions(), stop_s: list[float] = ()) -> World:
+    """Builds the street scene along the (M, 2) ENU polyline of the road centreline.
+
+    Args:
+        polyline_enu: dense road centreline (at most a few metres between vertices).
+        rng: random generator; the scene is a function of its state.
+        photos: real photographs (BGR) to crop facade textures from; at least one.
+        options: street layout.
+        stop_s: arc lengths of stops: each gets a crosswalk and a stop line.
+    """
+    options.check()
+    if not photos:
+        raise ValueError("build_world: at least one real photograph is needed for textures")
+    poly = np.asarray(polyline_enu, dtype=np.float64)
+    scene = _core.Scene()
+    world = World(scene=scene)
+    sun = np.array([0.5, -0.6, 0.62])
+    sun /= np.linalg.norm(sun)
+
+    def shade(normal_xy) -> float:
+        n = np.array([normal_xy[0], normal_xy[1], 0.0])
+        return float(0.65 + 0.45 * max(0.0, n @ sun))
+
+    tex_asphalt = scene.add_texture(asphalt(rng))
+    tex_paving = scene.add_texture(paving(rng))
+    tex_grass = scene.add_texture(grass(rng))
+    tex_white = scene.add_texture(plain((235, 235, 235)))
+    tex_side = [scene.add_texture(plain(rng.uniform(80, 200, 3))) for _ in range(4)]
+
+    # Ground under everything.
+    lo = poly.min(axis=0) - options.ground_margin_m
+    hi = poly.max(axis=0) + options.ground_margin_m
+    size = hi - lo
+    scene.add_quad([lo[0], lo[1], 0.0], [size[0], 0, 0], [0, size[1], 0], tex_grass,
+                   repeat_u=size[0] / 4.0, repeat_v=size[1] / 4.0)
+
+    s, tangent, normal = polyline_frames(poly)
+    length = s[-1]
+    half_road = options.road_width_m / 2
+
+    # Road and sidewalks in short pieces that follow the curve.
+    for s0 in np.arange(0.0, length, options.road_piece_m):
+        s1 = min(s0 + options.road_piece_m, length)
+        piece = s1 - s0 + 0.05  # a little overlap hides seams in curves
+        centre = _interp([s0], s, poly)[0]
+        t = _interp([s0], s, tangent)[0]
+        t /= np.linalg.norm(t)
+        n = np.array([-t[1], t[0]])
+        eu = np.array([t[0], t[1], 0.0]) * piece
+        road_origin = np.append(centre - n * half_road, ROAD_LIFT_M)
+        scene.add_quad(road_origin, eu, np.append(n * options.road_width_m, 0.0), tex_asphalt,
+                       repeat_u=piece / 4.0, repeat_v=options.road_width_m / 4.0)
+        for side in (-1.0, 1.0):
+            inner = centre + side * n * half_road
+            width = n * side * options.sidewalk_width_m
+            origin = inner if side > 0 else inner + width
+            scene.add_quad(np.append(origin, 2 * ROAD_LIFT_M), eu, np.append(np.abs(side) * n * options.sidewalk_width_m, 0.0),
+                           tex_paving, repeat_u=piece / 1.0, repeat_v=options.sidewalk_width_m / 1.0)
+
+    # Centre-line dashes and the edge lines.
+    period = options.dash_length_m + options.dash_gap_m
+    for s0 in np.arange(2.0, length - options.dash_length_m, period):
+        c = _interp([s0], s, poly)[0]
+        t = _interp([s0], s, tangent)[0]
+        t /= np.linalg.norm(t)
+        n = np.array([-t[1], t[0]])
+        origin = np.append(c - n * 0.075, MARKING_LIFT_M)
+        scene.add_quad(origin, np.append(t * options.dash_length_m, 0.0), np.append(n * 0.15, 0.0), tex_white)
+    # Crosswalk and stop line at each stop.
+    for stop in stop_s:
+        c = _interp([stop], s, poly)[0]
+        t = _interp([stop], s, tangent)[0]
+        t /= np.linalg.norm(t)
+        n = np.array([-t[1], t[0]])
+        line = c - n * half_road
+        scene.add_quad(np.append(line, MARKING_LIFT_M), np.append(t * 0.4, 0.0), np.append(n * half_road, 0.0),
+                       tex_white)
+        for k in range(int(options.road_width_m / 1.0)):
+            stripe = c + t * 1.5 + n * (-half_road + 0.1 + k * 1.0)
+            scene.add_quad(np.append(stripe, MARKING_LIFT_M), np.append(t * 3.0, 0.0), np.append(n * 0.5, 0.0),
+                           tex_white)
+
+    # Buildings on both sides.
+    clearance = half_road + options.sidewalk_width_m
+    for side in (-1.0, 1.0):
+        s_cursor = rng.uniform(0.0, 5.0)
+        while s_cursor < length:
+            frontage = rng.uniform(*options.building_width_m)
+            s_mid = s_cursor + frontage / 2
+            s_cursor += frontage + rng.uniform(0.0, 2.0)
+            if s_mid >= length or rng.random() < options.gap_probability:
+                continue
+            c = _interp([s_mid], s, poly)[0]
+            t = _interp([s_mid], s, tangent)[0]
+            t /= np.linalg.norm(t)
+            n = np.array([-t[1], t[0]]) * side  # pointing away from the road, towards the building
+            setback = clearance + rng.uniform(0.0, options.setback_max_m)
+            depth = rng.uniform(*options.building_depth_m)
+            height = rng.uniform(*options.building_height_m)
+            front_mid = c + n * setback
+            a = front_mid - t * frontage / 2
+            b = front_mid + t * frontage / 2
+            footprint = np.array([a, b, b + n * depth, a + n * depth])
+            edge_samples = np.concatenate([footprint[i] + np.linspace(0, 1, 12)[:, None] * (footprint[(i + 1) % 4] - footprint[i])
+                                           for i in range(4)])
+            if distance_to_polyline(edge_samples, poly).min() < clearance - 0.01:
+                continue  # would stand on the road elsewhere (inside of a turn)
+            # Front facade, facing the road; edge_u runs left to right seen from the road.
+            left, right = (b, a) if side > 0 else (a, b)
+            eu = np.append(right - left, 0.0)
+            ev = np.array([0.0, 0.0, height])
+            facing = -n
+            if rng.random() < options.photo_facade_fraction:
+                aspect = frontage / height
+                tex = scene.add_texture(photo_crop(photos, rng, aspect))
+                world.num_photo_textures += 1
+                repeat_u = repeat_v = 1.0
+                kind = "photo"
+            else:
+                bay, bay_w, floor_h = window_bay(rng)
+                tex = scene.add_texture(bay)
+                world.num_window_textures += 1
+                repeat_u = max(1.0, round(frontage / bay_w))
+                repeat_v = max(1.0, round(height / floor_h))
+                kind = "windows"
+            scene.add_quad(np.append(left, 0.0), eu, ev, tex, repeat_u=repeat_u, repeat_v=repeat_v,
+                           shade=shade(facing))
+            # Side walls (plain, shaded), seen at the building's ends.
+            side_tex = tex_side[rng.integers(len(tex_side))]
+            for corner, normal_dir in ((a, -t), (b, t)):
+                scene.add_quad(np.append(corner, 0.0), np.append(n * depth, 0.0), ev, side_tex,
+                               repeat_u=depth / 4.0, repeat_v=height / 4.0, shade=shade(normal_dir))
+            world.facades.append({"kind": kind, "left": left.tolist(), "right": right.tolist(), "height_m": height})
+    return world
