@@ -2,6 +2,10 @@
 
 #include <omp.h>
 
+#if defined(__SSE2__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -41,10 +45,19 @@ struct QuadData {
   int texture;
 };
 
-struct Node {
-  Eigen::Vector3d lo, hi;
+// A tree node. Boxes are float, padded outwards, in 4 lanes (the 4th spans
+// everything) so that the slab test runs in SSE registers.
+struct alignas(16) Node {
+  float lo[4];
+  float hi[4];
   int first;  // Leaf: first index into order; inner: right child.
   int count;  // Leaf: number of quads; inner: 0.
+};
+
+// A ray prepared for box tests: origin and inverse direction in 4 float lanes.
+struct alignas(16) BoxRay {
+  float origin[4];
+  float inv_dir[4];
 };
 
 MipLevel Downsample(const MipLevel& src) {
@@ -83,10 +96,11 @@ void SampleLevel(const MipLevel& level, double s, double t, float* rgb) {
   const float ay = static_cast<float>(fy - y0f);
   const int w = level.width;
   const int h = level.height;
-  int x0 = static_cast<int>(x0f) % w;
-  int y0 = static_cast<int>(y0f) % h;
-  if (x0 < 0) x0 += w;
-  if (y0 < 0) y0 += h;
+  // fx, fy are in [-0.5, size - 0.5): only -1 needs wrapping.
+  int x0 = static_cast<int>(x0f);
+  int y0 = static_cast<int>(y0f);
+  x0 = x0 < 0 ? w - 1 : std::min(x0, w - 1);
+  y0 = y0 < 0 ? h - 1 : std::min(y0, h - 1);
   const int x1 = x0 + 1 == w ? 0 : x0 + 1;
   const int y1 = y0 + 1 == h ? 0 : y0 + 1;
   const std::uint8_t* r0 = level.bgr.data() + static_cast<size_t>(y0) * w * 3;
@@ -99,20 +113,45 @@ void SampleLevel(const MipLevel& level, double s, double t, float* rgb) {
   }
 }
 
+BoxRay MakeBoxRay(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir) {
+  BoxRay ray;
+  for (int a = 0; a < 3; ++a) {
+    // A zero component would make 0 * inf = NaN in the slab test.
+    const double d = std::abs(dir[a]) < 1e-12 ? std::copysign(1e-12, dir[a]) : dir[a];
+    ray.origin[a] = static_cast<float>(origin[a]);
+    ray.inv_dir[a] = static_cast<float>(1.0 / d);
+  }
+  ray.origin[3] = 0.0f;
+  ray.inv_dir[3] = 1.0f;
+  return ray;
+}
+
 // Ray-box slab test; returns the entry distance or infinity.
-inline double BoxEntry(const Node& node, const Eigen::Vector3d& origin,
-                       const Eigen::Vector3d& inv_dir, double t_max) {
+inline double BoxEntry(const Node& node, const BoxRay& ray, double t_max) {
+#if defined(__SSE2__)
+  const __m128 o = _mm_load_ps(ray.origin);
+  const __m128 inv = _mm_load_ps(ray.inv_dir);
+  const __m128 t_lo = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(node.lo), o), inv);
+  const __m128 t_hi = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(node.hi), o), inv);
+  __m128 near = _mm_min_ps(t_lo, t_hi);
+  __m128 far = _mm_max_ps(t_lo, t_hi);
+  near = _mm_max_ps(near, _mm_shuffle_ps(near, near, _MM_SHUFFLE(2, 3, 0, 1)));
+  near = _mm_max_ps(near, _mm_shuffle_ps(near, near, _MM_SHUFFLE(1, 0, 3, 2)));
+  far = _mm_min_ps(far, _mm_shuffle_ps(far, far, _MM_SHUFFLE(2, 3, 0, 1)));
+  far = _mm_min_ps(far, _mm_shuffle_ps(far, far, _MM_SHUFFLE(1, 0, 3, 2)));
+  const double t0 = std::max(0.0, static_cast<double>(_mm_cvtss_f32(near)));
+  const double t1 = std::min(t_max, static_cast<double>(_mm_cvtss_f32(far)));
+#else
   double t0 = 0.0, t1 = t_max;
   for (int a = 0; a < 3; ++a) {
-    double near = (node.lo[a] - origin[a]) * inv_dir[a];
-    double far = (node.hi[a] - origin[a]) * inv_dir[a];
+    double near = (node.lo[a] - ray.origin[a]) * static_cast<double>(ray.inv_dir[a]);
+    double far = (node.hi[a] - ray.origin[a]) * static_cast<double>(ray.inv_dir[a]);
     if (near > far) std::swap(near, far);
-    // NaN (0 * inf) for a ray in the slab plane compares false: keep bounds.
-    if (near > t0) t0 = near;
-    if (far < t1) t1 = far;
-    if (t0 > t1) return kInf;
+    t0 = std::max(t0, near);
+    t1 = std::min(t1, far);
   }
-  return t0;
+#endif
+  return t0 > t1 ? kInf : t0;
 }
 
 }  // namespace
@@ -172,7 +211,7 @@ struct Scene::Impl {
   int Build(int begin, int end, int depth = 0) const {
     constexpr int kBins = 16;
     const int index = static_cast<int>(nodes.size());
-    nodes.push_back(Node{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 0, 0});
+    nodes.push_back(Node{});
     const Eigen::Vector3d empty_lo = Eigen::Vector3d::Constant(kInf);
     const Eigen::Vector3d empty_hi = Eigen::Vector3d::Constant(-kInf);
     Eigen::Vector3d lo = empty_lo, hi = empty_hi;    // of the quads
@@ -186,9 +225,14 @@ struct Scene::Impl {
       clo = clo.cwiseMin(centre);
       chi = chi.cwiseMax(centre);
     }
-    // Pad flat boxes so the slab test has a volume to enter.
-    nodes[index].lo = lo.array() - 1e-6;
-    nodes[index].hi = hi.array() + 1e-6;
+    // Pad outwards by more than float rounding, and give flat boxes a volume.
+    for (int a = 0; a < 3; ++a) {
+      const double pad = 1e-4 + 1e-6 * std::max(std::abs(lo[a]), std::abs(hi[a]));
+      nodes[index].lo[a] = static_cast<float>(lo[a] - pad);
+      nodes[index].hi[a] = static_cast<float>(hi[a] + pad);
+    }
+    nodes[index].lo[3] = -std::numeric_limits<float>::infinity();
+    nodes[index].hi[3] = std::numeric_limits<float>::infinity();
     const int n = end - begin;
     int best_axis = -1, best_split = 0;
     double best_cost = n;  // cost of a leaf, in quad tests per unit area
@@ -269,12 +313,15 @@ struct Scene::Impl {
   }
 
   // Closest hit along origin + t * dir (dir unit length).
+  // `hint` is a quad likely to be hit (the previous pixel's): testing it first
+  // gives a tight bound that culls most of the tree.
   RayHit Trace(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
-               double* a_out, double* b_out) const {
+               double* a_out, double* b_out, int hint = -1) const {
     RayHit best{kInf, -1};
+    if (hint >= 0) TestQuad(hint, origin, dir, &best, a_out, b_out);
     for (const int qi : large) TestQuad(qi, origin, dir, &best, a_out, b_out);
     if (nodes.empty()) return best;
-    const Eigen::Vector3d inv_dir = dir.cwiseInverse();
+    const BoxRay box_ray = MakeBoxRay(origin, dir);
     struct Entry {
       int node;
       double t;
@@ -282,7 +329,7 @@ struct Scene::Impl {
     // Each level leaves at most one entry behind; Build() caps the depth.
     Entry stack[kMaxDepth + 2];
     int top = 0;
-    const double t_root = BoxEntry(nodes[0], origin, inv_dir, best.distance_m);
+    const double t_root = BoxEntry(nodes[0], box_ray, best.distance_m);
     if (t_root != kInf) stack[top++] = {0, t_root};
     while (top > 0) {
       const Entry entry = stack[--top];
@@ -297,8 +344,8 @@ struct Scene::Impl {
       // Push the farther child first so that the nearer one is visited next.
       const int left = entry.node + 1;
       const int right = node.first;
-      const double tl = BoxEntry(nodes[left], origin, inv_dir, best.distance_m);
-      const double tr = BoxEntry(nodes[right], origin, inv_dir, best.distance_m);
+      const double tl = BoxEntry(nodes[left], box_ray, best.distance_m);
+      const double tr = BoxEntry(nodes[right], box_ray, best.distance_m);
       if (tl <= tr) {
         if (tr != kInf) stack[top++] = {right, tr};
         if (tl != kInf) stack[top++] = {left, tl};
@@ -311,10 +358,11 @@ struct Scene::Impl {
   }
 
   // Colour seen along a unit ray; pixel_angle is the angle one pixel spans.
-  void Shade(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
-             double pixel_angle, std::uint8_t* out, float* depth) const {
+  // Returns the quad hit (-1 for the sky), to serve as the next pixel's hint.
+  int Shade(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
+            double pixel_angle, int hint, std::uint8_t* out, float* depth) const {
     double a = 0.0, b = 0.0;
-    const RayHit hit = Trace(origin, dir, &a, &b);
+    const RayHit hit = Trace(origin, dir, &a, &b, hint);
     if (depth != nullptr) *depth = static_cast<float>(hit.distance_m);
     if (hit.quad < 0) {
       const double up = std::sqrt(std::max(0.0, dir.z()));
@@ -322,7 +370,7 @@ struct Scene::Impl {
         out[c] = static_cast<std::uint8_t>(std::lround(
             sky_horizon[c] + up * (sky_zenith[c] - sky_horizon[c])));
       }
-      return;
+      return -1;
     }
     const QuadData& q = quads[hit.quad];
     const Texture& tex = textures[q.texture];
@@ -344,6 +392,7 @@ struct Scene::Impl {
       const float value = (c0[c] + blend * (c1[c] - c0[c])) * q.shade;
       out[c] = static_cast<std::uint8_t>(std::clamp(value + 0.5f, 0.0f, 255.0f));
     }
+    return hit.quad;
   }
 };
 
@@ -508,13 +557,14 @@ void Scene::RenderPinhole(const Camera& camera,
   const double pixel_angle = 1.0 / std::min(camera.fx, camera.fy);
 #pragma omp parallel for schedule(dynamic, 4) num_threads(Threads(options))
   for (int y = 0; y < camera.height; ++y) {
+    int hint = -1;
     for (int x = 0; x < camera.width; ++x) {
       const Eigen::Vector3d ray((x - camera.cx) / camera.fx,
                                 (y - camera.cy) / camera.fy, 1.0);
       const Eigen::Vector3d dir = (enu_from_cam * ray).normalized();
       const size_t i = static_cast<size_t>(y) * camera.width + x;
-      impl_->Shade(center_enu, dir, pixel_angle, out + 3 * i,
-                   depth_m == nullptr ? nullptr : depth_m + i);
+      hint = impl_->Shade(center_enu, dir, pixel_angle, hint, out + 3 * i,
+                          depth_m == nullptr ? nullptr : depth_m + i);
     }
   }
 }
@@ -541,15 +591,28 @@ void Scene::RenderPanorama(int width, int height,
   const Eigen::Matrix3d enu_from_pano =
       EnuFromPano(heading_deg, pitch_deg, roll_deg);
   const double pixel_angle = 2.0 * M_PI / width;
+  // The direction of pixel (u, v) in the panorama's own frame is
+  // (cos e sin a, cos e cos a, sin e): tabulate a per column, e per row.
+  std::vector<double> sin_az(width), cos_az(width);
+  for (int u = 0; u < width; ++u) {
+    const Eigen::Vector3d d =
+        EnuDirectionFromPanoPixel(Eigen::Vector2d(u, height / 2), width, height, 0.0);
+    const double horiz = std::hypot(d.x(), d.y());
+    sin_az[u] = d.x() / horiz;
+    cos_az[u] = d.y() / horiz;
+  }
 #pragma omp parallel for schedule(dynamic, 4) num_threads(Threads(options))
   for (int v = 0; v < height; ++v) {
+    const double elevation = M_PI / 2 - (v + 0.5) / height * M_PI;
+    const double cos_el = std::cos(elevation), sin_el = std::sin(elevation);
+    int hint = -1;
     for (int u = 0; u < width; ++u) {
       const Eigen::Vector3d dir =
           enu_from_pano *
-          EnuDirectionFromPanoPixel(Eigen::Vector2d(u, v), width, height, 0.0);
+          Eigen::Vector3d(cos_el * sin_az[u], cos_el * cos_az[u], sin_el);
       const size_t i = static_cast<size_t>(v) * width + u;
-      impl_->Shade(center_enu, dir, pixel_angle, out + 3 * i,
-                   depth_m == nullptr ? nullptr : depth_m + i);
+      hint = impl_->Shade(center_enu, dir, pixel_angle, hint, out + 3 * i,
+                          depth_m == nullptr ? nullptr : depth_m + i);
     }
   }
 }

@@ -37,7 +37,7 @@ PHOTO_FILES = [
     "pairs/ace/Ace_1.png",
     "kitti06/image_2_000012.png",
 ]
-MARKING_LIFT_M = 0.01  # road markings float this far above the road (no z-fighting)
+MARKING_LIFT_M = 0.012  # road markings float this far above the ground (no z-fighting)
 ROAD_LIFT_M = 0.005  # the road above the ground under it
 
 
@@ -222,6 +222,30 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
     return best
 
 
+def _road_pieces(s: np.ndarray, tangent: np.ndarray, piece_m: float, max_turn_deg: float = 1.0,
+                 max_length_m: float = 60.0) -> list[tuple[float, float]]:
+    """(start, end) arc lengths of the rectangles that pave the road.
+
+    Straights get long pieces (up to max_length_m); in a curve a piece ends after piece_m or
+    once the heading has turned by max_turn_deg, whichever is longer, so few rectangles pave
+    the straights and the curves stay smooth.
+    """
+    heading = np.unwrap(np.arctan2(tangent[:, 0], tangent[:, 1]))
+    pieces, start = [], 0.0
+    length = s[-1]
+    while start < length - 1e-9:
+        h0 = np.interp(start, s, heading)
+        end = min(start + piece_m, length)
+        while end < min(start + max_length_m, length):
+            step = min(end + 1.0, length)
+            if abs(np.interp(step, s, heading) - h0) > np.radians(max_turn_deg):
+                break
+            end = step
+        pieces.append((start, end))
+        start = end
+    return pieces
+
+
 def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list[np.ndarray],
                 options: WorldOptions = WorldOptions(), stop_s: list[float] = ()) -> World:
     """Builds the street scene along the (M, 2) ENU polyline of the road centreline.
@@ -263,23 +287,27 @@ def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list
     length = s[-1]
     half_road = options.road_width_m / 2
 
-    # Road and sidewalks in short pieces that follow the curve.
-    for s0 in np.arange(0.0, length, options.road_piece_m):
-        s1 = min(s0 + options.road_piece_m, length)
-        piece = s1 - s0 + 0.05  # a little overlap hides seams in curves
-        centre = _interp([s0], s, poly)[0]
-        t = _interp([s0], s, tangent)[0]
+    # Road and sidewalks in short pieces along the curve. In a turn each piece is
+    # lengthened so that its outer corners overlap the next piece's; alternate
+    # pieces sit a millimetre apart so the overlaps do not fight.
+    outer = half_road + options.sidewalk_width_m
+    for k, (s0, s1) in enumerate(_road_pieces(s, tangent, options.road_piece_m)):
+        mid = 0.5 * (s0 + s1)
+        t0, t1 = _interp([s0, s1], s, tangent)
+        turn = np.arccos(np.clip(t0 @ t1 / (np.linalg.norm(t0) * np.linalg.norm(t1)), -1.0, 1.0))
+        piece = s1 - s0 + 2.0 * outer * np.tan(turn / 2.0) + 0.05
+        t = _interp([mid], s, tangent)[0]
         t /= np.linalg.norm(t)
         n = np.array([-t[1], t[0]])
+        start = _interp([mid], s, poly)[0] - t * piece / 2
+        lift = ROAD_LIFT_M + 0.001 * (k % 2)
         eu = np.array([t[0], t[1], 0.0]) * piece
-        road_origin = np.append(centre - n * half_road, ROAD_LIFT_M)
-        scene.add_quad(road_origin, eu, np.append(n * options.road_width_m, 0.0), tex_asphalt,
-                       repeat_u=piece / 4.0, repeat_v=options.road_width_m / 4.0)
+        scene.add_quad(np.append(start - n * half_road, lift), eu, np.append(n * options.road_width_m, 0.0),
+                       tex_asphalt, repeat_u=piece / 4.0, repeat_v=options.road_width_m / 4.0)
         for side in (-1.0, 1.0):
-            inner = centre + side * n * half_road
-            width = n * side * options.sidewalk_width_m
-            origin = inner if side > 0 else inner + width
-            scene.add_quad(np.append(origin, 2 * ROAD_LIFT_M), eu, np.append(np.abs(side) * n * options.sidewalk_width_m, 0.0),
+            near_edge = start + side * n * half_road
+            origin = near_edge if side > 0 else near_edge - n * options.sidewalk_width_m
+            scene.add_quad(np.append(origin, lift + 0.002), eu, np.append(n * options.sidewalk_width_m, 0.0),
                            tex_paving, repeat_u=piece / 1.0, repeat_v=options.sidewalk_width_m / 1.0)
 
     # Centre-line dashes and the edge lines.

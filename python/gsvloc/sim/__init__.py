@@ -1,0 +1,1 @@
+"""Synthetic urban drive simulator: vehicle trajectory (``trajectory``) and sensors (``sensors``)."""
