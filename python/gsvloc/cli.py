@@ -7,6 +7,8 @@ missing or malformed input file).
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import logging
 import sys
 import time
@@ -96,6 +98,47 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from gsvloc.sim.simulate import SimulationOptions, simulate
+
+    values = {}
+    if args.options is not None:
+        try:
+            values = json.loads(Path(args.options).read_text())
+        except FileNotFoundError:
+            raise InputError(f"no such file: {args.options}") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{args.options} line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+        if not isinstance(values, dict):
+            raise InputError(f"{args.options}: expected a JSON object of SimulationOptions fields")
+    try:
+        options = SimulationOptions.from_dict(values)
+    except TypeError as exc:
+        raise InputError(str(exc)) from None
+    overrides = {"seed": args.seed, "pano_width": args.pano_size, "frame_format": args.frame_format}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.length_m is not None:
+        overrides["route"] = dataclasses.replace(options.route, length_m=args.length_m)
+    options = dataclasses.replace(options, **overrides)
+    report = simulate(args.out_dir, options, progress=not args.quiet, photo_dir=args.photos,
+                      log=None if args.quiet else log.info)
+    if not args.quiet:
+        t = report.timings_s
+        print(f"simulated {report.length_m:.0f} m ({report.duration_s:.0f} s): {report.num_frames} frames, "
+              f"{report.num_panoramas} panoramas, {report.num_quads} scene rectangles -> {report.path} "
+              f"in {t['total_s']:.1f} s (panoramas {t['panoramas_s']:.1f} s, frames {t['frames_s']:.1f} s)")
+    return EXIT_OK
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from gsvloc.store import import_source
+
+    report = import_source(args.store, args.source, verify_images=not args.no_verify)
+    if not args.quiet:
+        print(report)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gsvloc", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"gsvloc {gsvloc.__version__}")
@@ -116,6 +159,30 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--pano-heading-deg", type=float, default=0.0,
                       help="heading of the panorama's centre column, deg (default 0)")
     demo.set_defaults(func=cmd_demo)
+
+    sim = sub.add_parser("simulate", parents=[common], help="simulate a phone drive with Street View panoramas",
+                         description="Simulate a city drive: a procedural street scene rendered by ray casting "
+                                     "into phone frames and equirectangular panoramas, with IMU, GNSS, ARKit-style "
+                                     "poses, noisy panorama metadata and exact ground truth, written as a "
+                                     "dataset folder (docs/dataset-format.md).")
+    sim.add_argument("out_dir", type=Path, help="dataset folder to create (must not exist or be empty)")
+    sim.add_argument("--seed", type=int, help="random seed (default 0); the same seed gives the same files")
+    sim.add_argument("--length-m", type=float, help="route length in metres (default 1000)")
+    sim.add_argument("--pano-size", type=int, help="panorama width in pixels, height is half (default 2048)")
+    sim.add_argument("--frame-format", choices=[".jpg", ".png"], help="phone frame image format (default .jpg)")
+    sim.add_argument("--photos", type=Path, help="folder of the real photographs used for textures "
+                                                  "(default: $GSVLOC_PHOTO_DIR or ../shared/data)")
+    sim.add_argument("--options", type=Path, help="JSON file of SimulationOptions fields (nested groups as objects)")
+    sim.set_defaults(func=cmd_simulate)
+
+    imp = sub.add_parser("import", parents=[common], help="import panoramas into a panorama store",
+                         description="Import panoramas into a SQLite panorama store (created if missing): a gsvloc "
+                                     "dataset, a folder with panoramas.csv, or a JSON of metadata (gsvloc columns "
+                                     "or Street View metadata answers).")
+    imp.add_argument("store", type=Path, help="the store file (SQLite)")
+    imp.add_argument("source", type=Path, help="dataset folder, panorama folder, or metadata file")
+    imp.add_argument("--no-verify", action="store_true", help="do not decode each image while importing")
+    imp.set_defaults(func=cmd_import)
     return parser
 
 
@@ -126,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(message)s")
     try:
         return args.func(args)
-    except (InputError, ValueError) as exc:
+    except (InputError, ValueError, FileExistsError, FileNotFoundError) as exc:
         print(f"gsvloc {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:

@@ -20,16 +20,23 @@ class InputError(ValueError):
     """A user-supplied file or argument is missing or malformed."""
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+def write_bytes_atomic(path: str | os.PathLike, data: bytes, durable: bool = True) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename.
+
+    The rename makes the write atomic for readers and for an interrupted process: the
+    file is either the old one or the complete new one. ``durable`` also flushes the
+    data to disk before the rename, so that it survives a power loss; bulk image writes
+    skip that flush, which costs milliseconds per file.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -51,7 +58,7 @@ def write_image_atomic(path: str | os.PathLike, image: np.ndarray) -> Path:
     ok, buf = cv2.imencode(path.suffix, image)
     if not ok:
         raise InputError(f"write_image_atomic: cannot encode an image as {path.suffix!r}")
-    return write_bytes_atomic(path, buf.tobytes())
+    return write_bytes_atomic(path, buf.tobytes(), durable=False)
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:

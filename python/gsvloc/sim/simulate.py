@@ -34,7 +34,7 @@ from gsvloc.sim._options import Options, check_number
 from gsvloc.sim.sensors import (ArkitOptions, GpsOptions, ImuOptions, PanoramaErrorOptions, perturb_panoramas,
                                 simulate_arkit, simulate_gps, simulate_imu)
 from gsvloc.sim.trajectory import RouteOptions, drive, enu_from_body, make_route
-from gsvloc.sim.world import WorldOptions, build_world, default_photo_dir, load_photos
+from gsvloc.sim.world import World, WorldOptions, build_world, default_photo_dir, load_photos
 from gsvloc.types import FrameRecord, GeoPoses, PanoramaRecord
 
 # Streams spawned from the seed, one per component (their order is part of the format of a seed).
@@ -133,6 +133,7 @@ class SimulationReport:
     length_m: float
     duration_s: float
     timings_s: dict
+    world: World = field(repr=False, compare=False)  # the scene, for checks against the images
 
 
 def cam_from_device(mount_yaw_deg: float, mount_pitch_deg: float) -> np.ndarray:
@@ -201,6 +202,7 @@ def simulate(out_dir: str | Path, options: SimulationOptions = SimulationOptions
         cam_from_device_translation_m=(0.0, 0.0, 0.0),
         noise={"imu": options.imu.to_dict(), "gps": options.gps.to_dict(), "arkit": options.arkit.to_dict(),
                "panoramas": options.panoramas.to_dict()},
+        name=f"sim-seed-{options.seed}",
         generator={"name": "gsvloc simulate", "version": gsvloc.__version__, "seed": options.seed,
                    "options": options.to_dict()})
 
@@ -290,4 +292,4 @@ def simulate(out_dir: str | Path, options: SimulationOptions = SimulationOptions
     timings["total_s"] = time.perf_counter() - t_start
     say(f"wrote {len(records)} frames and {len(ids)} panoramas to {writer.path} in {timings['total_s']:.1f} s")
     return SimulationReport(writer.path, len(records), len(ids), scene.num_quads, float(route.length_m),
-                            float(trajectory.duration_s), timings)
+                            float(trajectory.duration_s), timings, world)
