@@ -20,22 +20,42 @@ except ImportError as exc:  # pragma: no cover - exercised in a subprocess test
 from gsvloc._core import (
     Camera,
     GsvlocError,
+    Scene,
     backproject,
     build_info,
     enu_direction_from_pano_pixel,
+    enu_from_pano,
     enu_from_virtual_cam,
     pano_pixel_from_enu_direction,
 )
+
+from gsvloc.dataset import Dataset, DatasetWriter  # noqa: E402
+from gsvloc.geo import LocalFrame  # noqa: E402
+from gsvloc.readers import read_arkit_csv, read_arkit_logger, read_comma2k19, read_kitti_poses  # noqa: E402
+from gsvloc.store import ImportReport, PanoramaStore, StoredPanorama, import_source  # noqa: E402
 
 __version__ = _core.__version__
 
 __all__ = [
     "Camera",
+    "Dataset",
+    "DatasetWriter",
     "GsvlocError",
+    "ImportReport",
+    "LocalFrame",
+    "PanoramaStore",
+    "Scene",
+    "StoredPanorama",
     "__version__",
     "backproject",
     "build_info",
     "enu_direction_from_pano_pixel",
+    "enu_from_pano",
     "enu_from_virtual_cam",
+    "import_source",
     "pano_pixel_from_enu_direction",
+    "read_arkit_csv",
+    "read_arkit_logger",
+    "read_comma2k19",
+    "read_kitti_poses",
 ]

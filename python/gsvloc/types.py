@@ -14,7 +14,7 @@ Convention:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -120,7 +120,10 @@ class PoseSeries:
         if np.any(np.abs(norms - 1.0) > 1e-3):
             i = int(np.argmax(np.abs(norms - 1.0)))
             raise ValueError(f"PoseSeries: quat_wxyz[{i}] is not a unit quaternion (norm {norms[i]:.6f})")
-        object.__setattr__(self, "quat_wxyz", q / norms[:, None])
+        # Normalise only what is not unit already, so that a written and re-read series
+        # keeps its exact values.
+        unit = np.abs(norms - 1.0) <= 4 * np.finfo(np.float64).eps
+        object.__setattr__(self, "quat_wxyz", np.where(unit[:, None], q, q / norms[:, None]))
         lengths = {len(self.t_s), len(self.position_m), len(self.quat_wxyz)}
         if len(lengths) > 1:
             raise ValueError("PoseSeries: columns must have equal lengths")
