@@ -28,17 +28,18 @@ SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 def contact_sheet(ds: Dataset, path: Path) -> None:
     """One panorama over two frames, labelled, written as PNG."""
-    frames = [ds.frame_image(i) for i in (ds.num_frames // 3, 2 * ds.num_frames // 3)]
+    frames = [ds.frame_image(i).copy() for i in (ds.num_frames // 3, 2 * ds.num_frames // 3)]
     pano = ds.panorama_image(len(ds.panoramas) // 2)
     width = sum(f.shape[1] for f in frames)
     pano = cv2.resize(pano, (width, width // 2), interpolation=cv2.INTER_AREA)
     sheet = np.vstack([pano, np.hstack(frames)])
-    for text, xy in ((f"panorama {ds.panoramas[len(ds.panoramas) // 2].pano_id}", (8, 24)),
-                     (f"frame {ds.num_frames // 3}", (8, pano.shape[0] + 24)),
-                     (f"frame {2 * ds.num_frames // 3}", (frames[0].shape[1] + 8, pano.shape[0] + 24))):
-        for color, weight in (((0, 0, 0), 4), ((255, 255, 255), 1)):
-            cv2.putText(sheet, text, xy, cv2.FONT_HERSHEY_SIMPLEX, 0.7, color, weight, cv2.LINE_AA)
     sheet = cv2.resize(sheet, (sheet.shape[1] // 2, sheet.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    top = pano.shape[0] // 2
+    for text, xy in ((f"panorama {ds.panoramas[len(ds.panoramas) // 2].pano_id}", (6, 16)),
+                     (f"frame {ds.num_frames // 3}", (6, top + 16)),
+                     (f"frame {2 * ds.num_frames // 3}", (frames[0].shape[1] // 2 + 6, top + 16))):
+        cv2.rectangle(sheet, (xy[0] - 4, xy[1] - 13), (xy[0] + 8 * len(text), xy[1] + 5), (0, 0, 0), -1)
+        cv2.putText(sheet, text, xy, cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), sheet, [cv2.IMWRITE_PNG_COMPRESSION, 9])
 

@@ -99,8 +99,11 @@ run_demo() {
 run_bench() {
   say "C++ microbenchmarks (Google Benchmark)"
   "$BUILD/bench/backproject_bench" --benchmark_min_time=0.2
+  "$BUILD/bench/render_bench" --benchmark_min_time=0.2
   say "Python side-by-side benchmarks"
-  "$PY" bench/bench_backproject.py "$@"
+  "$PY" bench/bench_backproject.py
+  "$PY" bench/bench_store.py
+  "$PY" bench/bench_simulate.py
 }
 
 cmd="${1:-setup}"

@@ -156,3 +156,19 @@ def test_cli_simulate_errors_are_clean(tmp_path):
     proc = subprocess.run(exe + ["simulate", str(tmp_path / "o"), "--options", str(bad)], capture_output=True,
                           text=True)
     assert proc.returncode == 2 and "pano_width" in proc.stderr
+
+
+def test_cli_import_into_a_store(small_drive, tmp_path):
+    report, ds = small_drive
+    exe = [sys.executable, "-m", "gsvloc"]
+    store_path = tmp_path / "panos.sqlite"
+    proc = subprocess.run(exe + ["import", str(store_path), str(report.path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert f"{len(ds.panoramas)} imported" in proc.stdout
+    with gsvloc.PanoramaStore(store_path) as store:
+        assert len(store) == len(ds.panoramas)
+        first = ds.panoramas[0]
+        nearest = store.near(first.lat_deg, first.lon_deg, radius_m=None, k=1)
+        assert nearest[0].pano_id == first.pano_id and nearest[0].distance_m < 1e-3
+    proc = subprocess.run(exe + ["import", str(store_path), str(tmp_path / "missing")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
