@@ -48,17 +48,18 @@ def test_marker_appears_where_projection_says_in_a_frame(index):
     np.testing.assert_allclose(red_centroid(image), want[:2], atol=0.3)
 
 
-@pytest.mark.parametrize("pano_heading", [0.0, 37.0, -150.0])
-def test_same_markers_appear_where_projection_says_in_a_panorama(pano_heading):
+@pytest.mark.parametrize("pano_heading, width", [(0.0, 4096), (37.0, 2048), (-150.0, 8192)])
+def test_same_markers_appear_where_projection_says_in_a_panorama(pano_heading, width):
     scene = marker_scene(MARKERS)
-    width, height = 4096, 2048
+    height = width // 2
     center = np.array([1.0, 2.0, 2.5])
     pano = scene.render_panorama(width, height, center, pano_heading)
     for marker in MARKERS:
         u, v = gsvloc.pano_pixel_from_enu_direction(marker - center, width, height, pano_heading)
         # Look only in a window around the prediction (the other markers are elsewhere).
-        x0, y0 = int(u) - 60, int(v) - 60
-        window = np.roll(pano, -x0, axis=1)[y0: y0 + 121, :121]
+        half = width // 64
+        x0, y0 = int(u) - half, int(v) - half
+        window = np.roll(pano, -x0, axis=1)[y0: y0 + 2 * half + 1, :2 * half + 1]
         found = red_centroid(window) + [x0, y0]
         found[0] = (found[0] + width) % width
         assert abs(found[0] - u) < 0.5 and abs(found[1] - v) < 0.5, (marker, found, (u, v))

@@ -172,3 +172,35 @@ def test_cli_import_into_a_store(small_drive, tmp_path):
         assert nearest[0].pano_id == first.pano_id and nearest[0].distance_m < 1e-3
     proc = subprocess.run(exe + ["import", str(store_path), str(tmp_path / "missing")], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_an_interrupted_simulation_keeps_what_it_wrote(tmp_path):
+    """Killed mid-run, the folder still opens and lists the frames written so far."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "killed"
+    code = (
+        "import dataclasses, sys\n"
+        "sys.path.insert(0, %r)\n"
+        "from test_simulate import SMALL, SHARED_DATA\n"
+        "import gsvloc.sim.simulate as sim\n"
+        "sim._CHECKPOINT_FRAMES = 10\n"
+        "sim.simulate(%r, dataclasses.replace(SMALL, frame_rate_hz=10.0), progress=False, photo_dir=SHARED_DATA)\n"
+    ) % (str(Path(__file__).parent), str(out))
+    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "frames.csv").exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "no checkpoint written"
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    proc.stderr.close()
+    ds = Dataset.open(out)
+    assert ds.num_frames >= 10
+    assert len(ds.panoramas) > 0  # the panoramas, written before the frames, are complete
+    for i in range(ds.num_frames):
+        assert ds.frame_image(i).shape == (120, 160, 3)
+    assert not list(out.rglob("*.tmp"))

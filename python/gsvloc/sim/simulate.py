@@ -39,6 +39,7 @@ from gsvloc.types import FrameRecord, GeoPoses, PanoramaRecord
 
 # Streams spawned from the seed, one per component (their order is part of the format of a seed).
 _STREAMS = ("route", "world", "panoramas", "imu", "gps", "arkit", "metadata")
+_CHECKPOINT_FRAMES = 100  # frames.csv is rewritten after every this many frames
 
 
 @dataclass(frozen=True)
@@ -271,6 +272,12 @@ def simulate(out_dir: str | Path, options: SimulationOptions = SimulationOptions
                 records.append(FrameRecord(i, float(t), f"{i:06d}{options.frame_format}"))
                 submit(writer.write_frame_image, i, image, options.frame_format)
                 bar.update()
+                if (i + 1) % _CHECKPOINT_FRAMES == 0:
+                    # An interrupted run keeps the frames written so far listed in frames.csv.
+                    for future in pending:
+                        future.result()
+                    pending.clear()
+                    writer.write_frames(records)
         for future in pending:
             future.result()
         timings["frames_s"] = time.perf_counter() - t0
