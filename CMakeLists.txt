@@ -28,6 +28,7 @@ add_library(gsvloc_core STATIC
   cpp/src/backproject.cc
   cpp/src/build_info.cc
   cpp/src/camera.cc
+  cpp/src/features.cc
   cpp/src/render.cc
 )
 target_include_directories(gsvloc_core PUBLIC

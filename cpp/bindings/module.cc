@@ -17,6 +17,7 @@
 #include "gsvloc/backproject.h"
 #include "gsvloc/build_info.h"
 #include "gsvloc/camera.h"
+#include "gsvloc/features.h"
 #include "gsvloc/render.h"
 
 namespace py = pybind11;
@@ -272,6 +273,77 @@ py::object RenderImage(int width, int height, bool with_depth,
   }
   if (with_depth) return py::make_tuple(image, depth);
   return std::move(image);
+}
+
+// Sets fields of an options object from keyword arguments. An unknown key
+// raises TypeError naming the class, the key and the closest field.
+void ApplyKwargs(py::object self, const py::kwargs& kwargs, const char* cls) {
+  py::list fields;
+  for (const auto& name : py::module_::import("builtins").attr("dir")(self.attr("__class__"))) {
+    const std::string n = py::str(name);
+    if (n.rfind("_", 0) != 0 && n != "check") fields.append(name);
+  }
+  for (const auto& item : kwargs) {
+    const std::string key = py::str(item.first);
+    if (!fields.contains(item.first)) {
+      py::list close = py::module_::import("difflib").attr("get_close_matches")(key, fields, 1, 0.0);
+      std::string msg = std::string(cls) + ": unknown option '" + key + "'";
+      if (!close.empty()) msg += "; the closest field is '" + py::str(close[0]).cast<std::string>() + "'";
+      throw py::type_error(msg);
+    }
+    self.attr(item.first) = item.second;
+  }
+}
+
+template <typename Options>
+void CheckOptions(const Options& options, const char* cls) {
+  std::string error;
+  if (!options.Check(&error)) throw std::invalid_argument(std::string(cls) + ": " + error);
+}
+
+// A packed copy of a uint8 HxW or HxWxC image for the feature stages.
+py::array_t<std::uint8_t, py::array::c_style> PackedImage(const py::object& obj, const char* fn,
+                                                          const char* name) {
+  if (!py::isinstance<py::array>(obj)) {
+    throw std::invalid_argument(std::string(fn) + ": " + name + " must be a numpy.ndarray");
+  }
+  const py::array image = py::reinterpret_borrow<py::array>(obj);
+  const bool ok = image.dtype().equal(py::dtype::of<std::uint8_t>()) &&
+                  (image.ndim() == 2 || (image.ndim() == 3 && (image.shape(2) == 1 || image.shape(2) == 3 ||
+                                                               image.shape(2) == 4)));
+  if (!ok || image.size() == 0) {
+    throw std::invalid_argument(std::string(fn) + ": " + name +
+                                " must be a non-empty HxW or HxWxC (C = 1, 3 or 4) uint8 image (got " +
+                                DescribeArray(image) + ")");
+  }
+  return py::array_t<std::uint8_t, py::array::c_style>::ensure(image);
+}
+
+ImageView<std::uint8_t> PackedView(const py::array_t<std::uint8_t, py::array::c_style>& image) {
+  return ImageView<std::uint8_t>::Packed(image.data(), static_cast<int>(image.shape(0)),
+                                         static_cast<int>(image.shape(1)),
+                                         image.ndim() == 3 ? static_cast<int>(image.shape(2)) : 1);
+}
+
+template <typename T>
+py::array_t<T> ArrayOf(const std::vector<T>& values, std::vector<py::ssize_t> shape) {
+  py::array_t<T> out(shape);
+  std::copy(values.begin(), values.end(), out.mutable_data());
+  return out;
+}
+
+template <typename T>
+std::vector<T> VectorOf(const py::object& obj, const char* name, py::ssize_t rows, py::ssize_t cols) {
+  const auto array = py::array_t<T, py::array::c_style | py::array::forcecast>::ensure(obj);
+  const bool ok = array && ((cols == 0 && array.ndim() == 1 && array.shape(0) == rows) ||
+                            (cols > 0 && array.ndim() == 2 && array.shape(0) == rows && array.shape(1) == cols));
+  if (!ok) {
+    std::ostringstream msg;
+    msg << "Features: " << name << " must have shape (" << rows << (cols > 0 ? ", " + std::to_string(cols) : ",")
+        << ")";
+    throw std::invalid_argument(msg.str());
+  }
+  return std::vector<T>(array.data(), array.data() + array.size());
 }
 
 std::string CameraRepr(const Camera& c) {
@@ -608,6 +680,151 @@ Args:
 
 Returns:
     (N, 3) or (3,) float64 unit directions in ENU.
+)doc");
+
+  py::class_<gsvloc::Features>(m, "Features", R"doc(
+Keypoints and descriptors of one image.
+
+Convention:
+    xy: (N, 2) float32 OpenCV pixel coordinates (pixel centres at integers).
+    scale: (N,) float32 SIFT scale in pixels (half of OpenCV's KeyPoint.size).
+    orientation_rad: (N,) float32, OpenCV's KeyPoint.angle in radians (from
+    the x axis towards y, clockwise on screen). response: (N,) float32.
+    descriptors: (N, 128) float32. Arrays are copies.
+)doc")
+      .def(py::init([](const py::object& xy, const py::object& scale, const py::object& orientation_rad,
+                       const py::object& response, const py::object& descriptors) {
+             const py::ssize_t n = py::len(scale);
+             gsvloc::Features f;
+             f.xy = gsvloc::VectorOf<float>(xy, "xy", n, 2);
+             f.scale = gsvloc::VectorOf<float>(scale, "scale", n, 0);
+             f.orientation_rad = gsvloc::VectorOf<float>(orientation_rad, "orientation_rad", n, 0);
+             f.response = gsvloc::VectorOf<float>(response, "response", n, 0);
+             f.descriptors = gsvloc::VectorOf<float>(descriptors, "descriptors", n, 128);
+             gsvloc::CheckOptions(f, "Features");
+             return f;
+           }),
+           py::arg("xy"), py::arg("scale"), py::arg("orientation_rad"), py::arg("response"),
+           py::arg("descriptors"), "Features from arrays (N taken from scale).")
+      .def("__len__", &gsvloc::Features::size)
+      .def_property_readonly("xy", [](const gsvloc::Features& f) {
+        return gsvloc::ArrayOf(f.xy, {f.size(), 2});
+      })
+      .def_property_readonly("scale", [](const gsvloc::Features& f) { return gsvloc::ArrayOf(f.scale, {f.size()}); })
+      .def_property_readonly("orientation_rad", [](const gsvloc::Features& f) {
+        return gsvloc::ArrayOf(f.orientation_rad, {f.size()});
+      })
+      .def_property_readonly("response", [](const gsvloc::Features& f) {
+        return gsvloc::ArrayOf(f.response, {f.size()});
+      })
+      .def_property_readonly("descriptors", [](const gsvloc::Features& f) {
+        return gsvloc::ArrayOf(f.descriptors, {f.size(), 128});
+      })
+      .def("serialize", [](const gsvloc::Features& f) { return py::bytes(f.Serialize()); },
+           "A byte string for the panorama store's feature cache (Features.deserialize reads it).")
+      .def_static("deserialize", [](const py::bytes& data) {
+        return gsvloc::Features::Deserialize(std::string(data));
+      }, py::arg("data"))
+      .def(py::pickle([](const gsvloc::Features& f) { return py::bytes(f.Serialize()); },
+                      [](const py::bytes& data) { return gsvloc::Features::Deserialize(std::string(data)); }))
+      .def("__repr__", [](const gsvloc::Features& f) {
+        return "<gsvloc.Features with " + std::to_string(f.size()) + " keypoints>";
+      });
+
+  py::class_<gsvloc::Matches>(m, "Matches", R"doc(
+Putative matches between two feature sets.
+
+Convention:
+    indices: (M, 2) int64, (index into features_a, index into features_b),
+    sorted by the first column. distances: (M,) float32 L2 descriptor
+    distances.
+)doc")
+      .def(py::init([](const py::object& indices_obj, const py::object& distances_obj) {
+             const auto idx = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>::ensure(indices_obj);
+             if (!idx || idx.ndim() != 2 || idx.shape(1) != 2) {
+               throw std::invalid_argument("Matches: indices must have shape (M, 2)");
+             }
+             gsvloc::Matches matches;
+             const auto dist = gsvloc::VectorOf<float>(distances_obj, "distances", idx.shape(0), 0);
+             for (py::ssize_t i = 0; i < idx.shape(0); ++i) {
+               matches.indices.emplace_back(static_cast<int>(idx.at(i, 0)), static_cast<int>(idx.at(i, 1)));
+             }
+             matches.distances = dist;
+             return matches;
+           }),
+           py::arg("indices"), py::arg("distances"))
+      .def("__len__", &gsvloc::Matches::size)
+      .def_property_readonly("indices", [](const gsvloc::Matches& mm) {
+        py::array_t<std::int64_t> out({static_cast<py::ssize_t>(mm.size()), py::ssize_t{2}});
+        auto o = out.mutable_unchecked<2>();
+        for (int i = 0; i < mm.size(); ++i) {
+          o(i, 0) = mm.indices[i].first;
+          o(i, 1) = mm.indices[i].second;
+        }
+        return out;
+      })
+      .def_property_readonly("distances", [](const gsvloc::Matches& mm) {
+        return gsvloc::ArrayOf(mm.distances, {mm.size()});
+      });
+
+  m.def("extract_features",
+        [](const py::object& image_obj, int max_features, int num_octave_layers, double contrast_threshold,
+           double edge_threshold, double sigma) {
+          gsvloc::SiftOptions options;
+          options.max_features = max_features;
+          options.num_octave_layers = num_octave_layers;
+          options.contrast_threshold = contrast_threshold;
+          options.edge_threshold = edge_threshold;
+          options.sigma = sigma;
+          gsvloc::CheckOptions(options, "extract_features");
+          const auto image = gsvloc::PackedImage(image_obj, "extract_features", "image");
+          const auto view = gsvloc::PackedView(image);
+          py::gil_scoped_release release;
+          return gsvloc::ExtractFeatures(view, options);
+        },
+        py::arg("image"), py::kw_only(), py::arg("max_features") = 4000, py::arg("num_octave_layers") = 3,
+        py::arg("contrast_threshold") = 0.04, py::arg("edge_threshold") = 10.0, py::arg("sigma") = 1.6, R"doc(
+SIFT keypoints and descriptors (OpenCV's SIFT, in C++).
+
+Args:
+    image: HxW or HxWxC (C = 1, 3 BGR, 4 BGRA) uint8 image.
+    max_features: keep the strongest this many (by response); 0 keeps all.
+    num_octave_layers, contrast_threshold, edge_threshold, sigma: SIFT
+        parameters (Lowe's defaults).
+
+Returns:
+    gsvloc.Features, strongest first; deterministic.
+)doc");
+
+  m.def("match_features",
+        [](const gsvloc::Features& a, const gsvloc::Features& b, double ratio, bool cross_check, int num_trees,
+           int checks, int seed, int num_threads) {
+          gsvloc::MatchOptions options;
+          options.ratio = ratio;
+          options.cross_check = cross_check;
+          options.num_trees = num_trees;
+          options.checks = checks;
+          options.seed = seed;
+          options.num_threads = num_threads;
+          py::gil_scoped_release release;
+          return gsvloc::MatchFeatures(a, b, options);
+        },
+        py::arg("features_a"), py::arg("features_b"), py::arg("ratio") = 0.8, py::kw_only(),
+        py::arg("cross_check") = false, py::arg("num_trees") = 4, py::arg("checks") = 64, py::arg("seed") = 0,
+        py::arg("num_threads") = 0, R"doc(
+Nearest-neighbour matching with a FLANN kd-tree forest and Lowe's ratio test.
+
+Args:
+    features_a, features_b: gsvloc.Features.
+    ratio: keep a match when its distance is below ratio times the second
+        best's.
+    cross_check: also require that the match is b's best in a.
+    num_trees, checks: FLANN forest size and leaves visited per query.
+    seed: seeds the forest's randomisation; results are deterministic for
+        a seed.
+
+Returns:
+    gsvloc.Matches sorted by index into features_a.
 )doc");
 
   m.def("build_info", &gsvloc::BuildInfo, R"doc(

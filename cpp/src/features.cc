@@ -1,0 +1,309 @@
+#include "gsvloc/features.h"
+
+#include <flann/flann.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <mutex>
+#include <numeric>
+#include <random>
+#include <sstream>
+#include <stdexcept>
+#include <tuple>
+
+#include <opencv2/core.hpp>
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace gsvloc {
+
+// FLANN's L2 under its own name, so that the kd-tree forest built for it can
+// be seeded (below) without changing FLANN for anyone else.
+struct SeededL2 : flann::L2<float> {};
+
+namespace {
+// Seed of the next forest built on this thread (set under FlannMutex()).
+thread_local unsigned int flann_forest_seed = 0;
+}  // namespace
+
+}  // namespace gsvloc
+
+// FLANN 1.9 shuffles the points of each randomised kd-tree with
+// std::random_device, so its forests differ from run to run. This
+// specialisation builds the same forest with the shuffle drawn from a seeded
+// generator; the split choices already draw from std::rand, which
+// flann::seed_random seeds.
+template <>
+void flann::KDTreeIndex<gsvloc::SeededL2>::buildIndexImpl() {
+  std::vector<int> ind(size_);
+  std::iota(ind.begin(), ind.end(), 0);
+  mean_ = new DistanceType[veclen_];
+  var_ = new DistanceType[veclen_];
+  tree_roots_.resize(trees_);
+  std::mt19937 generator(gsvloc::flann_forest_seed);
+  for (int i = 0; i < trees_; i++) {
+    std::shuffle(ind.begin(), ind.end(), generator);
+    tree_roots_[i] = divideTree(&ind[0], int(size_));
+  }
+  delete[] mean_;
+  delete[] var_;
+}
+
+namespace gsvloc {
+namespace {
+
+constexpr char kMagic[4] = {'G', 'S', 'V', 'F'};
+constexpr std::uint32_t kFormatVersion = 1;
+
+bool Fail(std::string* error, const std::string& message) {
+  if (error != nullptr) *error = message;
+  return false;
+}
+
+template <typename T>
+void Append(std::string* out, const T& value) {
+  out->append(reinterpret_cast<const char*>(&value), sizeof(T));
+}
+
+void AppendFloats(std::string* out, const std::vector<float>& values) {
+  out->append(reinterpret_cast<const char*>(values.data()), values.size() * sizeof(float));
+}
+
+// Grey 8-bit cv::Mat of an image view (copied when the layout needs it).
+cv::Mat GreyMat(const ImageView<std::uint8_t>& image) {
+  if (image.data == nullptr || image.width <= 0 || image.height <= 0) {
+    std::ostringstream msg;
+    msg << "extract_features: image must be non-empty (got " << image.height << "x" << image.width << ")";
+    throw std::invalid_argument(msg.str());
+  }
+  if (image.channels != 1 && image.channels != 3 && image.channels != 4) {
+    std::ostringstream msg;
+    msg << "extract_features: image must have 1, 3 or 4 channels (got " << image.channels << ")";
+    throw std::invalid_argument(msg.str());
+  }
+  cv::Mat packed(image.height, image.width, CV_8UC(image.channels));
+  for (int y = 0; y < image.height; ++y) {
+    std::uint8_t* row = packed.ptr<std::uint8_t>(y);
+    for (int x = 0; x < image.width; ++x) {
+      for (int c = 0; c < image.channels; ++c) {
+        row[x * image.channels + c] =
+            image.data[y * image.row_stride + x * image.col_stride + c * image.channel_stride];
+      }
+    }
+  }
+  if (image.channels == 1) return packed;
+  cv::Mat grey;
+  cv::cvtColor(packed, grey, image.channels == 3 ? cv::COLOR_BGR2GRAY : cv::COLOR_BGRA2GRAY);
+  return grey;
+}
+
+// FLANN's split choices draw from the process-wide std::rand: serialise
+// seeding and building so that a seed always gives the same trees.
+std::mutex& FlannMutex() {
+  static std::mutex mutex;
+  return mutex;
+}
+
+// Nearest and second-nearest neighbours in `base` of every row of `queries`.
+void Knn2(const Features& base, const Features& queries, const MatchOptions& options,
+          std::vector<int>* first, std::vector<int>* second, std::vector<float>* d1_sq,
+          std::vector<float>* d2_sq) {
+  const int nq = queries.size();
+  const int k = std::min(2, base.size());
+  first->assign(nq, -1);
+  second->assign(nq, -1);
+  d1_sq->assign(nq, INFINITY);
+  d2_sq->assign(nq, INFINITY);
+  if (nq == 0 || k == 0) return;
+  flann::Matrix<float> data(const_cast<float*>(base.descriptors.data()), base.size(),
+                            Features::kDescriptorSize);
+  flann::Matrix<float> query(const_cast<float*>(queries.descriptors.data()), nq,
+                             Features::kDescriptorSize);
+  std::vector<int> indices(static_cast<size_t>(nq) * k);
+  std::vector<float> dists(static_cast<size_t>(nq) * k);
+  flann::Matrix<int> index_m(indices.data(), nq, k);
+  flann::Matrix<float> dist_m(dists.data(), nq, k);
+  flann::Index<SeededL2> index(data, flann::KDTreeIndexParams(options.num_trees));
+  {
+    std::lock_guard<std::mutex> lock(FlannMutex());
+    flann::seed_random(static_cast<unsigned int>(options.seed));
+    flann_forest_seed = static_cast<unsigned int>(options.seed);
+    index.buildIndex();
+  }
+  flann::SearchParams params(options.checks);
+  params.cores = options.num_threads;  // 0: all cores
+  index.knnSearch(query, index_m, dist_m, k, params);
+  for (int i = 0; i < nq; ++i) {
+    (*first)[i] = indices[static_cast<size_t>(i) * k];
+    (*d1_sq)[i] = dists[static_cast<size_t>(i) * k];
+    if (k == 2) {
+      (*second)[i] = indices[static_cast<size_t>(i) * k + 1];
+      (*d2_sq)[i] = dists[static_cast<size_t>(i) * k + 1];
+    }
+  }
+}
+
+void CheckMatchInput(const Features& f, const char* name) {
+  std::string error;
+  if (!f.Check(&error)) {
+    throw std::invalid_argument(std::string("match_features: ") + name + ": " + error);
+  }
+}
+
+}  // namespace
+
+bool Features::Check(std::string* error) const {
+  const size_t n = scale.size();
+  if (xy.size() != 2 * n || orientation_rad.size() != n || response.size() != n ||
+      descriptors.size() != kDescriptorSize * n) {
+    std::ostringstream msg;
+    msg << "arrays disagree on the number of features (xy " << xy.size() << " values, scale " << n
+        << ", orientation_rad " << orientation_rad.size() << ", response " << response.size()
+        << ", descriptors " << descriptors.size() << " values)";
+    return Fail(error, msg.str());
+  }
+  const auto finite = [](const std::vector<float>& v) {
+    return std::all_of(v.begin(), v.end(), [](float x) { return std::isfinite(x); });
+  };
+  if (!finite(xy) || !finite(scale) || !finite(orientation_rad) || !finite(response) ||
+      !finite(descriptors)) {
+    return Fail(error, "features must be finite");
+  }
+  if (std::any_of(scale.begin(), scale.end(), [](float s) { return s <= 0.0f; })) {
+    return Fail(error, "scales must be positive");
+  }
+  return true;
+}
+
+std::string Features::Serialize() const {
+  std::string error;
+  if (!Check(&error)) throw std::invalid_argument("Features.serialize: " + error);
+  std::string out;
+  out.append(kMagic, 4);
+  Append(&out, kFormatVersion);
+  Append(&out, static_cast<std::uint32_t>(size()));
+  for (const auto* v : {&xy, &scale, &orientation_rad, &response, &descriptors}) AppendFloats(&out, *v);
+  return out;
+}
+
+Features Features::Deserialize(const std::string& bytes) {
+  const auto fail = [](const std::string& why) {
+    throw std::invalid_argument("Features.deserialize: " + why);
+  };
+  if (bytes.size() < 12 || std::memcmp(bytes.data(), kMagic, 4) != 0) {
+    fail("not a gsvloc feature buffer");
+  }
+  std::uint32_t version, count;
+  std::memcpy(&version, bytes.data() + 4, 4);
+  std::memcpy(&count, bytes.data() + 8, 4);
+  if (version != kFormatVersion) {
+    std::ostringstream msg;
+    msg << "format version " << version << " is not " << kFormatVersion;
+    fail(msg.str());
+  }
+  const size_t n = count;
+  const size_t floats = n * (2 + 1 + 1 + 1 + kDescriptorSize);
+  if (bytes.size() != 12 + floats * sizeof(float)) {
+    std::ostringstream msg;
+    msg << "expected " << 12 + floats * sizeof(float) << " bytes for " << n << " features (got "
+        << bytes.size() << ")";
+    fail(msg.str());
+  }
+  Features f;
+  const char* p = bytes.data() + 12;
+  for (auto [v, len] : {std::make_pair(&f.xy, 2 * n), std::make_pair(&f.scale, n),
+                        std::make_pair(&f.orientation_rad, n), std::make_pair(&f.response, n),
+                        std::make_pair(&f.descriptors, kDescriptorSize * n)}) {
+    v->resize(len);
+    std::memcpy(v->data(), p, len * sizeof(float));
+    p += len * sizeof(float);
+  }
+  std::string error;
+  if (!f.Check(&error)) fail(error);
+  return f;
+}
+
+bool SiftOptions::Check(std::string* error) const {
+  if (max_features < 0) return Fail(error, "max_features must be >= 0");
+  if (num_octave_layers < 1) return Fail(error, "num_octave_layers must be >= 1");
+  if (!std::isfinite(contrast_threshold) || contrast_threshold < 0) {
+    return Fail(error, "contrast_threshold must be finite and >= 0");
+  }
+  if (!std::isfinite(edge_threshold) || edge_threshold <= 0) {
+    return Fail(error, "edge_threshold must be finite and > 0");
+  }
+  if (!std::isfinite(sigma) || sigma <= 0) return Fail(error, "sigma must be finite and > 0");
+  return true;
+}
+
+Features ExtractFeatures(const ImageView<std::uint8_t>& image, const SiftOptions& options) {
+  std::string error;
+  if (!options.Check(&error)) throw std::invalid_argument("extract_features: " + error);
+  const cv::Mat grey = GreyMat(image);
+  auto sift = cv::SIFT::create(0, options.num_octave_layers, options.contrast_threshold,
+                               options.edge_threshold, options.sigma);
+  std::vector<cv::KeyPoint> keypoints;
+  sift->detect(grey, keypoints);
+  // OpenCV detects in parallel and its order follows the threads: sort for a
+  // deterministic result, strongest first, then keep the strongest.
+  std::sort(keypoints.begin(), keypoints.end(), [](const cv::KeyPoint& a, const cv::KeyPoint& b) {
+    return std::make_tuple(-a.response, a.pt.y, a.pt.x, a.size, a.angle, a.octave) <
+           std::make_tuple(-b.response, b.pt.y, b.pt.x, b.size, b.angle, b.octave);
+  });
+  if (options.max_features > 0 && static_cast<int>(keypoints.size()) > options.max_features) {
+    keypoints.resize(options.max_features);
+  }
+  cv::Mat descriptors;
+  sift->compute(grey, keypoints, descriptors);  // keeps the order given
+  Features f;
+  const int n = static_cast<int>(keypoints.size());
+  f.xy.resize(2 * n);
+  f.scale.resize(n);
+  f.orientation_rad.resize(n);
+  f.response.resize(n);
+  f.descriptors.resize(static_cast<size_t>(n) * Features::kDescriptorSize);
+  for (int i = 0; i < n; ++i) {
+    const cv::KeyPoint& k = keypoints[i];
+    f.xy[2 * i] = k.pt.x;
+    f.xy[2 * i + 1] = k.pt.y;
+    f.scale[i] = 0.5f * k.size;
+    f.orientation_rad[i] = static_cast<float>(k.angle * M_PI / 180.0);
+    f.response[i] = k.response;
+    std::memcpy(&f.descriptors[static_cast<size_t>(i) * Features::kDescriptorSize], descriptors.ptr<float>(i),
+                Features::kDescriptorSize * sizeof(float));
+  }
+  return f;
+}
+
+bool MatchOptions::Check(std::string* error) const {
+  if (!std::isfinite(ratio) || ratio <= 0.0 || ratio > 1.0) return Fail(error, "ratio must be in (0, 1]");
+  if (num_trees < 1) return Fail(error, "num_trees must be >= 1");
+  if (checks < 1) return Fail(error, "checks must be >= 1");
+  if (num_threads < 0) return Fail(error, "num_threads must be >= 0");
+  return true;
+}
+
+Matches MatchFeatures(const Features& a, const Features& b, const MatchOptions& options) {
+  std::string error;
+  if (!options.Check(&error)) throw std::invalid_argument("match_features: " + error);
+  CheckMatchInput(a, "features_a");
+  CheckMatchInput(b, "features_b");
+  Matches matches;
+  if (b.size() < 2 || a.size() == 0) return matches;  // no ratio test without a second neighbour
+  std::vector<int> first, second, back_first, back_second;
+  std::vector<float> d1, d2, back_d1, back_d2;
+  Knn2(b, a, options, &first, &second, &d1, &d2);
+  if (options.cross_check) Knn2(a, b, options, &back_first, &back_second, &back_d1, &back_d2);
+  const float ratio_sq = static_cast<float>(options.ratio * options.ratio);
+  for (int i = 0; i < a.size(); ++i) {
+    const int j = first[i];
+    if (j < 0 || !(d1[i] < ratio_sq * d2[i])) continue;
+    if (options.cross_check && back_first[j] != i) continue;
+    matches.indices.emplace_back(i, j);
+    matches.distances.push_back(std::sqrt(d1[i]));
+  }
+  return matches;
+}
+
+}  // namespace gsvloc

@@ -1,0 +1,80 @@
+#include "gsvloc/features.h"
+
+#include <random>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+namespace gsvloc {
+namespace {
+
+// A textured test image: random blobs on grey.
+std::vector<std::uint8_t> Texture(int w, int h, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::vector<std::uint8_t> image(static_cast<size_t>(w) * h, 128);
+  for (int k = 0; k < 300; ++k) {
+    const int cx = rng() % w, cy = rng() % h, r = 2 + rng() % 8;
+    const std::uint8_t v = rng() & 0xff;
+    for (int y = std::max(0, cy - r); y < std::min(h, cy + r); ++y) {
+      for (int x = std::max(0, cx - r); x < std::min(w, cx + r); ++x) {
+        if ((x - cx) * (x - cx) + (y - cy) * (y - cy) <= r * r) image[y * w + x] = v;
+      }
+    }
+  }
+  return image;
+}
+
+TEST(Features, ExtractionIsDeterministicAndSerialises) {
+  const auto pixels = Texture(320, 240, 1);
+  const auto view = ImageView<std::uint8_t>::Packed(pixels.data(), 240, 320, 1);
+  SiftOptions options;
+  const Features a = ExtractFeatures(view, options);
+  const Features b = ExtractFeatures(view, options);
+  ASSERT_GT(a.size(), 50);
+  EXPECT_EQ(a.xy, b.xy);
+  EXPECT_EQ(a.descriptors, b.descriptors);
+  std::string error;
+  EXPECT_TRUE(a.Check(&error)) << error;
+  const Features c = Features::Deserialize(a.Serialize());
+  EXPECT_EQ(c.xy, a.xy);
+  EXPECT_EQ(c.descriptors, a.descriptors);
+  std::string bytes = a.Serialize();
+  bytes.pop_back();
+  EXPECT_THROW(Features::Deserialize(bytes), std::invalid_argument);
+  EXPECT_THROW(Features::Deserialize("GSVF"), std::invalid_argument);
+}
+
+TEST(Features, MatchingIsDeterministicForASeedAndFindsTheShift) {
+  // The same texture shifted by (7, 3) px: every true match has that offset.
+  const int w = 320, h = 240;
+  const auto base = Texture(w + 7, h + 3, 2);
+  std::vector<std::uint8_t> left(static_cast<size_t>(w) * h), right(left.size());
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      left[y * w + x] = base[(y + 3) * (w + 7) + x + 7];
+      right[y * w + x] = base[y * (w + 7) + x];
+    }
+  }
+  SiftOptions sift;
+  const Features a = ExtractFeatures(ImageView<std::uint8_t>::Packed(left.data(), h, w, 1), sift);
+  const Features b = ExtractFeatures(ImageView<std::uint8_t>::Packed(right.data(), h, w, 1), sift);
+  MatchOptions options;
+  const Matches m1 = MatchFeatures(a, b, options);
+  options.num_threads = 1;
+  const Matches m2 = MatchFeatures(a, b, options);
+  EXPECT_EQ(m1.indices, m2.indices);
+  ASSERT_GT(m1.size(), 30);
+  int correct = 0;
+  for (const auto& [i, j] : m1.indices) {
+    const float dx = b.xy[2 * j] - a.xy[2 * i], dy = b.xy[2 * j + 1] - a.xy[2 * i + 1];
+    correct += std::abs(dx - 7.0f) < 1.0f && std::abs(dy - 3.0f) < 1.0f;
+  }
+  EXPECT_GT(correct, 0.9 * m1.size());
+  options.ratio = 2.0;
+  EXPECT_THROW(MatchFeatures(a, b, options), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace gsvloc
