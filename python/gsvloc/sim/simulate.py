@@ -116,11 +116,6 @@ class SimulationOptions(Options):
             values["world"] = WorldOptions(**values["world"])
         return cls(**values)
 
-    def to_dict(self) -> dict:
-        flat = {k: v for k, v in super().to_dict().items()}
-        for name in ("route", "world", "imu", "gps", "arkit", "panoramas"):
-            flat[name] = getattr(self, name).to_dict()
-        return flat
 
 
 @dataclass(frozen=True)
