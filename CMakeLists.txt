@@ -29,6 +29,7 @@ add_library(gsvloc_core STATIC
   cpp/src/build_info.cc
   cpp/src/camera.cc
   cpp/src/features.cc
+  cpp/src/kvld.cc
   cpp/src/render.cc
 )
 target_include_directories(gsvloc_core PUBLIC

@@ -92,13 +92,66 @@ class Matches:
     @property
     def distances(self) -> npt.NDArray[np.float32]: ...
 
+class KvldPyramid:
+    def __init__(self, image: npt.NDArray[np.uint8], *, num_threads: int = 0) -> None: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def num_levels(self) -> int: ...
+    @property
+    def memory_bytes(self) -> int: ...
+
+class KvldOptions:
+    inlier_rate: float
+    k: int
+    vld_threshold: float
+    geometric_threshold: float
+    min_dist_px: float
+    max_connection: int
+    max_contrast: float
+    rescore_fraction: float
+    rescore_mean: float
+    geometric_verification: bool
+    unique_match: bool
+    retry: bool
+    max_retries: int
+    count_all_neighbours: bool
+    num_threads: int
+    def __init__(self, **kwargs: object) -> None: ...
+    def check(self) -> None: ...
+
+class KvldResult:
+    @property
+    def kept(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def consistent_neighbours(self) -> npt.NDArray[np.int32]: ...
+    @property
+    def score(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def passes(self) -> int: ...
+    @property
+    def inlier_rate_used(self) -> float: ...
+    @property
+    def k_used(self) -> int: ...
+    @property
+    def num_vlds(self) -> int: ...
+    @property
+    def num_kept(self) -> int: ...
+
+def kvld_filter(
+    image_a: npt.NDArray[np.uint8] | KvldPyramid, image_b: npt.NDArray[np.uint8] | KvldPyramid,
+    features_a: Features, features_b: Features, matches: Matches,
+    options: KvldOptions | dict[str, object] | None = None,
+) -> KvldResult: ...
 def extract_features(
     image: npt.NDArray[np.uint8], *, max_features: int = 4000, num_octave_layers: int = 3,
     contrast_threshold: float = 0.04, edge_threshold: float = 10.0, sigma: float = 1.6,
 ) -> Features: ...
 def match_features(
     features_a: Features, features_b: Features, ratio: float = 0.8, *, cross_check: bool = False, num_trees: int = 4,
-    checks: int = 64, seed: int = 0, num_threads: int = 0,
+    checks: int = 128, seed: int = 0, num_threads: int = 0,
 ) -> Matches: ...
 def enu_from_pano(heading_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0) -> npt.NDArray[np.float64]: ...
 def backproject(

@@ -56,7 +56,7 @@ struct MatchOptions {
   double ratio = 0.8;       // Lowe's ratio: best / second best distance.
   bool cross_check = false; // Keep only mutual best matches.
   int num_trees = 4;        // FLANN randomised kd-trees.
-  int checks = 64;          // FLANN leaves visited per query (accuracy).
+  int checks = 128;         // FLANN leaves visited per query (accuracy).
   int seed = 0;             // Seeds FLANN's tree randomisation.
   int num_threads = 0;      // 0 uses the OpenMP default.
   bool Check(std::string* error) const;
