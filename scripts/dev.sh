@@ -103,6 +103,7 @@ run_bench() {
   say "Python side-by-side benchmarks"
   "$PY" bench/bench_backproject.py
   "$PY" bench/bench_store.py
+  "$PY" bench/bench_matching.py
   "$PY" bench/bench_simulate.py
 }
 
