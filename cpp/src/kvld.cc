@@ -1,5 +1,7 @@
 #include "gsvloc/kvld.h"
 
+#include "fast_math.h"
+
 #include <omp.h>
 
 #include <algorithm>
@@ -38,31 +40,10 @@ int ThreadCount(int requested) {
   return requested > 0 ? requested : std::max(1, omp_get_max_threads());
 }
 
-// atan(t) for t in [0, 1] as t * P(t^2), a degree-5 polynomial in t^2 fitted
-// for small maximum error: below 1.8e-6 rad in float (7e-6 of a 15 deg bin).
-inline float AtanUnit(float t) {
-  const float s = t * t;
-  float p = -0.01171928085386753f;
-  p = p * s + 0.052647728472948074f;
-  p = p * s - 0.11642683297395706f;
-  p = p * s + 0.1935405135154724f;
-  p = p * s - 0.33262285590171814f;
-  p = p * s + 0.9999772310256958f;
-  return p * t;
-}
-
 // Direction of (x, y) in units of 2 pi / 24, in [0, 24); 0 for (0, 0).
 // Branch-free, so that loops over it vectorise.
 inline float AngleBins(float x, float y) {
-  const float ax = std::fabs(x);
-  const float ay = std::fabs(y);
-  const float hi = std::max(ax, ay);
-  const float lo = std::min(ax, ay);
-  float r = AtanUnit(lo / std::max(hi, 1e-30f));
-  r = ay > ax ? static_cast<float>(M_PI_2) - r : r;
-  r = x < 0.0f ? static_cast<float>(M_PI) - r : r;
-  r = y < 0.0f ? -r : r;
-  float bins = r * static_cast<float>(kOriBins / kTwoPi);
+  float bins = internal::FastAtan2(y, x) * static_cast<float>(kOriBins / kTwoPi);
   bins = bins < 0.0f ? bins + kOriBins : bins;
   return bins >= kOriBins ? bins - kOriBins : bins;
 }
