@@ -27,6 +27,7 @@ pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
 add_library(gsvloc_core STATIC
   cpp/src/backproject.cc
   cpp/src/build_info.cc
+  cpp/src/bundle.cc
   cpp/src/camera.cc
   cpp/src/features.cc
   cpp/src/kvld.cc

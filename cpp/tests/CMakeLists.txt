@@ -5,6 +5,7 @@ include(GoogleTest)
 
 add_executable(gsvloc_tests
   backproject_test.cc
+  bundle_test.cc
   camera_test.cc
   features_test.cc
   kvld_test.cc
