@@ -319,9 +319,30 @@ def test_non_finite_angles_raise(cam, name, value):
         gsvloc.backproject(np.zeros((8, 16), np.uint8), cam, **kwargs)
 
 
-def test_bad_thread_count_raises(cam):
-    with pytest.raises(ValueError, match="num_threads must be >= 0"):
-        gsvloc.backproject(np.zeros((8, 16), np.uint8), cam, 0.0, num_threads=-1)
+@pytest.mark.parametrize("threads", [-1, 257, 100000])
+def test_bad_thread_count_raises(cam, threads):
+    with pytest.raises(ValueError, match=r"num_threads must be in \[0, 256\]"):
+        gsvloc.backproject(np.zeros((8, 16), np.uint8), cam, 0.0, num_threads=threads)
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        ((1e-39, 1.0, 0.0, 0.0, 4, 4), "fx and fy must be in [1e-6, 1e12]"),  # rays overflow float32
+        ((1.0, 1.0, 1e39, 0.0, 4, 4), "|cx|, |cy| at most 1e9"),
+        ((1.0, 1.0, 0.0, 0.0, 2**31, 1), "width and height must be in [1, 65536]"),
+        ((1.0, 1.0, 0.0, 0.0, 2**29, 1), "width and height must be in [1, 65536]"),
+    ],
+)
+def test_extreme_cameras_are_rejected(args, fragment):
+    with pytest.raises(ValueError) as info:
+        gsvloc.Camera(*args)
+    assert fragment in str(info.value)
+
+
+def test_extreme_fov_is_rejected():
+    with pytest.raises(ValueError, match="Camera.from_fov"):
+        gsvloc.Camera.from_fov(1e-306, 640, 480)  # fx would be infinite
 
 
 # --- Camera ----------------------------------------------------------------------------------------
@@ -406,6 +427,7 @@ def test_pano_pixel_round_trip():
         (lambda: gsvloc.enu_direction_from_pano_pixel([np.inf, 1.0], 100, 50), "must be finite"),
         (lambda: gsvloc.enu_direction_from_pano_pixel(["a", "b"], 100, 50), "convertible"),
         (lambda: gsvloc.enu_from_virtual_cam(np.nan), "heading_deg must be finite"),
+        (lambda: gsvloc.enu_from_pano(np.nan), "enu_from_pano: heading_deg must be finite"),
     ],
 )
 def test_geometry_helpers_reject_bad_input(call, fragment):

@@ -147,3 +147,26 @@ def test_bad_inputs(churchill_features):
         gsvloc.Features(np.zeros((3, 2)), np.ones(3), np.zeros(3), np.zeros(3), np.zeros((3, 64)))
     with pytest.raises(ValueError, match="finite"):
         gsvloc.Features(np.full((1, 2), np.nan), np.ones(1), np.zeros(1), np.zeros(1), np.zeros((1, 128)))
+
+
+def test_more_bad_inputs(churchill_features):
+    fa, fb = churchill_features[1], churchill_features[2]
+    # Tiny images have nothing to detect.
+    assert len(gsvloc.extract_features(np.zeros((2, 100), np.uint8))) == 0
+    with pytest.raises(ValueError, match="sigma must be in"):
+        gsvloc.extract_features(np.zeros((64, 64), np.uint8), sigma=1e5)
+    with pytest.raises(ValueError, match=r"num_threads must be in \[0, 256\]"):
+        gsvloc.match_features(fa, fb, num_threads=100000)
+    with pytest.raises(ValueError, match="num_trees"):
+        gsvloc.match_features(fa, fb, num_trees=2**31 - 1)
+    # Matches never wrap or truncate indices.
+    with pytest.raises(ValueError, match=r"must be in \[0, 2\*\*31\)"):
+        gsvloc.Matches([[2**32 + 1, 0]], [0.0])
+    with pytest.raises(ValueError, match=r"must be in \[0, 2\*\*31\)"):
+        gsvloc.Matches([[-1, 3]], [0.0])
+    with pytest.raises(ValueError, match="integer array"):
+        gsvloc.Matches([[0.7, 1.9]], [0.0])
+    with pytest.raises(ValueError, match=r"Matches: distances must have shape \(3,\), N from len\(indices\)"):
+        gsvloc.Matches(np.zeros((3, 2), np.int64), np.zeros(2))
+    with pytest.raises(ValueError, match=r"Features: xy must have shape \(2, 2\), N from len\(scale\) \(got shape \(3, 2\)\)"):
+        gsvloc.Features(np.zeros((3, 2)), np.ones(2), np.zeros(2), np.zeros(2), np.zeros((2, 128)))

@@ -123,3 +123,13 @@ def test_bad_inputs(pairs):
     with pytest.raises(ValueError):
         # keypoints of image 1 against a much smaller image: outside it
         gsvloc.kvld_filter(images[1][:50, :50], images[2], features[1], features[2], matches)
+
+
+def test_options_of_the_wrong_type_and_extreme_values(pairs):
+    images, features = pairs
+    matches = putative(pairs, 2)
+    with pytest.raises(TypeError, match="options must be a KvldOptions, a dict or None"):
+        gsvloc.kvld_filter(images[1], images[2], features[1], features[2], matches, 5)
+    for bad in ({"num_threads": 100000}, {"max_connection": 2**30}, {"max_retries": 2**31 - 1}):
+        with pytest.raises(ValueError, match="KvldOptions"):
+            gsvloc.kvld_filter(images[1], images[2], features[1], features[2], matches, bad)

@@ -117,3 +117,15 @@ def test_rendering_is_deterministic_and_thread_count_free():
     one = scene.render_pinhole(camera, r, [0, 0, 1.3], num_threads=1)
     two = scene.render_pinhole(camera, r, [0, 0, 1.3], num_threads=2)
     np.testing.assert_array_equal(one, two)
+
+
+def test_scene_rejects_coordinates_that_would_overflow():
+    scene = _core.Scene()
+    tex = scene.add_texture(np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(ValueError, match="within 1e7 m"):
+        scene.add_quad([1e308, 10, 0], [1, 0, 0], [0, 0, 1], tex)
+    with pytest.raises(ValueError, match="within 1e7 m"):
+        scene.add_quad([0, 10, 0], [1e200, 0, 0], [0, 0, 1e200], tex)
+    assert scene.num_quads == 0
+    distance, quad = scene.intersect([[0, 0, 0]], [[0, 1, 0]])
+    assert np.isinf(distance[0]) and quad[0] == -1

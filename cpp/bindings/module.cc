@@ -43,15 +43,20 @@ std::string DescribeArray(const py::array& array) {
          ShapeString(array);
 }
 
-Camera MakeCamera(double fx, double fy, double cx, double cy, int width,
-                  int height) {
+Camera MakeCamera(double fx, double fy, double cx, double cy, std::int64_t width,
+                  std::int64_t height) {
+  if (width > kMaxSidePx || height > kMaxSidePx || width < INT32_MIN || height < INT32_MIN) {
+    std::ostringstream msg;
+    msg << "Camera: width and height must be in [1, " << kMaxSidePx << "] (got " << width << "x" << height << ")";
+    throw std::invalid_argument(msg.str());
+  }
   Camera camera;
   camera.fx = fx;
   camera.fy = fy;
   camera.cx = cx;
   camera.cy = cy;
-  camera.width = width;
-  camera.height = height;
+  camera.width = static_cast<int>(width);
+  camera.height = static_cast<int>(height);
   std::string error;
   if (!camera.Check(&error)) throw std::invalid_argument("Camera: " + error);
   return camera;
@@ -249,9 +254,10 @@ py::array EnuFromVirtualCamPy(double heading_deg, double pitch_deg,
 // A 3-channel uint8 image view of `image` for Scene.add_texture.
 ImageView<std::uint8_t> TextureView(const py::array& image) {
   if (!image.dtype().equal(py::dtype::of<std::uint8_t>()) || image.ndim() != 3 ||
-      image.shape(2) != 3 || image.shape(0) == 0 || image.shape(1) == 0) {
+      image.shape(2) != 3 || image.shape(0) == 0 || image.shape(1) == 0 ||
+      image.shape(0) > kMaxSidePx || image.shape(1) > kMaxSidePx) {
     throw std::invalid_argument(
-        "Scene.add_texture: image must be a non-empty HxWx3 uint8 array (got " +
+        "Scene.add_texture: image must be a non-empty HxWx3 uint8 array, sides at most 65536 (got " +
         DescribeArray(image) + ")");
   }
   return ViewOf<std::uint8_t>(image);
@@ -312,10 +318,10 @@ py::array_t<std::uint8_t, py::array::c_style> PackedImage(const py::object& obj,
   const bool ok = image.dtype().equal(py::dtype::of<std::uint8_t>()) &&
                   (image.ndim() == 2 || (image.ndim() == 3 && (image.shape(2) == 1 || image.shape(2) == 3 ||
                                                                image.shape(2) == 4)));
-  if (!ok || image.size() == 0) {
+  if (!ok || image.size() == 0 || image.shape(0) > kMaxSidePx || image.shape(1) > kMaxSidePx) {
     throw std::invalid_argument(std::string(fn) + ": " + name +
-                                " must be a non-empty HxW or HxWxC (C = 1, 3 or 4) uint8 image (got " +
-                                DescribeArray(image) + ")");
+                                " must be a non-empty HxW or HxWxC (C = 1, 3 or 4) uint8 image with sides of at "
+                                "most 65536 (got " + DescribeArray(image) + ")");
   }
   return py::array_t<std::uint8_t, py::array::c_style>::ensure(image);
 }
@@ -333,15 +339,18 @@ py::array_t<T> ArrayOf(const std::vector<T>& values, std::vector<py::ssize_t> sh
   return out;
 }
 
+// The values of an array of shape (rows,) (cols == 0) or (rows, cols).
 template <typename T>
-std::vector<T> VectorOf(const py::object& obj, const char* name, py::ssize_t rows, py::ssize_t cols) {
+std::vector<T> VectorOf(const py::object& obj, const char* owner, const char* name, py::ssize_t rows,
+                        py::ssize_t cols, const char* rows_from) {
   const auto array = py::array_t<T, py::array::c_style | py::array::forcecast>::ensure(obj);
   const bool ok = array && ((cols == 0 && array.ndim() == 1 && array.shape(0) == rows) ||
                             (cols > 0 && array.ndim() == 2 && array.shape(0) == rows && array.shape(1) == cols));
   if (!ok) {
     std::ostringstream msg;
-    msg << "Features: " << name << " must have shape (" << rows << (cols > 0 ? ", " + std::to_string(cols) : ",")
-        << ")";
+    msg << owner << ": " << name << " must have shape (" << rows
+        << (cols > 0 ? ", " + std::to_string(cols) : ",") << "), N from " << rows_from << " (got "
+        << (array ? "shape " + ShapeString(array) : std::string("a non-numeric value")) << ")";
     throw std::invalid_argument(msg.str());
   }
   return std::vector<T>(array.data(), array.data() + array.size());
@@ -376,6 +385,8 @@ PYBIND11_MODULE(_core, m) {
       throw;
     } catch (const std::runtime_error& e) {
       py::set_error(gsvloc_error, e.what());
+    } catch (const std::exception& e) {  // e.g. cv::Exception from OpenCV
+      py::set_error(gsvloc_error, e.what());
     }
   });
 
@@ -398,7 +409,15 @@ Raises:
 )doc")
       .def(py::init(&gsvloc::MakeCamera), py::arg("fx"), py::arg("fy"),
            py::arg("cx"), py::arg("cy"), py::arg("width"), py::arg("height"))
-      .def_static("from_fov", &Camera::FromFov, py::arg("hfov_deg"),
+      .def_static("from_fov", [](double hfov_deg, std::int64_t width, std::int64_t height) {
+        if (width > gsvloc::kMaxSidePx || height > gsvloc::kMaxSidePx || width < 1 || height < 1) {
+          std::ostringstream msg;
+          msg << "Camera.from_fov: width and height must be in [1, " << gsvloc::kMaxSidePx << "] (got " << width << "x"
+              << height << ")";
+          throw std::invalid_argument(msg.str());
+        }
+        return Camera::FromFov(hfov_deg, static_cast<int>(width), static_cast<int>(height));
+      }, py::arg("hfov_deg"),
                   py::arg("width"), py::arg("height"), R"doc(
 Camera with square pixels and the principal point at the image centre.
 
@@ -460,7 +479,7 @@ Raises:
             }
             return gsvloc::MakeCamera(t[0].cast<double>(), t[1].cast<double>(),
                                       t[2].cast<double>(), t[3].cast<double>(),
-                                      t[4].cast<int>(), t[5].cast<int>());
+                                      t[4].cast<std::int64_t>(), t[5].cast<std::int64_t>());
           }));
 
   py::class_<gsvloc::Scene>(m, "Scene", R"doc(
@@ -589,7 +608,12 @@ Returns:
 Cast rays; returns (distance_m (N,), quad (N,)), inf and -1 for the sky.
 )doc");
 
-  m.def("enu_from_pano", &gsvloc::EnuFromPano, py::arg("heading_deg"),
+  m.def("enu_from_pano", [](double heading_deg, double pitch_deg, double roll_deg) {
+        gsvloc::CheckFinite("enu_from_pano", "heading_deg", heading_deg);
+        gsvloc::CheckFinite("enu_from_pano", "pitch_deg", pitch_deg);
+        gsvloc::CheckFinite("enu_from_pano", "roll_deg", roll_deg);
+        return gsvloc::EnuFromPano(heading_deg, pitch_deg, roll_deg);
+      }, py::arg("heading_deg"),
         py::arg("pitch_deg") = 0.0, py::arg("roll_deg") = 0.0, R"doc(
 Rotation from a panorama's own frame (centre column north, row 0 zenith) to
 ENU: enu_from_virtual_cam(h, p, r) @ enu_from_virtual_cam(0, 0, 0).T.
@@ -699,11 +723,12 @@ Convention:
                        const py::object& response, const py::object& descriptors) {
              const py::ssize_t n = py::len(scale);
              gsvloc::Features f;
-             f.xy = gsvloc::VectorOf<float>(xy, "xy", n, 2);
-             f.scale = gsvloc::VectorOf<float>(scale, "scale", n, 0);
-             f.orientation_rad = gsvloc::VectorOf<float>(orientation_rad, "orientation_rad", n, 0);
-             f.response = gsvloc::VectorOf<float>(response, "response", n, 0);
-             f.descriptors = gsvloc::VectorOf<float>(descriptors, "descriptors", n, 128);
+             f.xy = gsvloc::VectorOf<float>(xy, "Features", "xy", n, 2, "len(scale)");
+             f.scale = gsvloc::VectorOf<float>(scale, "Features", "scale", n, 0, "len(scale)");
+             f.orientation_rad =
+                 gsvloc::VectorOf<float>(orientation_rad, "Features", "orientation_rad", n, 0, "len(scale)");
+             f.response = gsvloc::VectorOf<float>(response, "Features", "response", n, 0, "len(scale)");
+             f.descriptors = gsvloc::VectorOf<float>(descriptors, "Features", "descriptors", n, 128, "len(scale)");
              gsvloc::CheckOptions(f, "Features");
              return f;
            }),
@@ -743,14 +768,26 @@ Convention:
     distances.
 )doc")
       .def(py::init([](const py::object& indices_obj, const py::object& distances_obj) {
-             const auto idx = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>::ensure(indices_obj);
+             const py::array raw = py::array::ensure(indices_obj);
+             if (!raw || (raw.size() > 0 && raw.dtype().kind() != 'i' && raw.dtype().kind() != 'u')) {
+               throw std::invalid_argument("Matches: indices must be an integer array of shape (M, 2)");
+             }
+             const auto idx = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>::ensure(raw);
              if (!idx || idx.ndim() != 2 || idx.shape(1) != 2) {
-               throw std::invalid_argument("Matches: indices must have shape (M, 2)");
+               throw std::invalid_argument("Matches: indices must have shape (M, 2) (got shape " +
+                                           gsvloc::ShapeString(raw) + ")");
              }
              gsvloc::Matches matches;
-             const auto dist = gsvloc::VectorOf<float>(distances_obj, "distances", idx.shape(0), 0);
+             const auto dist =
+                 gsvloc::VectorOf<float>(distances_obj, "Matches", "distances", idx.shape(0), 0, "len(indices)");
              for (py::ssize_t i = 0; i < idx.shape(0); ++i) {
-               matches.indices.emplace_back(static_cast<int>(idx.at(i, 0)), static_cast<int>(idx.at(i, 1)));
+               const std::int64_t ia = idx.at(i, 0), ib = idx.at(i, 1);
+               if (ia < 0 || ib < 0 || ia > INT32_MAX || ib > INT32_MAX) {
+                 std::ostringstream msg;
+                 msg << "Matches: indices[" << i << "] = (" << ia << ", " << ib << ") must be in [0, 2**31)";
+                 throw std::invalid_argument(msg.str());
+               }
+               matches.indices.emplace_back(static_cast<int>(ia), static_cast<int>(ib));
              }
              matches.distances = dist;
              return matches;
@@ -941,8 +978,12 @@ Convention:
             if (py::isinstance<py::dict>(options_obj)) {
               gsvloc::ApplyKwargs(py::cast(&options, py::return_value_policy::reference),
                                   options_obj.cast<py::kwargs>(), "KvldOptions");
-            } else {
+            } else if (py::isinstance<gsvloc::KvldOptions>(options_obj)) {
               options = options_obj.cast<gsvloc::KvldOptions>();
+            } else {
+              throw py::type_error("kvld_filter: options must be a KvldOptions, a dict or None (got " +
+                                   py::str(py::type::handle_of(options_obj).attr("__name__")).cast<std::string>() +
+                                   ")");
             }
           }
           const auto pa = pyramid(image_a, "image_a");

@@ -1,6 +1,7 @@
 #include "gsvloc/backproject.h"
 
 #include "fast_math.h"
+#include "gsvloc/threads.h"
 
 #include <omp.h>
 
@@ -46,8 +47,11 @@ __attribute__((target_clones("arch=x86-64-v3", "default"))) void RowCoords(
     float uf = FastAtan2(east, north) * u_scale + u_offset;
     uf = uf < 0.0f ? uf + pano_width : uf;
     uf = uf >= pano_width ? uf - pano_width : uf;
-    u[x] = uf;
-    v[x] = v_offset - FastAtan2(up, horiz) * v_scale;
+    const float vf = v_offset - FastAtan2(up, horiz) * v_scale;
+    // Comparisons are false for NaN: a non-finite ray samples pixel (0, 0)
+    // instead of reading outside the panorama.
+    u[x] = uf >= 0.0f && uf < pano_width ? uf : 0.0f;
+    v[x] = vf >= -1.0f && vf <= 2.0f * v_offset + 2.0f ? vf : 0.0f;
   }
 }
 
@@ -395,13 +399,15 @@ void BackprojectImpl(const ImageView<T>& pano, const Camera& camera,
 
   const int width = camera.width;
   const int height = camera.height;
-  const int num_threads =
-      options.num_threads > 0 ? options.num_threads : omp_get_max_threads();
+  const int num_threads = ResolveThreads(options.num_threads);
   const std::ptrdiff_t out_row = static_cast<std::ptrdiff_t>(width) *
                                  pano.channels;
+  // Allocated here: an allocation failure inside the parallel region could
+  // not be reported.
+  std::vector<RowScratch> scratch(num_threads, RowScratch(width));
 #pragma omp parallel num_threads(num_threads)
   {
-    RowScratch row(width);
+    RowScratch& row = scratch[omp_get_thread_num()];
 #pragma omp for schedule(dynamic, 8)
     for (int y = 0; y < height; ++y) {
       const Eigen::Vector3d base = base0 + row_step * (y - camera.cy);
@@ -437,9 +443,9 @@ bool BackprojectOptions::Check(std::string* error) const {
       return fail(msg.str());
     }
   }
-  if (num_threads < 0) {
+  if (num_threads < 0 || num_threads > kMaxThreads) {
     std::ostringstream msg;
-    msg << "num_threads must be >= 0 (got " << num_threads << ")";
+    msg << "num_threads must be in [0, " << kMaxThreads << "] (got " << num_threads << ")";
     return fail(msg.str());
   }
   if (!KernelSupported(kernel)) {

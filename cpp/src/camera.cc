@@ -1,5 +1,7 @@
 #include "gsvloc/camera.h"
 
+#include <cstdlib>
+
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -29,6 +31,12 @@ Camera Camera::FromFov(double hfov_deg, int width, int height) {
         << width << "x" << height << ")";
     throw std::invalid_argument(msg.str());
   }
+  if (width > kMaxSidePx || height > kMaxSidePx) {
+    std::ostringstream msg;
+    msg << "Camera.from_fov: width and height must be at most " << kMaxSidePx << " (got " << width << "x"
+        << height << ")";
+    throw std::invalid_argument(msg.str());
+  }
   Camera camera;
   camera.fx = 0.5 * width / std::tan(0.5 * hfov_deg * kDegToRad);
   camera.fy = camera.fx;
@@ -36,6 +44,8 @@ Camera Camera::FromFov(double hfov_deg, int width, int height) {
   camera.cy = 0.5 * (height - 1);
   camera.width = width;
   camera.height = height;
+  std::string error;
+  if (!camera.Check(&error)) throw std::invalid_argument("Camera.from_fov: " + error);
   return camera;
 }
 
@@ -65,6 +75,18 @@ bool Camera::Check(std::string* error) const {
     std::ostringstream msg;
     msg << "width and height must be positive (got " << width << "x" << height
         << ")";
+    return Fail(error, msg.str());
+  }
+  if (width > kMaxSidePx || height > kMaxSidePx) {
+    std::ostringstream msg;
+    msg << "width and height must be at most " << kMaxSidePx << " (got " << width << "x" << height << ")";
+    return Fail(error, msg.str());
+  }
+  // Rays are computed in float: keep every ray term well inside its range.
+  if (fx < 1e-6 || fy < 1e-6 || fx > 1e12 || fy > 1e12 || std::abs(cx) > 1e9 || std::abs(cy) > 1e9) {
+    std::ostringstream msg;
+    msg << "fx and fy must be in [1e-6, 1e12] and |cx|, |cy| at most 1e9 (got fx=" << fx << ", fy=" << fy
+        << ", cx=" << cx << ", cy=" << cy << ")";
     return Fail(error, msg.str());
   }
   return true;

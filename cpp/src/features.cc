@@ -1,4 +1,5 @@
 #include "gsvloc/features.h"
+#include "gsvloc/threads.h"
 
 #include <flann/flann.hpp>
 
@@ -132,7 +133,7 @@ void Knn2(const Features& base, const Features& queries, const MatchOptions& opt
     index.buildIndex();
   }
   flann::SearchParams params(options.checks);
-  params.cores = options.num_threads;  // 0: all cores
+  params.cores = ResolveThreads(options.num_threads);
   index.knnSearch(query, index_m, dist_m, k, params);
   for (int i = 0; i < nq; ++i) {
     (*first)[i] = indices[static_cast<size_t>(i) * k];
@@ -226,14 +227,14 @@ Features Features::Deserialize(const std::string& bytes) {
 
 bool SiftOptions::Check(std::string* error) const {
   if (max_features < 0) return Fail(error, "max_features must be >= 0");
-  if (num_octave_layers < 1) return Fail(error, "num_octave_layers must be >= 1");
+  if (num_octave_layers < 1 || num_octave_layers > 12) return Fail(error, "num_octave_layers must be in [1, 12]");
   if (!std::isfinite(contrast_threshold) || contrast_threshold < 0) {
     return Fail(error, "contrast_threshold must be finite and >= 0");
   }
   if (!std::isfinite(edge_threshold) || edge_threshold <= 0) {
     return Fail(error, "edge_threshold must be finite and > 0");
   }
-  if (!std::isfinite(sigma) || sigma <= 0) return Fail(error, "sigma must be finite and > 0");
+  if (!std::isfinite(sigma) || sigma <= 0 || sigma > 10) return Fail(error, "sigma must be in (0, 10]");
   return true;
 }
 
@@ -241,6 +242,10 @@ Features ExtractFeatures(const ImageView<std::uint8_t>& image, const SiftOptions
   std::string error;
   if (!options.Check(&error)) throw std::invalid_argument("extract_features: " + error);
   const cv::Mat grey = GreyMat(image);
+  // SIFT's octave count comes from log2(min side); below this there is
+  // nothing to detect (and OpenCV fails), so the answer is no features.
+  constexpr int kMinSidePx = 16;
+  if (grey.rows < kMinSidePx || grey.cols < kMinSidePx) return Features();
   auto sift = cv::SIFT::create(0, options.num_octave_layers, options.contrast_threshold,
                                options.edge_threshold, options.sigma);
   std::vector<cv::KeyPoint> keypoints;
@@ -278,9 +283,11 @@ Features ExtractFeatures(const ImageView<std::uint8_t>& image, const SiftOptions
 
 bool MatchOptions::Check(std::string* error) const {
   if (!std::isfinite(ratio) || ratio <= 0.0 || ratio > 1.0) return Fail(error, "ratio must be in (0, 1]");
-  if (num_trees < 1) return Fail(error, "num_trees must be >= 1");
+  if (num_trees < 1 || num_trees > 64) return Fail(error, "num_trees must be in [1, 64]");
   if (checks < 1) return Fail(error, "checks must be >= 1");
-  if (num_threads < 0) return Fail(error, "num_threads must be >= 0");
+  if (num_threads < 0 || num_threads > kMaxThreads) {
+    return Fail(error, "num_threads must be in [0, " + std::to_string(kMaxThreads) + "]");
+  }
   return true;
 }
 

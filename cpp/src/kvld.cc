@@ -1,6 +1,7 @@
 #include "gsvloc/kvld.h"
 
 #include "fast_math.h"
+#include "gsvloc/threads.h"
 
 #include <omp.h>
 
@@ -36,9 +37,7 @@ constexpr float kRejectedDistance = 128.0f;
 // The reference's pixel indices sit half a pixel off OpenCV's keypoints.
 constexpr float kReferencePixelOffset = 0.5f;
 
-int ThreadCount(int requested) {
-  return requested > 0 ? requested : std::max(1, omp_get_max_threads());
-}
+int ThreadCount(int requested) { return ResolveThreads(requested); }
 
 // Direction of (x, y) in units of 2 pi / 24, in [0, 24); 0 for (0, 0).
 // Branch-free, so that loops over it vectorise.
@@ -1133,7 +1132,9 @@ bool KvldOptions::Check(std::string* error) const {
         << geometric_threshold << ")";
   } else if (!(min_dist_px >= 0.0 && std::isfinite(min_dist_px))) {
     msg << "min_dist_px must be finite and >= 0 (got " << min_dist_px << ")";
-  } else if (max_connection < k) {
+  } else if (k > 1000) {
+    msg << "k must be at most 1000 (got " << k << ")";
+  } else if (max_connection < k || max_connection > 10000) {
     msg << "max_connection must be >= k (got " << max_connection << " < " << k
         << ")";
   } else if (!(max_contrast > 0.0 && std::isfinite(max_contrast))) {
@@ -1142,10 +1143,10 @@ bool KvldOptions::Check(std::string* error) const {
     msg << "rescore_fraction must be in [0, 1] (got " << rescore_fraction << ")";
   } else if (!(rescore_mean >= 0.0 && std::isfinite(rescore_mean))) {
     msg << "rescore_mean must be finite and >= 0 (got " << rescore_mean << ")";
-  } else if (max_retries < 0) {
-    msg << "max_retries must be >= 0 (got " << max_retries << ")";
-  } else if (num_threads < 0) {
-    msg << "num_threads must be >= 0 (got " << num_threads << ")";
+  } else if (max_retries < 0 || max_retries > 30) {
+    msg << "max_retries must be in [0, 30] (got " << max_retries << ")";
+  } else if (num_threads < 0 || num_threads > kMaxThreads) {
+    msg << "num_threads must be in [0, " << kMaxThreads << "] (got " << num_threads << ")";
   } else {
     return true;
   }

@@ -1,4 +1,5 @@
 #include "gsvloc/render.h"
+#include "gsvloc/threads.h"
 
 #include <omp.h>
 
@@ -301,7 +302,7 @@ struct Scene::Impl {
     const double denom = q.normal.dot(dir);
     if (std::abs(denom) < 1e-12) return;
     const double t = q.normal.dot(q.origin - origin) / denom;
-    if (t <= 1e-9 || t >= best->distance_m) return;
+    if (!(t > 1e-9 && t < best->distance_m)) return;  // also rejects NaN
     const Eigen::Vector3d rel = origin + t * dir - q.origin;
     const double a = rel.dot(q.edge_u) * q.inv_len2_u;
     if (a < 0.0 || a > 1.0) return;
@@ -397,8 +398,8 @@ struct Scene::Impl {
 };
 
 bool RenderOptions::Check(std::string* error) const {
-  if (num_threads < 0) {
-    if (error != nullptr) *error = "num_threads must be >= 0";
+  if (num_threads < 0 || num_threads > kMaxThreads) {
+    if (error != nullptr) *error = "num_threads must be in [0, " + std::to_string(kMaxThreads) + "]";
     return false;
   }
   return true;
@@ -447,6 +448,12 @@ int Scene::AddQuad(const Quad& quad) {
       !quad.edge_v.allFinite() || !std::isfinite(quad.repeat_u) ||
       !std::isfinite(quad.repeat_v) || !std::isfinite(quad.shade)) {
     fail("origin, edges, repeats and shade must be finite");
+  }
+  // A local scene: coordinates within 10,000 km keep every product finite.
+  constexpr double kMaxCoordinate = 1e7;
+  if (quad.origin.cwiseAbs().maxCoeff() > kMaxCoordinate || quad.edge_u.norm() > kMaxCoordinate ||
+      quad.edge_v.norm() > kMaxCoordinate || quad.repeat_u > 1e6 || quad.repeat_v > 1e6) {
+    fail("origin and edges must be within 1e7 m and repeats at most 1e6");
   }
   const double lu = quad.edge_u.norm();
   const double lv = quad.edge_v.norm();
@@ -530,9 +537,7 @@ void CheckRender(const RenderOptions& options, const Eigen::Vector3d& center,
   }
 }
 
-int Threads(const RenderOptions& options) {
-  return options.num_threads > 0 ? options.num_threads : omp_get_max_threads();
-}
+int Threads(const RenderOptions& options) { return ResolveThreads(options.num_threads); }
 
 }  // namespace
 

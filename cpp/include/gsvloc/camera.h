@@ -10,6 +10,9 @@
 
 namespace gsvloc {
 
+// Largest image side, pixels, that any camera may have.
+constexpr int kMaxSidePx = 1 << 16;
+
 struct Camera {
   double fx = 0.0;  // Focal length along x, pixels. Must be > 0.
   double fy = 0.0;  // Focal length along y, pixels. Must be > 0.
@@ -28,8 +31,8 @@ struct Camera {
   double HfovDeg() const;
   double VfovDeg() const;
 
-  // True when every field is finite, the focal lengths are positive and the
-  // sizes are positive. Otherwise writes the first violated rule to *error
+  // True when every field is finite, the focal lengths are in [1e-6, 1e12],
+  // |cx| and |cy| are at most 1e9 and both sizes are in [1, kMaxSidePx]. Otherwise writes the first violated rule to *error
   // (when error is not null) and returns false.
   bool Check(std::string* error) const;
 };
