@@ -105,5 +105,72 @@ TEST(Triangulation, RejectsBadInput) {
   EXPECT_FALSE(bad.Check(nullptr));
 }
 
+// Synthetic scene: a camera looking north from 1.3 m over points on facades.
+struct PnpScene {
+  Camera camera = Camera::FromFov(60.0, 640, 480);
+  Eigen::Matrix3d enu_from_cam = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d center{250.0, -1200.0, 1.3};
+  std::vector<Eigen::Vector3d> points;
+  std::vector<Eigen::Vector2d> pixels;
+};
+
+PnpScene MakePnpScene(int n, double outlier_fraction, unsigned seed) {
+  PnpScene s;
+  s.enu_from_cam = EnuFromVirtualCam(12.0, -2.0, 1.0);
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.5);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d ray((320 + 300 * u(rng) - s.camera.cx) / s.camera.fx,
+                              (240 + 220 * u(rng) - s.camera.cy) / s.camera.fy, 1.0);
+    const Eigen::Vector3d p = s.center + s.enu_from_cam * ray * (8.0 + 20.0 * (u(rng) + 1.0));
+    const Eigen::Vector3d pc = s.enu_from_cam.transpose() * (p - s.center);
+    Eigen::Vector2d px(s.camera.fx * pc.x() / pc.z() + s.camera.cx, s.camera.fy * pc.y() / pc.z() + s.camera.cy);
+    if (i < outlier_fraction * n) px = Eigen::Vector2d(320 + 300 * u(rng), 240 + 220 * u(rng));
+    else px += Eigen::Vector2d(noise(rng), noise(rng));
+    s.points.push_back(p);
+    s.pixels.push_back(px);
+  }
+  return s;
+}
+
+TEST(Pnp, RecoversThePoseDespiteOutliers) {
+  const PnpScene s = MakePnpScene(200, 0.3, 1);
+  const PnpResult r = EstimateCameraPose(s.points, s.pixels, s.camera, PnpOptions());
+  ASSERT_EQ(r.status, PnpStatus::kOk) << ToString(r.status);
+  EXPECT_LT((r.center_enu - s.center).norm(), 0.1);
+  const Eigen::AngleAxisd error(r.enu_from_cam.transpose() * s.enu_from_cam);
+  EXPECT_LT(error.angle() * 180.0 / M_PI, 0.2);
+  EXPECT_GE(r.inliers.size(), 130u);
+  EXPECT_LT(r.rms_reprojection_px, 1.0);
+}
+
+TEST(Pnp, BadGeometryIsAStatus) {
+  PnpScene s = MakePnpScene(5, 0.0, 2);
+  EXPECT_EQ(EstimateCameraPose(s.points, s.pixels, s.camera, PnpOptions()).status, PnpStatus::kTooFewPoints);
+  // All points on one line.
+  s = MakePnpScene(30, 0.0, 3);
+  for (size_t i = 0; i < s.points.size(); ++i) {
+    s.points[i] = s.center + Eigen::Vector3d(1.0, 10.0 + i, 0.0);
+  }
+  const PnpResult r = EstimateCameraPose(s.points, s.pixels, s.camera, PnpOptions());
+  EXPECT_NE(r.status, PnpStatus::kOk);
+  // Pure noise.
+  s = MakePnpScene(60, 1.0, 4);
+  EXPECT_NE(EstimateCameraPose(s.points, s.pixels, s.camera, PnpOptions()).status, PnpStatus::kOk);
+}
+
+TEST(Pnp, RejectsBadInput) {
+  PnpScene s = MakePnpScene(20, 0.0, 5);
+  s.pixels.pop_back();
+  EXPECT_THROW(EstimateCameraPose(s.points, s.pixels, s.camera, PnpOptions()), std::invalid_argument);
+  s = MakePnpScene(20, 0.0, 5);
+  s.points[3].x() = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(EstimateCameraPose(s.points, s.pixels, s.camera, PnpOptions()), std::invalid_argument);
+  PnpOptions bad;
+  bad.confidence = 1.0;
+  EXPECT_FALSE(bad.Check(nullptr));
+}
+
 }  // namespace
 }  // namespace gsvloc
