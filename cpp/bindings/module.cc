@@ -16,6 +16,7 @@
 
 #include "gsvloc/backproject.h"
 #include "gsvloc/build_info.h"
+#include "gsvloc/bundle.h"
 #include "gsvloc/camera.h"
 #include "gsvloc/features.h"
 #include "gsvloc/kvld.h"
@@ -1005,6 +1006,125 @@ Args:
 
 Returns:
     gsvloc.KvldResult; kept[i] says whether matches.indices[i] survives.
+)doc");
+
+  py::class_<gsvloc::Triangulation>(m, "Triangulation", R"doc(
+A point triangulated from panoramas with fixed poses.
+
+Convention:
+    status: "ok", "too_few_rays", "low_parallax", "behind" or "not_converged";
+    point_enu only means something when status is "ok". rms_angle_rad is the
+    RMS angular error of the rays at the point; parallax_deg the largest
+    angle between two rays.
+)doc")
+      .def_property_readonly("status", [](const gsvloc::Triangulation& t) { return gsvloc::ToString(t.status); })
+      .def_readonly("point_enu", &gsvloc::Triangulation::point_enu)
+      .def_readonly("rms_angle_rad", &gsvloc::Triangulation::rms_angle_rad)
+      .def_readonly("parallax_deg", &gsvloc::Triangulation::parallax_deg);
+
+  m.def("triangulate_from_panoramas",
+        [](const py::object& centers_obj, const py::object& rotations_obj, const py::object& bearings_obj,
+           double min_parallax_deg) {
+          const char* fn = "triangulate_from_panoramas";
+          const auto centers = gsvloc::RowsArray::ensure(centers_obj);
+          const auto rotations = gsvloc::RowsArray::ensure(rotations_obj);
+          const auto bearings = gsvloc::RowsArray::ensure(bearings_obj);
+          if (!centers || !rotations || !bearings || centers.ndim() != 2 || centers.shape(1) != 3 ||
+              rotations.ndim() != 3 || rotations.shape(1) != 3 || rotations.shape(2) != 3 ||
+              bearings.ndim() != 2 || bearings.shape(1) != 3 || rotations.shape(0) != centers.shape(0) ||
+              bearings.shape(0) != centers.shape(0)) {
+            throw std::invalid_argument(std::string(fn) +
+                                        ": centers_enu (N, 3), enu_from_pano (N, 3, 3) and bearings (N, 3) "
+                                        "must be float arrays with the same N");
+          }
+          std::vector<gsvloc::PanoPose> poses(centers.shape(0));
+          std::vector<Eigen::Vector3d> rays(centers.shape(0));
+          for (py::ssize_t i = 0; i < centers.shape(0); ++i) {
+            Eigen::Matrix3d r;
+            for (int a = 0; a < 3; ++a) {
+              for (int b = 0; b < 3; ++b) r(a, b) = rotations.at(i, a, b);
+            }
+            if (!r.allFinite() || !(r.transpose() * r).isIdentity(1e-6) || r.determinant() < 0) {
+              std::ostringstream msg;
+              msg << fn << ": enu_from_pano[" << i << "] must be a rotation matrix";
+              throw std::invalid_argument(msg.str());
+            }
+            poses[i].enu_from_pano = Eigen::Quaterniond(r);
+            poses[i].center_enu = Eigen::Vector3d(centers.at(i, 0), centers.at(i, 1), centers.at(i, 2));
+            rays[i] = Eigen::Vector3d(bearings.at(i, 0), bearings.at(i, 1), bearings.at(i, 2));
+          }
+          gsvloc::TriangulationOptions options;
+          options.min_parallax_deg = min_parallax_deg;
+          return gsvloc::TriangulateFromPanoramas(poses, rays, options);
+        },
+        py::arg("centers_enu"), py::arg("enu_from_pano"), py::arg("bearings"), py::arg("min_parallax_deg") = 1.0,
+        R"doc(
+Triangulate one point seen by panoramas whose poses are fixed.
+
+Minimises the angular error on the panoramas' spheres (Ceres), starting from
+the rays' least-squares midpoint.
+
+Args:
+    centers_enu: (N, 3) panorama centres, ENU metres.
+    enu_from_pano: (N, 3, 3) rotations from each panorama's own frame to ENU
+        (gsvloc.enu_from_pano).
+    bearings: (N, 3) unit directions in each panorama's own frame
+        (enu_direction_from_pano_pixel(uv, W, H, 0)).
+    min_parallax_deg: the largest angle between two rays must exceed this.
+
+Returns:
+    gsvloc.Triangulation; bad geometry is a status, never an exception.
+)doc");
+
+  py::class_<gsvloc::PnpResult>(m, "PnpResult", R"doc(
+The phone camera's pose from 3D-2D correspondences.
+
+Convention:
+    status: "ok", "too_few_points", "degenerate" or "too_few_inliers".
+    enu_from_cam: (3, 3) rotation, OpenCV camera axes to ENU; center_enu: the
+    camera centre, metres; inliers: indices into the correspondences;
+    rms_reprojection_px over the inliers after refinement.
+)doc")
+      .def_property_readonly("status", [](const gsvloc::PnpResult& r) { return gsvloc::ToString(r.status); })
+      .def_readonly("enu_from_cam", &gsvloc::PnpResult::enu_from_cam)
+      .def_readonly("center_enu", &gsvloc::PnpResult::center_enu)
+      .def_property_readonly("inliers", [](const gsvloc::PnpResult& r) {
+        return gsvloc::ArrayOf(r.inliers, {static_cast<py::ssize_t>(r.inliers.size())});
+      })
+      .def_readonly("rms_reprojection_px", &gsvloc::PnpResult::rms_reprojection_px);
+
+  m.def("estimate_camera_pose",
+        [](const py::object& points_obj, const py::object& pixels_obj, const Camera& camera,
+           double ransac_threshold_px, double confidence, int max_iterations, int min_inliers) {
+          const auto points = gsvloc::RowsArray::ensure(points_obj);
+          const auto pixels = gsvloc::RowsArray::ensure(pixels_obj);
+          if (!points || !pixels || points.ndim() != 2 || points.shape(1) != 3 || pixels.ndim() != 2 ||
+              pixels.shape(1) != 2 || points.shape(0) != pixels.shape(0)) {
+            throw std::invalid_argument(
+                "estimate_camera_pose: points_enu (N, 3) and pixels (N, 2) must be float arrays with the same N");
+          }
+          std::vector<Eigen::Vector3d> p(points.shape(0));
+          std::vector<Eigen::Vector2d> q(points.shape(0));
+          for (py::ssize_t i = 0; i < points.shape(0); ++i) {
+            p[i] = Eigen::Vector3d(points.at(i, 0), points.at(i, 1), points.at(i, 2));
+            q[i] = Eigen::Vector2d(pixels.at(i, 0), pixels.at(i, 1));
+          }
+          gsvloc::PnpOptions options;
+          options.ransac_threshold_px = ransac_threshold_px;
+          options.confidence = confidence;
+          options.max_iterations = max_iterations;
+          options.min_inliers = min_inliers;
+          py::gil_scoped_release release;
+          return gsvloc::EstimateCameraPose(p, q, camera, options);
+        },
+        py::arg("points_enu"), py::arg("pixels"), py::arg("camera"), py::kw_only(),
+        py::arg("ransac_threshold_px") = 4.0, py::arg("confidence") = 0.999, py::arg("max_iterations") = 1000,
+        py::arg("min_inliers") = 6, R"doc(
+The camera pose from 3D points (ENU) and their pixels: RANSAC (EPnP) and
+Levenberg-Marquardt refinement on the inliers (OpenCV, in C++).
+
+Returns:
+    gsvloc.PnpResult; bad geometry is a status, never an exception.
 )doc");
 
   m.def("build_info", &gsvloc::BuildInfo, R"doc(
