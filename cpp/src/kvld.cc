@@ -163,6 +163,27 @@ void HalveByTwo(const std::vector<float>& in, int in_width, int out_width,
   }
 }
 
+// The 24-bin histogram bin, nearest, of a gradient direction `angle_bins`
+// relative to `main_bins` (both in bins, [0, 24)).
+inline std::int32_t RelativeBin(float angle_bins, float main_bins) {
+  float rel = angle_bins - main_bins;
+  rel = rel < 0.0f ? rel + kOriBins : rel;
+  const std::int32_t bin = static_cast<std::int32_t>(rel + 0.5f);  // Nearest.
+  return bin >= kOriBins ? bin - kOriBins : bin;
+}
+
+// Adds weights[k] to bin bins[k] for k in [begin, end), alternating between
+// the two histograms (shorter chains of dependent additions).
+inline void Scatter(const float* weights, const std::int32_t* bins, int begin, int end,
+                    float* __restrict hist0, float* __restrict hist1) {
+  int k = begin;
+  for (; k + 1 < end; k += 2) {
+    hist0[bins[k]] += weights[k];
+    hist1[bins[k + 1]] += weights[k + 1];
+  }
+  if (k < end) hist0[bins[k]] += weights[k];
+}
+
 // Accumulates one disk's 24-bin histogram of gradient directions relative to
 // main_bins, weighted by the Gaussian of the distance to (xc, yc) times the
 // gradient norm, into hist0 and hist1 (alternate pixels, which shortens the
@@ -206,17 +227,9 @@ __attribute__((always_inline)) inline void DiskHistogram(
         const float d2 = fx * fx + fy2;
         const float weight = mag[k] * ExpNegSmall(d2 * inv_spread);
         weights[k] = d2 <= r2 ? weight : 0.0f;  // The reference keeps d <= r.
-        float rel = ang[k] - main_bins;
-        rel = rel < 0.0f ? rel + kOriBins : rel;
-        std::int32_t bin = static_cast<std::int32_t>(rel + 0.5f);  // Nearest.
-        bins[k] = bin >= kOriBins ? bin - kOriBins : bin;
+        bins[k] = RelativeBin(ang[k], main_bins);
       }
-      int k = 0;
-      for (; k + 1 < n; k += 2) {
-        hist0[bins[k]] += weights[k];
-        hist1[bins[k + 1]] += weights[k + 1];
-      }
-      if (k < n) hist0[bins[k]] += weights[k];
+      Scatter(weights, bins, 0, n, hist0, hist1);
     }
   }
 }
@@ -269,18 +282,9 @@ __attribute__((always_inline)) inline void DiskHistogramNarrow(
     for (int k = 0; k < kLanes; ++k) {
       const float weight = mag[k] * gauss_x[k] * gauss_y;
       weights[k] = fx2[k] <= rest ? weight : 0.0f;  // The reference: d <= r.
-      float rel = ang[k] - main_bins;
-      rel = rel < 0.0f ? rel + kOriBins : rel;
-      const std::int32_t bin = static_cast<std::int32_t>(rel + 0.5f);
-      bins[k] = bin >= kOriBins ? bin - kOriBins : bin;
+      bins[k] = RelativeBin(ang[k], main_bins);
     }
-    const int k_end = static_cast<int>(k_hi) + 1;
-    int k = static_cast<int>(k_lo);
-    for (; k + 1 < k_end; k += 2) {
-      hist0[bins[k]] += weights[k];
-      hist1[bins[k + 1]] += weights[k + 1];
-    }
-    if (k < k_end) hist0[bins[k]] += weights[k];
+    Scatter(weights, bins, static_cast<int>(k_lo), static_cast<int>(k_hi) + 1, hist0, hist1);
   }
 }
 
