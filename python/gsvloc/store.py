@@ -130,7 +130,23 @@ _JSON_KEYS = {
 
 
 @dataclass(frozen=True)
-class StoredPanorama:
+class _PanoramaFields:
+    """The fields a panorama has both when imported and when stored."""
+
+    pano_id: str
+    image_path: Path
+    lat_deg: float
+    lon_deg: float
+    alt_m: float | None
+    heading_deg: float
+    pitch_deg: float
+    roll_deg: float
+    captured: str
+    source: str
+
+
+@dataclass(frozen=True)
+class StoredPanorama(_PanoramaFields):
     """One panorama as the store holds it.
 
     ``alt_m`` is None where the source gave no altitude (Street View metadata answers);
@@ -144,16 +160,6 @@ class StoredPanorama:
         ellipsoidal height (see the module docstring). ``image_path`` is absolute.
     """
 
-    pano_id: str
-    image_path: Path
-    lat_deg: float
-    lon_deg: float
-    alt_m: float | None
-    heading_deg: float
-    pitch_deg: float
-    roll_deg: float
-    captured: str
-    source: str
     width_px: int | None
     height_px: int | None
     distance_m: float | None = None
@@ -191,20 +197,10 @@ class ImportReport:
 
 
 @dataclass(frozen=True)
-class _Row:
-    """One validated source record, before it is written."""
+class _Row(_PanoramaFields):
+    """One validated source record, before it is written; ``where`` names it in errors."""
 
     where: str
-    pano_id: str
-    image_path: Path
-    lat_deg: float
-    lon_deg: float
-    alt_m: float | None
-    heading_deg: float
-    pitch_deg: float
-    roll_deg: float
-    captured: str
-    source: str
 
 
 @dataclass(frozen=True)
