@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -203,4 +204,10 @@ def test_an_interrupted_simulation_keeps_what_it_wrote(tmp_path):
     assert len(ds.panoramas) > 0  # the panoramas, written before the frames, are complete
     for i in range(ds.num_frames):
         assert ds.frame_image(i).shape == (120, 160, 3)
-    assert not list(out.rglob("*.tmp"))
+    # Every file under its final name is complete, listed or not; a kill during a write can only
+    # leave a hidden temporary behind, which no reader looks at.
+    for path in out.rglob("*"):
+        if path.name.endswith(".tmp"):
+            assert path.name.startswith(".")
+        elif path.suffix == ".png":
+            assert cv2.imread(str(path)) is not None, path

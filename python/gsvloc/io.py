@@ -24,7 +24,8 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes, durable: bool = Tru
     """Write ``data`` to ``path`` through a temporary file and a rename.
 
     The rename makes the write atomic for readers and for an interrupted process: the
-    file is either the old one or the complete new one. ``durable`` also flushes the
+    file is either the old one or the complete new one. A process killed outright
+    (SIGKILL) between the two steps leaves only a hidden ``.NAME.*.tmp`` beside it. ``durable`` also flushes the
     data to disk before the rename, so that it survives a power loss; bulk image writes
     skip that flush, which costs milliseconds per file.
     """
