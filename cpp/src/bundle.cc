@@ -1,8 +1,13 @@
 #include "gsvloc/bundle.h"
 
 #include <ceres/ceres.h>
+#include <ceres/rotation.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
+#include <memory>
+#include <random>
 #include <sstream>
 #include <stdexcept>
 
@@ -272,6 +277,727 @@ PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
   result.rms_reprojection_px = std::sqrt(sum_sq / projected.size());
   result.inliers = inliers;
   result.status = PnpStatus::kOk;
+  return result;
+}
+
+}  // namespace gsvloc
+
+// ---------------------------------------------------------------------------
+// Local bundle adjustment.
+// ---------------------------------------------------------------------------
+namespace gsvloc {
+namespace {
+
+constexpr double kDegToRad = M_PI / 180.0;
+
+bool IsUnitQuaternion(const Eigen::Quaterniond& q) {
+  return q.coeffs().allFinite() && std::abs(q.norm() - 1.0) <= 1e-6;
+}
+
+// Phone observation: pinhole reprojection error, whitened by the pixel sigma.
+struct PhonePixelCost {
+  PhonePixelCost(const Camera& camera, const Eigen::Vector2d& pixel, double sigma_px)
+      : fx(camera.fx), fy(camera.fy), cx(camera.cx), cy(camera.cy), pixel(pixel), inv_sigma(1.0 / sigma_px) {}
+
+  template <typename T>
+  bool operator()(const T* cam_from_enu, const T* center, const T* point, T* residual) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> q(cam_from_enu);
+    const Eigen::Matrix<T, 3, 1> d(point[0] - center[0], point[1] - center[1], point[2] - center[2]);
+    const Eigen::Matrix<T, 3, 1> p = q * d;
+    if (!(p.z() > T(1e-6))) return false;
+    residual[0] = (T(fx) * p.x() / p.z() + T(cx) - T(pixel.x())) * T(inv_sigma);
+    residual[1] = (T(fy) * p.y() / p.z() + T(cy) - T(pixel.y())) * T(inv_sigma);
+    return true;
+  }
+
+  const double fx, fy, cx, cy;
+  const Eigen::Vector2d pixel;
+  const double inv_sigma;
+};
+
+// Panorama observation: angular error on the sphere of a panorama whose pose
+// is its metadata corrected by delta = [delta_rot, delta_center].
+struct PanoBearingCost {
+  PanoBearingCost(const PanoPose& meta, const Eigen::Vector3d& bearing, double sigma_rad)
+      : pano_from_enu(meta.enu_from_pano.conjugate().toRotationMatrix()),
+        center(meta.center_enu),
+        bearing(bearing),
+        tangent(TangentBasis(bearing)),
+        inv_sigma(1.0 / sigma_rad) {}
+
+  template <typename T>
+  bool operator()(const T* delta, const T* point, T* residual) const {
+    const T v[3] = {point[0] - (T(center.x()) + delta[3]), point[1] - (T(center.y()) + delta[4]),
+                    point[2] - (T(center.z()) + delta[5])};
+    const T minus_rot[3] = {-delta[0], -delta[1], -delta[2]};
+    T w[3];
+    ceres::AngleAxisRotatePoint(minus_rot, v, w);
+    const Eigen::Matrix<T, 3, 1> direction = pano_from_enu.cast<T>() * Eigen::Matrix<T, 3, 1>(w[0], w[1], w[2]);
+    AngularResidual<T>(direction, bearing, tangent, residual);
+    residual[0] *= T(inv_sigma);
+    residual[1] *= T(inv_sigma);
+    return true;
+  }
+
+  const Eigen::Matrix3d pano_from_enu;
+  const Eigen::Vector3d center;
+  const Eigen::Vector3d bearing;
+  const Eigen::Matrix<double, 3, 2> tangent;
+  const double inv_sigma;
+};
+
+// Gaussian prior of a panorama on its metadata: delta / sigma, coordinate-wise
+// (a weight of 0 disables a coordinate).
+struct PanoPriorCost {
+  explicit PanoPriorCost(const Eigen::Matrix<double, 6, 1>& weights) : weights(weights) {}
+  template <typename T>
+  bool operator()(const T* delta, T* residual) const {
+    for (int i = 0; i < 6; ++i) residual[i] = delta[i] * T(weights[i]);
+    return true;
+  }
+  const Eigen::Matrix<double, 6, 1> weights;
+};
+
+// Gaussian prior on the phone's horizontal centre.
+struct PhonePriorCost {
+  PhonePriorCost(const Eigen::Vector3d& prior, double sigma_m) : prior(prior), inv_sigma(1.0 / sigma_m) {}
+  template <typename T>
+  bool operator()(const T* center, T* residual) const {
+    residual[0] = (center[0] - T(prior.x())) * T(inv_sigma);
+    residual[1] = (center[1] - T(prior.y())) * T(inv_sigma);
+    return true;
+  }
+  const Eigen::Vector3d prior;
+  const double inv_sigma;
+};
+
+ceres::LinearSolverType CeresSolver(BundleLinearSolver solver) {
+  switch (solver) {
+    case BundleLinearSolver::kDenseSchur: return ceres::DENSE_SCHUR;
+    case BundleLinearSolver::kSparseSchur: return ceres::SPARSE_SCHUR;
+    case BundleLinearSolver::kIterativeSchur: return ceres::ITERATIVE_SCHUR;
+    case BundleLinearSolver::kDenseQr: return ceres::DENSE_QR;
+    case BundleLinearSolver::kSparseNormalCholesky: return ceres::SPARSE_NORMAL_CHOLESKY;
+  }
+  return ceres::DENSE_SCHUR;
+}
+
+// A rotation whose z axis is `axis` (unit): the frame a pair's panorama
+// bearings are projected in for the essential matrix.
+Eigen::Matrix3d FrameAlong(const Eigen::Vector3d& axis) {
+  const Eigen::Matrix<double, 3, 2> t = TangentBasis(axis);
+  Eigen::Matrix3d r;  // columns: x, y, z of the pair frame in the panorama frame
+  r.col(0) = t.col(0);
+  r.col(1) = axis.cross(t.col(0));
+  r.col(2) = axis;
+  return r;
+}
+
+// Essential matrix from >= 8 correspondences x2^T E x1 = 0 (normalised
+// homogeneous coordinates), projected onto the essential manifold.
+bool EightPoint(const std::vector<Eigen::Vector3d>& x1, const std::vector<Eigen::Vector3d>& x2,
+                const std::vector<int>& idx, Eigen::Matrix3d* e) {
+  Eigen::Matrix<double, 9, 9> ata = Eigen::Matrix<double, 9, 9>::Zero();
+  for (const int i : idx) {
+    Eigen::Matrix<double, 9, 1> row;
+    for (int a = 0; a < 3; ++a) {
+      for (int b = 0; b < 3; ++b) row[3 * a + b] = x2[i][a] * x1[i][b];
+    }
+    ata += row * row.transpose();
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 9, 9>> eig(ata);
+  if (eig.info() != Eigen::Success) return false;
+  const Eigen::Matrix<double, 9, 1> v = eig.eigenvectors().col(0);
+  Eigen::Matrix3d f;
+  f << v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8];
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(f, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  *e = svd.matrixU() * Eigen::Vector3d(1.0, 1.0, 0.0).asDiagonal() * svd.matrixV().transpose();
+  return e->allFinite();
+}
+
+double SampsonSq(const Eigen::Matrix3d& e, const Eigen::Vector3d& x1, const Eigen::Vector3d& x2) {
+  const Eigen::Vector3d ex1 = e * x1;
+  const Eigen::Vector3d etx2 = e.transpose() * x2;
+  const double c = x2.dot(ex1);
+  const double d = ex1.x() * ex1.x() + ex1.y() * ex1.y() + etx2.x() * etx2.x() + etx2.y() * etx2.y();
+  return d > 0.0 ? c * c / d : std::numeric_limits<double>::infinity();
+}
+
+// RANSAC over 8-point samples; the best model is refitted on its inliers.
+bool RansacEssential(const std::vector<Eigen::Vector3d>& x1, const std::vector<Eigen::Vector3d>& x2,
+                     double threshold_sq, int iterations, std::mt19937* rng, Eigen::Matrix3d* best_e,
+                     std::vector<int>* best_inliers) {
+  const int n = static_cast<int>(x1.size());
+  best_inliers->clear();
+  std::vector<int> sample(8), inliers;
+  std::uniform_int_distribution<int> pick(0, n - 1);
+  int needed = iterations;
+  for (int it = 0; it < needed && it < iterations; ++it) {
+    for (int k = 0; k < 8; ++k) {
+      int j;
+      do {
+        j = pick(*rng);
+      } while (std::find(sample.begin(), sample.begin() + k, j) != sample.begin() + k);
+      sample[k] = j;
+    }
+    Eigen::Matrix3d e;
+    if (!EightPoint(x1, x2, sample, &e)) continue;
+    inliers.clear();
+    for (int i = 0; i < n; ++i) {
+      if (SampsonSq(e, x1[i], x2[i]) <= threshold_sq) inliers.push_back(i);
+    }
+    if (inliers.size() > best_inliers->size()) {
+      *best_inliers = inliers;
+      *best_e = e;
+      const double w = static_cast<double>(inliers.size()) / n;
+      const double p_fail = 1.0 - std::pow(w, 8);
+      if (p_fail <= 1e-12) break;
+      // p_fail rounds to 1 for tiny inlier fractions: keep the full budget.
+      const double n_needed = p_fail < 1.0 ? std::log(1e-3) / std::log(p_fail) : iterations;
+      needed = n_needed < iterations ? static_cast<int>(std::ceil(n_needed)) : iterations;
+    }
+  }
+  if (best_inliers->size() < 8) return false;
+  for (int refit = 0; refit < 2; ++refit) {
+    Eigen::Matrix3d e;
+    if (!EightPoint(x1, x2, *best_inliers, &e)) break;
+    inliers.clear();
+    for (int i = 0; i < n; ++i) {
+      if (SampsonSq(e, x1[i], x2[i]) <= threshold_sq) inliers.push_back(i);
+    }
+    if (inliers.size() < best_inliers->size()) break;
+    *best_inliers = inliers;
+    *best_e = e;
+  }
+  return true;
+}
+
+// A (frame, panorama) pair's relative pose and points at unit baseline.
+struct PairEstimate {
+  bool ok = false;
+  int inliers = 0;
+  Eigen::Matrix3d enu_from_cam = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d direction = Eigen::Vector3d::Zero();  // Unit ENU direction from the panorama to the phone.
+  std::vector<std::pair<int, Eigen::Vector3d>> points;  // (track, ENU offset from the panorama at unit baseline)
+};
+
+PairEstimate EstimatePair(const BundleInput& input, int pano, const BundleOptions& options, std::mt19937* rng) {
+  PairEstimate out;
+  std::vector<int> tracks;
+  std::vector<Eigen::Vector3d> bearings;
+  for (size_t t = 0; t < input.tracks.size(); ++t) {
+    const BundleTrack& track = input.tracks[t];
+    for (size_t k = 0; k < track.panoramas.size(); ++k) {
+      if (track.panoramas[k] == pano) {
+        tracks.push_back(static_cast<int>(t));
+        bearings.push_back(track.bearings[k]);
+      }
+    }
+  }
+  if (static_cast<int>(tracks.size()) < options.min_pair_matches) return out;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& b : bearings) mean += b;
+  if (mean.norm() < 1e-9) return out;
+  const Eigen::Matrix3d pano_from_pair = FrameAlong(mean.normalized());
+  const Camera& cam = input.camera;
+  std::vector<Eigen::Vector3d> x1, x2;
+  std::vector<int> which;
+  for (size_t i = 0; i < tracks.size(); ++i) {
+    const Eigen::Vector3d b = pano_from_pair.transpose() * bearings[i];
+    if (b.z() < 0.1) continue;  // More than ~84 deg off the pair's axis.
+    const Eigen::Vector2d& px = input.tracks[tracks[i]].pixel;
+    x1.emplace_back(b.x() / b.z(), b.y() / b.z(), 1.0);
+    x2.emplace_back((px.x() - cam.cx) / cam.fx, (px.y() - cam.cy) / cam.fy, 1.0);
+    which.push_back(tracks[i]);
+  }
+  if (static_cast<int>(x1.size()) < options.min_pair_matches) return out;
+  const double threshold = options.essential_threshold_px / cam.fx;
+  Eigen::Matrix3d e;
+  std::vector<int> inliers;
+  const bool rok = RansacEssential(x1, x2, threshold * threshold, options.essential_iterations, rng, &e, &inliers);
+  if (!rok) return out;
+  if (static_cast<int>(inliers.size()) < options.min_pair_matches) return out;
+
+  const int n = static_cast<int>(x1.size());
+  cv::Mat p1(n, 2, CV_64F), p2(n, 2, CV_64F), mask = cv::Mat::zeros(n, 1, CV_8U);
+  for (int i = 0; i < n; ++i) {
+    p1.at<double>(i, 0) = x1[i].x();
+    p1.at<double>(i, 1) = x1[i].y();
+    p2.at<double>(i, 0) = x2[i].x();
+    p2.at<double>(i, 1) = x2[i].y();
+  }
+  for (const int i : inliers) mask.at<uchar>(i) = 1;
+  cv::Mat e_cv, r_cv, t_cv, points4;
+  cv::eigen2cv(e, e_cv);
+  int good = 0;
+  try {
+    good = cv::recoverPose(e_cv, p1, p2, cv::Mat::eye(3, 3, CV_64F), r_cv, t_cv, 100.0, mask, points4);
+  } catch (const cv::Exception&) {
+    return out;
+  }
+  if (good < options.min_pair_matches) return out;
+  Eigen::Matrix3d cam_from_pair;
+  Eigen::Vector3d t;
+  cv::cv2eigen(r_cv, cam_from_pair);
+  cv::cv2eigen(t_cv, t);
+  const PanoPose& meta = input.panoramas[pano];
+  const Eigen::Matrix3d enu_from_pair = meta.enu_from_pano.toRotationMatrix() * pano_from_pair;
+  out.direction = enu_from_pair * (-cam_from_pair.transpose() * t).normalized();
+  out.enu_from_cam = enu_from_pair * cam_from_pair.transpose();
+  for (int i = 0; i < n; ++i) {
+    if (mask.at<uchar>(i) == 0) continue;
+    const double w = points4.at<double>(3, i);
+    if (std::abs(w) < 1e-12) continue;
+    const Eigen::Vector3d x(points4.at<double>(0, i) / w, points4.at<double>(1, i) / w,
+                            points4.at<double>(2, i) / w);
+    const Eigen::Vector3d offset = enu_from_pair * x;
+    if (offset.allFinite() && offset.norm() > 1e-9) out.points.emplace_back(which[i], offset);
+  }
+  out.inliers = good;
+  out.ok = !out.points.empty() && out.enu_from_cam.allFinite() && out.direction.allFinite();
+  return out;
+}
+
+// Least-squares midpoint of a track's rays from its panoramas' metadata
+// poses; false unless two rays are 2+ deg apart and the point lies in front
+// of every panorama.
+bool MidpointFromPanoramas(const BundleInput& input, const BundleTrack& track, Eigen::Vector3d* point) {
+  const size_t n = track.panoramas.size();
+  if (n < 2) return false;
+  std::vector<Eigen::Vector3d> rays(n);
+  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (size_t k = 0; k < n; ++k) {
+    const PanoPose& pose = input.panoramas[track.panoramas[k]];
+    rays[k] = pose.enu_from_pano * track.bearings[k];
+    const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - rays[k] * rays[k].transpose();
+    a += proj;
+    b += proj * pose.center_enu;
+  }
+  double max_cos = 1.0;
+  for (size_t i = 0; i < n; ++i) {
+    for (size_t j = i + 1; j < n; ++j) max_cos = std::min(max_cos, rays[i].dot(rays[j]));
+  }
+  if (max_cos > std::cos(2.0 * kDegToRad)) return false;
+  *point = a.ldlt().solve(b);
+  if (!point->allFinite()) return false;
+  for (size_t k = 0; k < n; ++k) {
+    if ((*point - input.panoramas[track.panoramas[k]].center_enu).dot(rays[k]) <= 0.0) return false;
+  }
+  return true;
+}
+
+void CheckBundleOptions(const BundleOptions& options, const char* fn) {
+  std::string error;
+  if (!options.Check(&error)) throw std::invalid_argument(std::string(fn) + ": " + error);
+}
+
+}  // namespace
+
+const char* ToString(BundleLinearSolver solver) {
+  switch (solver) {
+    case BundleLinearSolver::kDenseSchur: return "dense_schur";
+    case BundleLinearSolver::kSparseSchur: return "sparse_schur";
+    case BundleLinearSolver::kIterativeSchur: return "iterative_schur";
+    case BundleLinearSolver::kDenseQr: return "dense_qr";
+    case BundleLinearSolver::kSparseNormalCholesky: return "sparse_normal_cholesky";
+  }
+  return "unknown";
+}
+
+BundleLinearSolver BundleLinearSolverFromString(const std::string& name) {
+  for (const auto s : {BundleLinearSolver::kDenseSchur, BundleLinearSolver::kSparseSchur,
+                       BundleLinearSolver::kIterativeSchur, BundleLinearSolver::kDenseQr,
+                       BundleLinearSolver::kSparseNormalCholesky}) {
+    if (name == ToString(s)) return s;
+  }
+  throw std::invalid_argument("linear_solver must be one of dense_schur, sparse_schur, iterative_schur, dense_qr, "
+                              "sparse_normal_cholesky (got '" + name + "')");
+}
+
+const char* ToString(BundleStatus status) {
+  switch (status) {
+    case BundleStatus::kOk: return "ok";
+    case BundleStatus::kTooFewTracks: return "too_few_tracks";
+    case BundleStatus::kInitializationFailed: return "initialization_failed";
+    case BundleStatus::kSolverFailed: return "solver_failed";
+    case BundleStatus::kTooFewInliers: return "too_few_inliers";
+  }
+  return "unknown";
+}
+
+bool BundleOptions::Check(std::string* error) const {
+  const auto fail = [error](const char* message) {
+    if (error != nullptr) *error = message;
+    return false;
+  };
+  const auto non_negative = [](double v) { return std::isfinite(v) && v >= 0.0; };
+  const auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!non_negative(position_bound_m)) return fail("position_bound_m must be finite and >= 0");
+  if (!non_negative(rotation_bound_deg) || rotation_bound_deg > 90.0) {
+    return fail("rotation_bound_deg must be in [0, 90]");
+  }
+  if (!non_negative(pano_position_sigma_m)) return fail("pano_position_sigma_m must be finite and >= 0");
+  if (!non_negative(pano_heading_sigma_deg)) return fail("pano_heading_sigma_deg must be finite and >= 0");
+  if (!positive(pano_tilt_sigma_deg)) return fail("pano_tilt_sigma_deg must be finite and > 0");
+  if (!positive(pixel_sigma_px)) return fail("pixel_sigma_px must be finite and > 0");
+  if (!positive(bearing_sigma_rad)) return fail("bearing_sigma_rad must be finite and > 0");
+  if (!positive(tukey_c)) return fail("tukey_c must be finite and > 0");
+  if (!std::isfinite(initial_scale) || initial_scale < 1.0) return fail("initial_scale must be finite and >= 1");
+  if (num_stages < 1 || num_stages > 10) return fail("num_stages must be in [1, 10]");
+  if (max_iterations < 1) return fail("max_iterations must be >= 1");
+  if (num_threads < 1 || num_threads > 256) return fail("num_threads must be in [1, 256]");
+  if (min_inliers < 3) return fail("min_inliers must be >= 3");
+  if (!non_negative(min_depth_m)) return fail("min_depth_m must be finite and >= 0");
+  if (!positive(essential_threshold_px)) return fail("essential_threshold_px must be finite and > 0");
+  if (essential_iterations < 1) return fail("essential_iterations must be >= 1");
+  if (min_pair_matches < 8) return fail("min_pair_matches must be >= 8 (the 8-point algorithm)");
+  return true;
+}
+
+void BundleInput::Check(const char* fn) const {
+  std::string error;
+  if (!camera.Check(&error)) throw std::invalid_argument(std::string(fn) + ": invalid camera: " + error);
+  const auto fail = [fn](const std::string& message) { throw std::invalid_argument(std::string(fn) + ": " + message); };
+  for (size_t i = 0; i < panoramas.size(); ++i) {
+    if (!panoramas[i].center_enu.allFinite() || !IsUnitQuaternion(panoramas[i].enu_from_pano)) {
+      fail("panoramas[" + std::to_string(i) + "] must be finite with a unit quaternion");
+    }
+  }
+  for (size_t t = 0; t < tracks.size(); ++t) {
+    const BundleTrack& track = tracks[t];
+    const std::string where = "tracks[" + std::to_string(t) + "]";
+    if (!track.pixel.allFinite()) fail(where + ".pixel is not finite");
+    if (track.panoramas.size() != track.bearings.size()) fail(where + " needs one bearing per panorama");
+    for (size_t k = 0; k < track.panoramas.size(); ++k) {
+      const int p = track.panoramas[k];
+      if (p < 0 || p >= static_cast<int>(panoramas.size())) fail(where + " names a panorama out of range");
+      for (size_t j = 0; j < k; ++j) {
+        if (track.panoramas[j] == p) fail(where + " names a panorama twice");
+      }
+      if (!track.bearings[k].allFinite() || std::abs(track.bearings[k].norm() - 1.0) > 1e-6) {
+        fail(where + " has a bearing that is not a finite unit vector");
+      }
+    }
+  }
+  if (!prior_center_enu.allFinite()) fail("prior_center_enu is not finite");
+  if (!std::isfinite(prior_position_sigma_m) || prior_position_sigma_m < 0.0) {
+    fail("prior_position_sigma_m must be finite and >= 0");
+  }
+}
+
+BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& options) {
+  const char* fn = "initialize_local_bundle";
+  CheckBundleOptions(options, fn);
+  input.Check(fn);
+  BundleInit init;
+  const int num_panos = static_cast<int>(input.panoramas.size());
+  const int num_tracks = static_cast<int>(input.tracks.size());
+  init.points_enu.assign(num_tracks, Eigen::Vector3d::Zero());
+  init.valid.assign(num_tracks, false);
+  init.pair_inliers.assign(num_panos, 0);
+  if (num_tracks < options.min_inliers || num_panos == 0) return init;
+
+  std::vector<int> count(num_panos, 0);
+  for (const auto& track : input.tracks) {
+    for (const int p : track.panoramas) ++count[p];
+  }
+  const int reference = static_cast<int>(std::max_element(count.begin(), count.end()) - count.begin());
+  std::mt19937 rng(options.seed);
+  std::vector<PairEstimate> pairs(num_panos);
+  int best = -1;
+  for (int p = 0; p < num_panos; ++p) {
+    pairs[p] = EstimatePair(input, p, options, &rng);
+    if (!pairs[p].ok) continue;
+    init.pair_inliers[p] = pairs[p].inliers;
+    if (best < 0 || pairs[p].inliers > pairs[best].inliers) best = p;
+  }
+  if (best < 0) {
+    init.status = BundleStatus::kInitializationFailed;
+    return init;
+  }
+  const int source = pairs[reference].ok ? reference : best;
+  init.reference_panorama = reference;
+
+  // Each pair's metric scale: the median ratio of its points' distances to
+  // the same points triangulated from two or more panoramas' metadata, or,
+  // with fewer than 5 of those, the baseline that puts the phone nearest the
+  // prior along the recovered direction.
+  std::vector<Eigen::Vector3d> metric(num_tracks);
+  std::vector<bool> has_metric(num_tracks, false);
+  for (int t = 0; t < num_tracks; ++t) {
+    has_metric[t] = MidpointFromPanoramas(input, input.tracks[t], &metric[t]);
+  }
+  std::vector<double> scales(num_panos, 0.0);
+  for (int p = 0; p < num_panos; ++p) {
+    if (!pairs[p].ok) continue;
+    const Eigen::Vector3d& center = input.panoramas[p].center_enu;
+    std::vector<double> ratios;
+    for (const auto& [track, offset] : pairs[p].points) {
+      if (has_metric[track]) ratios.push_back((metric[track] - center).norm() / offset.norm());
+    }
+    if (ratios.size() >= 5) {
+      std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+      scales[p] = ratios[ratios.size() / 2];
+    } else {
+      const Eigen::Vector3d to_prior = input.prior_center_enu - center;
+      scales[p] = std::max({pairs[p].direction.dot(to_prior), 0.25 * to_prior.norm(), 0.5});
+    }
+  }
+  init.enu_from_cam = pairs[source].enu_from_cam;
+  init.center_enu = input.panoramas[source].center_enu + scales[source] * pairs[source].direction;
+
+  // Every estimate of a point, as its distance from the reference panorama;
+  // keep the estimate with the median norm.
+  const Eigen::Vector3d ref_center = input.panoramas[reference].center_enu;
+  std::vector<std::vector<std::pair<double, Eigen::Vector3d>>> candidates(num_tracks);
+  for (int p = 0; p < num_panos; ++p) {
+    for (const auto& [track, offset] : pairs[p].points) {
+      const Eigen::Vector3d point = input.panoramas[p].center_enu + scales[p] * offset;
+      candidates[track].emplace_back((point - ref_center).norm(), point);
+    }
+  }
+  int num_valid = 0;
+  for (int t = 0; t < num_tracks; ++t) {
+    auto& c = candidates[t];
+    if (c.empty()) continue;
+    std::sort(c.begin(), c.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    init.points_enu[t] = c[(c.size() - 1) / 2].second;
+    init.valid[t] = true;
+    ++num_valid;
+  }
+  init.status = num_valid >= options.min_inliers ? BundleStatus::kOk : BundleStatus::kTooFewTracks;
+  return init;
+}
+
+BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& enu_from_cam,
+                              const Eigen::Vector3d& center_enu, const std::vector<Eigen::Vector3d>& points_enu,
+                              const std::vector<bool>& valid, const BundleOptions& options) {
+  const char* fn = "solve_local_bundle";
+  CheckBundleOptions(options, fn);
+  input.Check(fn);
+  const int num_panos = static_cast<int>(input.panoramas.size());
+  const int num_tracks = static_cast<int>(input.tracks.size());
+  if (static_cast<int>(points_enu.size()) != num_tracks || static_cast<int>(valid.size()) != num_tracks) {
+    throw std::invalid_argument(std::string(fn) + ": points_enu and valid need one entry per track");
+  }
+  if (!enu_from_cam.allFinite() || !(enu_from_cam.transpose() * enu_from_cam).isIdentity(1e-6) ||
+      enu_from_cam.determinant() < 0.0) {
+    throw std::invalid_argument(std::string(fn) + ": enu_from_cam must be a rotation matrix");
+  }
+  if (!center_enu.allFinite()) throw std::invalid_argument(std::string(fn) + ": center_enu is not finite");
+
+  BundleResult result;
+  result.panoramas = input.panoramas;
+  result.pano_deltas.assign(num_panos, Eigen::Matrix<double, 6, 1>::Zero());
+  result.points_enu = points_enu;
+  result.used.assign(num_tracks, false);
+  result.inlier.assign(num_tracks, false);
+  result.pano_inliers.assign(num_panos, 0);
+  result.enu_from_cam = enu_from_cam;
+  result.center_enu = center_enu;
+
+  // Work about the panoramas' centroid so the numbers stay small.
+  Eigen::Vector3d origin = center_enu;
+  if (num_panos > 0) {
+    origin.setZero();
+    for (const auto& p : input.panoramas) origin += p.center_enu;
+    origin /= num_panos;
+  }
+  std::vector<PanoPose> local_panos = input.panoramas;
+  for (auto& p : local_panos) p.center_enu -= origin;
+  Eigen::Quaterniond cam_from_enu(enu_from_cam.transpose());
+  cam_from_enu.normalize();
+  double q[4] = {cam_from_enu.x(), cam_from_enu.y(), cam_from_enu.z(), cam_from_enu.w()};
+  Eigen::Vector3d center = center_enu - origin;
+  std::vector<Eigen::Vector3d> points(num_tracks);
+  int num_used = 0;
+  for (int t = 0; t < num_tracks; ++t) {
+    if (!valid[t] || !points_enu[t].allFinite() || input.tracks[t].panoramas.empty()) continue;
+    points[t] = points_enu[t] - origin;
+    const double depth = (cam_from_enu * (points[t] - center)).z();
+    if (!(depth >= std::max(options.min_depth_m, 1e-3))) continue;
+    result.used[t] = true;
+    ++num_used;
+  }
+  if (num_used < options.min_inliers) {
+    result.status = BundleStatus::kTooFewTracks;
+    return result;
+  }
+
+  ceres::Problem::Options problem_options;
+  problem_options.enable_fast_removal = true;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
+  ceres::LossFunctionWrapper loss(new ceres::TukeyLoss(options.tukey_c), ceres::TAKE_OWNERSHIP);
+  std::vector<Eigen::Matrix<double, 6, 1>> deltas(num_panos, Eigen::Matrix<double, 6, 1>::Zero());
+  std::vector<bool> observed(num_panos, false);
+  std::vector<PhonePixelCost> phone_costs;
+  std::vector<std::vector<PanoBearingCost>> pano_costs(num_tracks);
+  phone_costs.reserve(num_tracks);
+  for (int t = 0; t < num_tracks; ++t) {
+    phone_costs.emplace_back(input.camera, input.tracks[t].pixel, options.pixel_sigma_px);
+    if (!result.used[t]) continue;
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PhonePixelCost, 2, 4, 3, 3>(
+                                 new PhonePixelCost(phone_costs.back())),
+                             &loss, q, center.data(), points[t].data());
+    const BundleTrack& track = input.tracks[t];
+    for (size_t k = 0; k < track.panoramas.size(); ++k) {
+      const int p = track.panoramas[k];
+      pano_costs[t].emplace_back(local_panos[p], track.bearings[k], options.bearing_sigma_rad);
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PanoBearingCost, 2, 6, 3>(
+                                   new PanoBearingCost(pano_costs[t].back())),
+                               &loss, deltas[p].data(), points[t].data());
+      observed[p] = true;
+    }
+  }
+  problem.SetManifold(q, new ceres::EigenQuaternionManifold);
+  const bool pano_prior = options.pano_position_sigma_m > 0.0 || options.pano_heading_sigma_deg > 0.0;
+  Eigen::Matrix<double, 6, 1> prior_weights = Eigen::Matrix<double, 6, 1>::Zero();
+  if (pano_prior) {
+    const double tilt = 1.0 / (options.pano_tilt_sigma_deg * kDegToRad);
+    prior_weights[0] = prior_weights[1] = tilt;
+    if (options.pano_heading_sigma_deg > 0.0) prior_weights[2] = 1.0 / (options.pano_heading_sigma_deg * kDegToRad);
+    if (options.pano_position_sigma_m > 0.0) {
+      prior_weights.tail<3>().setConstant(1.0 / options.pano_position_sigma_m);
+    }
+  }
+  for (int p = 0; p < num_panos; ++p) {
+    if (!observed[p]) continue;
+    double* d = deltas[p].data();
+    if (options.fix_panoramas) {
+      problem.SetParameterBlockConstant(d);
+      continue;
+    }
+    if (pano_prior) {
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PanoPriorCost, 6, 6>(new PanoPriorCost(prior_weights)),
+                               nullptr, d);
+    }
+    const double rot = options.rotation_bound_deg * kDegToRad;
+    for (int i = 0; i < 6; ++i) {
+      const double bound = i < 3 ? rot : options.position_bound_m;
+      problem.SetParameterLowerBound(d, i, -bound);
+      problem.SetParameterUpperBound(d, i, bound);
+    }
+  }
+  if (input.prior_position_sigma_m > 0.0) {
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PhonePriorCost, 2, 3>(
+                                 new PhonePriorCost(input.prior_center_enu - origin, input.prior_position_sigma_m)),
+                             nullptr, center.data());
+  }
+  if (options.fix_points) {
+    for (int t = 0; t < num_tracks; ++t) {
+      if (result.used[t]) problem.SetParameterBlockConstant(points[t].data());
+    }
+  }
+
+  ceres::Solver::Options solver;
+  solver.linear_solver_type = options.fix_points ? ceres::DENSE_QR : CeresSolver(options.linear_solver);
+  if (!options.fix_points) {
+    auto ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+    for (int t = 0; t < num_tracks; ++t) {
+      if (result.used[t]) ordering->AddElementToGroup(points[t].data(), 0);
+    }
+    ordering->AddElementToGroup(q, 1);
+    ordering->AddElementToGroup(center.data(), 1);
+    for (int p = 0; p < num_panos; ++p) {
+      if (observed[p]) ordering->AddElementToGroup(deltas[p].data(), 1);
+    }
+    solver.linear_solver_ordering = ordering;
+  }
+  solver.max_num_iterations = options.max_iterations;
+  solver.num_threads = options.num_threads;
+  solver.function_tolerance = 1e-10;
+  solver.parameter_tolerance = 1e-10;
+  solver.logging_type = ceres::SILENT;
+  for (int stage = 0; stage < options.num_stages; ++stage) {
+    const double frac = options.num_stages == 1 ? 0.0 : 1.0 - static_cast<double>(stage) / (options.num_stages - 1);
+    loss.Reset(new ceres::TukeyLoss(options.tukey_c * std::pow(options.initial_scale, frac)), ceres::TAKE_OWNERSHIP);
+    ceres::Solver::Summary summary;
+    ceres::Solve(solver, &problem, &summary);
+    result.iterations += summary.num_successful_steps + summary.num_unsuccessful_steps;
+    result.initial_cost = summary.initial_cost;
+    result.final_cost = summary.final_cost;
+    if (!summary.IsSolutionUsable()) {
+      result.status = BundleStatus::kSolverFailed;
+      return result;
+    }
+  }
+  Eigen::Quaterniond solved(q[3], q[0], q[1], q[2]);
+  solved.normalize();
+  if (!solved.coeffs().allFinite() || !center.allFinite()) {
+    result.status = BundleStatus::kSolverFailed;
+    return result;
+  }
+
+  // Inliers: whitened residual norms within c, at the solution.
+  const double c = options.tukey_c;
+  double sum_sq_px = 0.0;
+  for (int t = 0; t < num_tracks; ++t) {
+    if (!result.used[t]) continue;
+    double r[2] = {0.0, 0.0};
+    const bool in_front = phone_costs[t](q, center.data(), points[t].data(), r);
+    const bool phone_ok = in_front && std::hypot(r[0], r[1]) <= c;
+    int pano_ok = 0;
+    std::vector<bool> pano_in(pano_costs[t].size(), false);
+    for (size_t k = 0; k < pano_costs[t].size(); ++k) {
+      double s[2];
+      pano_costs[t][k](deltas[input.tracks[t].panoramas[k]].data(), points[t].data(), s);
+      pano_in[k] = std::hypot(s[0], s[1]) <= c;
+      pano_ok += pano_in[k];
+    }
+    if (phone_ok && pano_ok > 0) {
+      result.inlier[t] = true;
+      ++result.num_inliers;
+      sum_sq_px += (r[0] * r[0] + r[1] * r[1]) * options.pixel_sigma_px * options.pixel_sigma_px;
+      for (size_t k = 0; k < pano_in.size(); ++k) result.pano_inliers[input.tracks[t].panoramas[k]] += pano_in[k];
+    }
+  }
+  result.enu_from_cam = solved.conjugate().toRotationMatrix();
+  result.center_enu = center + origin;
+  for (int p = 0; p < num_panos; ++p) {
+    result.pano_deltas[p] = deltas[p];
+    const Eigen::Vector3d rot = deltas[p].head<3>();
+    const double angle = rot.norm();
+    const Eigen::Quaterniond dq =
+        angle > 0.0 ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, rot / angle)) : Eigen::Quaterniond::Identity();
+    result.panoramas[p].enu_from_pano = (dq * input.panoramas[p].enu_from_pano).normalized();
+    result.panoramas[p].center_enu = input.panoramas[p].center_enu + deltas[p].tail<3>();
+  }
+  for (int t = 0; t < num_tracks; ++t) {
+    if (result.used[t]) result.points_enu[t] = points[t] + origin;
+  }
+  if (result.num_inliers > 0) result.rms_reprojection_px = std::sqrt(sum_sq_px / result.num_inliers);
+  if (result.num_inliers < options.min_inliers) {
+    result.status = BundleStatus::kTooFewInliers;
+    return result;
+  }
+  result.status = BundleStatus::kOk;
+
+  if (options.compute_covariance) {
+    // Points without two inlier rays carry no information: drop them so the
+    // Jacobian has full rank. Without a pano prior the panoramas' gauge is
+    // set only by the bounds, so the covariance is conditional on them.
+    for (int t = 0; t < num_tracks; ++t) {
+      if (result.used[t] && !result.inlier[t]) problem.RemoveParameterBlock(points[t].data());
+    }
+    if (!pano_prior) {
+      for (int p = 0; p < num_panos; ++p) {
+        if (observed[p]) problem.SetParameterBlockConstant(deltas[p].data());
+      }
+    }
+    ceres::Covariance::Options cov_options;
+    cov_options.algorithm_type = ceres::SPARSE_QR;
+    cov_options.num_threads = options.num_threads;
+    ceres::Covariance covariance(cov_options);
+    const std::vector<std::pair<const double*, const double*>> blocks = {{center.data(), center.data()}};
+    Eigen::Matrix<double, 3, 3, Eigen::RowMajor> cov;
+    if (covariance.Compute(blocks, &problem) && covariance.GetCovarianceBlock(center.data(), center.data(), cov.data()) &&
+        cov.allFinite()) {
+      result.center_covariance = cov;
+      result.covariance_ok = true;
+    }
+  }
   return result;
 }
 
