@@ -7,8 +7,11 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <glog/logging.h>
+
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <vector>
 #include <sstream>
 #include <stdexcept>
@@ -486,6 +489,10 @@ BundleInput BundleInputFrom(const Camera& camera, const py::object& centers_obj,
 }  // namespace gsvloc
 
 PYBIND11_MODULE(_core, m) {
+  // Ceres reports recoverable solver events (a rejected LM step, a rank-
+  // deficient covariance) as glog warnings; the results carry their own
+  // statuses, so only errors reach stderr unless GLOG_minloglevel says else.
+  if (std::getenv("GLOG_minloglevel") == nullptr) FLAGS_minloglevel = google::GLOG_ERROR;
   using gsvloc::Camera;
   m.doc() = "gsvloc native core (C++): back-projection and geometry.";
 
@@ -1312,6 +1319,11 @@ Convention:
       .def_property_readonly("valid", [](const gsvloc::BundleInit& r) { return gsvloc::BoolArray(r.valid); })
       .def_property_readonly("pair_inliers", [](const gsvloc::BundleInit& r) {
         return gsvloc::ArrayOf(r.pair_inliers, {static_cast<py::ssize_t>(r.pair_inliers.size())});
+      })
+      .def_property_readonly("num_observations_used", [](const gsvloc::BundleInit& r) {
+        size_t n = 0;
+        for (const auto& t : r.observation_used) n += std::count(t.begin(), t.end(), true);
+        return n;
       });
 
   py::class_<gsvloc::BundleResult>(m, "BundleResult", R"doc(
@@ -1453,6 +1465,25 @@ Args:
     points_enu: (M, 3) initial points; valid: (M,) bool, the tracks to use
         (all when None).
     options: gsvloc.BundleOptions, a dict of its fields, or None.
+
+Returns:
+    gsvloc.BundleResult; bad geometry or a failed solve is a status.
+)doc")
+      .def(
+          "solve_from",
+          [](const gsvloc::BundleInput& b, const gsvloc::BundleInit& init, const py::object& options_obj) {
+            const char* fn = "LocalBundle.solve_from";
+            const auto options = gsvloc::OptionsFrom<gsvloc::BundleOptions>(options_obj, fn, "BundleOptions");
+            if (init.points_enu.size() != b.tracks.size()) {
+              throw std::invalid_argument(std::string(fn) + ": init belongs to another bundle");
+            }
+            py::gil_scoped_release release;
+            return gsvloc::SolveLocalBundle(b, init.enu_from_cam, init.center_enu, init.points_enu, init.valid,
+                                            options, init.observation_used);
+          },
+          py::arg("init"), py::arg("options") = py::none(), R"doc(
+Solve from initialize()'s result, with only the panorama observations its
+essential matrices agree with (the usual path).
 
 Returns:
     gsvloc.BundleResult; bad geometry or a failed solve is a status.

@@ -479,6 +479,7 @@ struct PairEstimate {
   Eigen::Matrix3d enu_from_cam = Eigen::Matrix3d::Identity();
   Eigen::Vector3d direction = Eigen::Vector3d::Zero();  // Unit ENU direction from the panorama to the phone.
   std::vector<std::pair<int, Eigen::Vector3d>> points;  // (track, ENU offset from the panorama at unit baseline)
+  std::vector<int> inlier_tracks;  // Tracks consistent with the essential matrix (cheirality included).
 };
 
 PairEstimate EstimatePair(const BundleInput& input, int pano, const BundleOptions& options, std::mt19937* rng) {
@@ -550,6 +551,7 @@ PairEstimate EstimatePair(const BundleInput& input, int pano, const BundleOption
     if (std::abs(w) < 1e-12) continue;
     const Eigen::Vector3d x(points4.at<double>(0, i) / w, points4.at<double>(1, i) / w,
                             points4.at<double>(2, i) / w);
+    out.inlier_tracks.push_back(which[i]);
     const Eigen::Vector3d offset = enu_from_pair * x;
     if (offset.allFinite() && offset.norm() > 1e-9) out.points.emplace_back(which[i], offset);
   }
@@ -762,18 +764,93 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
     auto& c = candidates[t];
     if (c.empty()) continue;
     std::sort(c.begin(), c.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
-    init.points_enu[t] = c[(c.size() - 1) / 2].second;
+    // A point triangulated from two or more panoramas is metric already and
+    // independent of any pair's relative pose: it is preferred.
+    init.points_enu[t] = has_metric[t] ? metric[t] : c[(c.size() - 1) / 2].second;
     init.valid[t] = true;
     ++num_valid;
   }
-  init.status = num_valid >= options.min_inliers ? BundleStatus::kOk : BundleStatus::kTooFewTracks;
+  if (num_valid < options.min_inliers) {
+    init.status = BundleStatus::kTooFewTracks;
+    return init;
+  }
+  // A panorama observation is used when its pair's essential matrix agrees
+  // (observations of pairs that had too few tracks for one are kept).
+  init.observation_used.resize(num_tracks);
+  std::vector<std::vector<char>> pair_inlier(num_panos, std::vector<char>(num_tracks, 0));
+  for (int p = 0; p < num_panos; ++p) {
+    for (const int t : pairs[p].inlier_tracks) pair_inlier[p][t] = 1;
+  }
+  for (int t = 0; t < num_tracks; ++t) {
+    const BundleTrack& track = input.tracks[t];
+    init.observation_used[t].resize(track.panoramas.size());
+    for (size_t k = 0; k < track.panoramas.size(); ++k) {
+      const int p = track.panoramas[k];
+      init.observation_used[t][k] = !pairs[p].ok || pair_inlier[p][t];
+    }
+  }
+
+  // Each pair's phone pose carries its own essential-matrix error, so points
+  // of different pairs disagree with any one of them. PnP on the selected
+  // points gives the phone pose the majority agrees with; every track is then
+  // re-triangulated from its panorama rays and the phone's ray.
+  std::vector<Eigen::Vector3d> pnp_points;
+  std::vector<Eigen::Vector2d> pnp_pixels;
+  for (int t = 0; t < num_tracks; ++t) {
+    if (!init.valid[t]) continue;
+    pnp_points.push_back(init.points_enu[t]);
+    pnp_pixels.push_back(input.tracks[t].pixel);
+  }
+  PnpOptions pnp_options;
+  pnp_options.ransac_threshold_px = options.tukey_c * options.pixel_sigma_px;
+  pnp_options.min_inliers = std::max(options.min_inliers, 4);
+  const PnpResult pnp = EstimateCameraPose(pnp_points, pnp_pixels, input.camera, pnp_options);
+  if (pnp.status == PnpStatus::kOk) {
+    init.enu_from_cam = pnp.enu_from_cam;
+    init.center_enu = pnp.center_enu;
+    const Camera& cam = input.camera;
+    for (int t = 0; t < num_tracks; ++t) {
+      const BundleTrack& track = input.tracks[t];
+      const Eigen::Vector3d phone_ray =
+          (init.enu_from_cam * Eigen::Vector3d((track.pixel.x() - cam.cx) / cam.fx, (track.pixel.y() - cam.cy) / cam.fy,
+                                               1.0)).normalized();
+      BundleTrack with_phone;
+      for (size_t k = 0; k < track.panoramas.size(); ++k) {
+        if (!init.observation_used[t][k]) continue;
+        with_phone.panoramas.push_back(track.panoramas[k]);
+        with_phone.bearings.push_back(track.bearings[k]);
+      }
+      BundleInput phone_and_panos;
+      phone_and_panos.panoramas = input.panoramas;
+      PanoPose phone;
+      phone.center_enu = init.center_enu;
+      phone_and_panos.panoramas.push_back(phone);
+      with_phone.panoramas.push_back(num_panos);
+      with_phone.bearings.push_back(phone_ray);
+      Eigen::Vector3d point;
+      if (MidpointFromPanoramas(phone_and_panos, with_phone, &point)) {
+        init.points_enu[t] = point;
+        init.valid[t] = true;
+      }
+    }
+  }
+  init.status = BundleStatus::kOk;
   return init;
 }
 
 BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& enu_from_cam,
                               const Eigen::Vector3d& center_enu, const std::vector<Eigen::Vector3d>& points_enu,
-                              const std::vector<bool>& valid, const BundleOptions& options) {
+                              const std::vector<bool>& valid, const BundleOptions& options,
+                              const std::vector<std::vector<bool>>& observation_used) {
   const char* fn = "solve_local_bundle";
+  if (!observation_used.empty()) {
+    bool ok = observation_used.size() == input.tracks.size();
+    for (size_t t = 0; ok && t < input.tracks.size(); ++t) {
+      ok = observation_used[t].size() == input.tracks[t].panoramas.size();
+    }
+    if (!ok) throw std::invalid_argument(std::string(fn) + ": observation_used must match the tracks' panoramas");
+  }
+  const auto obs_used = [&](int t, size_t k) { return observation_used.empty() || observation_used[t][k]; };
   CheckBundleOptions(options, fn);
   input.Check(fn);
   const int num_panos = static_cast<int>(input.panoramas.size());
@@ -813,7 +890,9 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
   std::vector<Eigen::Vector3d> points(num_tracks);
   int num_used = 0;
   for (int t = 0; t < num_tracks; ++t) {
-    if (!valid[t] || !points_enu[t].allFinite() || input.tracks[t].panoramas.empty()) continue;
+    bool any_obs = false;
+    for (size_t k = 0; k < input.tracks[t].panoramas.size(); ++k) any_obs = any_obs || obs_used(t, k);
+    if (!valid[t] || !points_enu[t].allFinite() || !any_obs) continue;
     points[t] = points_enu[t] - origin;
     const double depth = (cam_from_enu * (points[t] - center)).z();
     if (!(depth >= std::max(options.min_depth_m, 1e-3))) continue;
@@ -845,6 +924,7 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
     for (size_t k = 0; k < track.panoramas.size(); ++k) {
       const int p = track.panoramas[k];
       pano_costs[t].emplace_back(local_panos[p], track.bearings[k], options.bearing_sigma_rad);
+      if (!obs_used(t, k)) continue;
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PanoBearingCost, 2, 6, 3>(
                                    new PanoBearingCost(pano_costs[t].back())),
                                &loss, deltas[p].data(), points[t].data());
@@ -941,6 +1021,7 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
     int pano_ok = 0;
     std::vector<bool> pano_in(pano_costs[t].size(), false);
     for (size_t k = 0; k < pano_costs[t].size(); ++k) {
+      if (!obs_used(t, k)) continue;
       double s[2];
       pano_costs[t][k](deltas[input.tracks[t].panoramas[k]].data(), points[t].data(), s);
       pano_in[k] = std::hypot(s[0], s[1]) <= c;

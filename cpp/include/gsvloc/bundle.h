@@ -172,7 +172,7 @@ struct BundleOptions {
   // geometrically from tukey_c * initial_scale to tukey_c, so that an
   // initial guess a few sigmas off is pulled in before outliers are cut.
   double initial_scale = 8.0;
-  int num_stages = 3;
+  int num_stages = 1;
   bool fix_panoramas = false;          // Hold the panoramas at their metadata (fixed-pose BA).
   bool fix_points = false;             // Hold the points at their initial values.
   BundleLinearSolver linear_solver = BundleLinearSolver::kDenseSchur;
@@ -206,6 +206,9 @@ struct BundleInit {
   std::vector<Eigen::Vector3d> points_enu;  // One per track.
   std::vector<bool> valid;                  // Track got an initial point.
   std::vector<int> pair_inliers;            // Essential-matrix inliers per panorama (0: pair failed).
+  // Per track, per panorama observation: whether the pair's essential matrix
+  // agrees with it (always true for a pair that had too few tracks).
+  std::vector<std::vector<bool>> observation_used;
 };
 
 // Initial phone pose and points: for each (frame, panorama) pair with enough
@@ -215,7 +218,10 @@ struct BundleInit {
 // direction. Every estimate of a point is expressed in the frame of the
 // reference panorama (the one with the most tracks) and the estimate with
 // the median L2 norm is kept. The phone pose comes from the reference pair
-// (or the pair with the most inliers when that one fails).
+// (or the pair with the most inliers when that one fails), then from PnP
+// (RANSAC) on the selected points when that succeeds; every track is then
+// re-triangulated from the phone's ray and its essential-consistent
+// panorama rays.
 BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& options);
 
 struct BundleResult {
@@ -241,11 +247,14 @@ struct BundleResult {
 };
 
 // Solves the local bundle from an initial phone pose and one initial point
-// per track (`valid` marks the tracks to use). Throws std::invalid_argument
-// on malformed input or options; bad geometry is a status.
+// per track (`valid` marks the tracks to use; `observation_used`, when not
+// empty, the panorama observations, as BundleInit gives them). Throws
+// std::invalid_argument on malformed input or options; bad geometry is a
+// status.
 BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& enu_from_cam,
                               const Eigen::Vector3d& center_enu, const std::vector<Eigen::Vector3d>& points_enu,
-                              const std::vector<bool>& valid, const BundleOptions& options);
+                              const std::vector<bool>& valid, const BundleOptions& options,
+                              const std::vector<std::vector<bool>>& observation_used = {});
 
 }  // namespace gsvloc
 

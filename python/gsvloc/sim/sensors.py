@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gsvloc.geo import LocalFrame
-from gsvloc.sim._options import Options, check_generator, check_number
+from gsvloc._options import Options, check_generator, check_number
 from gsvloc.sim.trajectory import Trajectory, _heading_in_0_360
 from gsvloc.types import GpsFixes, ImuSamples, PoseSeries
 

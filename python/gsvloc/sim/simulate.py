@@ -30,7 +30,7 @@ import gsvloc
 from gsvloc.dataset import DatasetWriter
 from gsvloc.geo import LocalFrame, wrap_deg
 from gsvloc.readers import PanoramaTruth, quat_wxyz_from_rotation
-from gsvloc.sim._options import Options, check_number
+from gsvloc._options import Options, check_number
 from gsvloc.sim.sensors import (ArkitOptions, GpsOptions, ImuOptions, PanoramaErrorOptions, perturb_panoramas,
                                 simulate_arkit, simulate_gps, simulate_imu)
 from gsvloc.sim.trajectory import RouteOptions, drive, enu_from_body, make_route

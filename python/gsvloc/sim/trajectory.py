@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gsvloc.sim._options import Options, check_generator, check_number, fail
+from gsvloc._options import Options, check_generator, check_number, fail
 
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(16)
 _POLYLINE_SPACING_M = 0.5

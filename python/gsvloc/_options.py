@@ -1,4 +1,4 @@
-"""The base class of the simulator's option classes.
+"""The base class of gsvloc's Python option classes (simulator, localization).
 
 Each option class is a frozen dataclass deriving from :class:`Options`. It is
 built from keyword arguments or from a dict (:meth:`Options.from_dict`); an

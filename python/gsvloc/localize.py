@@ -1,0 +1,723 @@
+"""Localize one phone frame against nearby Street View panoramas.
+
+:func:`localize_frame` chains the stages of the pipeline:
+
+1. panoramas near the prior (a :class:`~gsvloc.PanoramaStore` query, or the
+   nearest of a list);
+2. a virtual view of each panorama at the prior heading with the phone's
+   intrinsics (``gsvloc.backproject``), and its SIFT features; both are cached
+   per (panorama, view heading, camera, feature settings), in memory and in the
+   store, so that a panorama's view is computed once, not once per frame;
+3. SIFT features of the frame, FLANN matching against every view and K-VLD
+   filtering;
+4. tracks: each frame feature with the panoramas it was matched in, as unit
+   bearings on the panoramas' spheres;
+5. the pose, by one of two strategies:
+
+   - ``"fixed"``: triangulate the tracks seen in at least ``n`` panoramas with
+     the panorama poses held at their metadata, PnP (RANSAC, then refinement),
+     then a local bundle adjustment with the panoramas fixed (points and phone
+     refined, Tukey loss) that also gives the covariance;
+   - ``"bundle"``: the full local bundle adjustment in Ceres, panorama poses
+     bounded around their metadata with an optional Gaussian prior, phone pose
+     free, points from 8-point essential matrices (see ``gsvloc.LocalBundle``).
+
+6. the camera centre converted from the local ENU frame to WGS-84.
+
+A failure at any stage is a :class:`FrameResult` with a ``status`` other than
+``"ok"`` and a ``message``, never an exception and never a made-up pose. Bad
+arguments (wrong types, shapes, dtypes, NaN) raise ``ValueError``/``TypeError``.
+
+Convention:
+    WGS-84 (lat_deg, lon_deg, alt_m); a local ENU frame (metres) about
+    ``FrameResult.enu_origin``; headings clockwise from true north. The camera
+    orientation follows the virtual-camera convention: ``enu_from_cam =
+    gsvloc.enu_from_virtual_cam(heading_deg, pitch_deg, roll_deg)`` with OpenCV
+    camera axes (x right, y down, z forward). See docs/conventions.md.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import cv2
+import numpy as np
+
+from gsvloc import _core
+from gsvloc._options import Options, check_number, fail
+from gsvloc.geo import LocalFrame, wrap_deg
+from gsvloc.io import InputError, read_image
+
+STATUSES = ("ok", "no_panorama_in_range", "too_few_matches", "too_few_tracks", "degenerate_geometry",
+            "solver_failed", "too_few_inliers", "implausible_solution")
+
+# Version of the cached view and feature layout; bump to invalidate old caches.
+_VIEW_CACHE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Prior:
+    """What is known of the phone's pose before the frame: the EKF's estimate, or GPS.
+
+    Args:
+        lat_deg, lon_deg: WGS-84 position.
+        heading_deg: heading of the camera's optical axis, clockwise from north, or
+            None when unknown (views are then searched over all headings).
+        position_sigma_m: 1-sigma horizontal uncertainty of the position, > 0.
+        heading_sigma_deg: 1-sigma uncertainty of the heading, > 0.
+    """
+
+    lat_deg: float
+    lon_deg: float
+    heading_deg: float | None = None
+    position_sigma_m: float = 10.0
+    heading_sigma_deg: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("lat_deg", -90.0, 90.0), ("lon_deg", -180.0, 180.0)):
+            _check_real("Prior", name, getattr(self, name), low, high)
+        if self.heading_deg is not None:
+            _check_real("Prior", "heading_deg", self.heading_deg, -1e6, 1e6)
+        _check_real("Prior", "position_sigma_m", self.position_sigma_m, 0.0, 1e7, low_open=True)
+        _check_real("Prior", "heading_sigma_deg", self.heading_sigma_deg, 0.0, 1e6, low_open=True)
+
+
+@dataclass(frozen=True)
+class Panorama:
+    """A panorama given in memory (or by file) with its metadata, for :func:`localize_frame`.
+
+    ``image`` is an HxWx3 (BGR) or HxW uint8 equirectangular image; give it or
+    ``image_path``. ``alt_m`` may be None (Street View metadata has none).
+
+    Convention:
+        As :class:`gsvloc.StoredPanorama`: WGS-84 degrees and metres, ``heading_deg`` of
+        the centre column clockwise from north, pitch and roll as in docs/dataset-format.md.
+    """
+
+    pano_id: str
+    lat_deg: float
+    lon_deg: float
+    heading_deg: float
+    alt_m: float | None = None
+    pitch_deg: float = 0.0
+    roll_deg: float = 0.0
+    image: np.ndarray | None = field(default=None, repr=False, compare=False)
+    image_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class LocalizeOptions(Options):
+    """Options of :func:`localize_frame`. Build from kwargs or :meth:`from_dict`.
+
+    Convention:
+        Metres, degrees and pixels as the field names say.
+    """
+
+    method: str = "bundle"  # "bundle" (full local BA) or "fixed" (fixed-pose BA with PnP)
+    min_common_panoramas: int = 1  # n: a track must be matched in at least n panoramas ("fixed" needs 2 rays)
+    num_panoramas: int = 4  # panoramas used, nearest the prior first
+    search_radius_m: float = 50.0  # m, panoramas further from the prior are not used
+    heading_step_deg: float = 10.0  # deg, view headings are the prior heading rounded to this step
+    heading_search_step_deg: float = 45.0  # deg, views tried when the heading is unknown or very uncertain
+    max_heading_sigma_deg: float = 30.0  # deg, a prior heading less certain than this is searched
+    # Features and matching.
+    max_features: int = 4000  # SIFT features per image
+    ratio: float = 0.8  # Lowe's ratio test
+    kvld: Mapping[str, Any] | None = None  # gsvloc.KvldOptions fields; None: the reference defaults
+    min_matches: int = 8  # K-VLD matches a panorama needs to be used
+    # Geometry.
+    pixel_sigma_px: float = 2.0  # px, observation sigma in the frame and in the views
+    position_bound_m: float = 5.0  # m, bound on each coordinate of a panorama's centre change ("bundle")
+    rotation_bound_deg: float = 5.0  # deg, bound on each coordinate of its rotation change ("bundle")
+    pano_position_sigma_m: float = 1.0  # m, Gaussian prior on panorama centres; 0: none (the paper's BA)
+    pano_heading_sigma_deg: float = 2.0  # deg, Gaussian prior on panorama headings; 0: none
+    use_prior_position: bool = True  # the prior's position enters the BA as a Gaussian (sigma from the Prior)
+    tukey_c: float = 3.0  # Tukey biweight constant, in sigmas
+    linear_solver: str = "dense_schur"  # Ceres linear solver
+    min_inliers: int = 8  # inlier tracks a pose needs
+    max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
+    num_threads: int = 0  # feature and K-VLD threads; 0: OpenMP's default
+    seed: int = 0  # RANSAC and FLANN seed; results are deterministic
+    cache_views: bool = True  # keep views and features in memory (and in a store's feature cache)
+
+    def check(self) -> None:
+        if self.method not in ("bundle", "fixed"):
+            fail(self, "method", "must be 'bundle' or 'fixed'")
+        check_number(self, "min_common_panoramas", low=1, integer=True)
+        check_number(self, "num_panoramas", low=1, high=64, integer=True)
+        if self.min_common_panoramas > self.num_panoramas:
+            fail(self, "min_common_panoramas", f"must be at most num_panoramas ({self.num_panoramas})")
+        check_number(self, "search_radius_m", low=0.0, low_open=True)
+        check_number(self, "heading_step_deg", low=0.0, high=90.0, low_open=True)
+        check_number(self, "heading_search_step_deg", low=1.0, high=180.0)
+        check_number(self, "max_heading_sigma_deg", low=0.0)
+        check_number(self, "max_features", low=16, integer=True)
+        check_number(self, "ratio", low=0.0, high=1.0, low_open=True)
+        if self.kvld is not None and not isinstance(self.kvld, (Mapping, _core.KvldOptions)):
+            fail(self, "kvld", "must be a mapping of gsvloc.KvldOptions fields, a KvldOptions or None")
+        check_number(self, "min_matches", low=8, integer=True)
+        check_number(self, "pixel_sigma_px", low=0.0, low_open=True)
+        check_number(self, "position_bound_m", low=0.0)
+        check_number(self, "rotation_bound_deg", low=0.0, high=90.0)
+        check_number(self, "pano_position_sigma_m", low=0.0)
+        check_number(self, "pano_heading_sigma_deg", low=0.0)
+        if not isinstance(self.use_prior_position, bool):
+            fail(self, "use_prior_position", "must be a bool")
+        check_number(self, "tukey_c", low=0.0, low_open=True)
+        _core.BundleOptions(linear_solver=self.linear_solver)  # raises ValueError naming the choices
+        check_number(self, "min_inliers", low=3, integer=True)
+        check_number(self, "max_rms_reprojection_px", low=0.0, low_open=True)
+        check_number(self, "num_threads", low=0, high=256, integer=True)
+        check_number(self, "seed", low=0, high=2**32 - 1, integer=True)
+
+    def kvld_options(self) -> _core.KvldOptions:
+        if isinstance(self.kvld, _core.KvldOptions):
+            options = self.kvld
+        else:
+            options = _core.KvldOptions(**dict(self.kvld or {}))
+        options.num_threads = self.num_threads
+        return options
+
+
+@dataclass(frozen=True)
+class PanoramaUse:
+    """What one panorama contributed to a frame's result."""
+
+    pano_id: str
+    distance_m: float  # m, from the prior
+    view_heading_deg: float  # deg, heading of its virtual view
+    num_matches: int  # putative matches (ratio test)
+    num_kvld: int  # matches K-VLD kept
+    num_tracks: int  # tracks of the geometry that it observes
+    num_inliers: int  # of those, inliers of the final pose
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """The localization of one frame.
+
+    Attributes:
+        status: one of :data:`STATUSES`; the pose fields are NaN unless it is "ok".
+        message: why a frame failed ("" when ok).
+        lat_deg, lon_deg, alt_m: camera centre, WGS-84 (alt_m NaN when no panorama
+            had an altitude).
+        heading_deg, pitch_deg, roll_deg: camera orientation, virtual-camera convention.
+        center_enu: (3,) camera centre in the local frame ``enu_origin``, metres.
+        enu_from_cam: (3, 3) camera rotation (OpenCV axes) in that frame.
+        position_covariance: (3, 3) ENU covariance of the centre, m^2 (Ceres covariance
+            estimation; NaN where it could not be computed). With the pano prior it
+            includes the panoramas' uncertainty; otherwise it is conditional on them.
+        enu_origin: the local ENU frame of ``center_enu``.
+        method, min_common_panoramas: what was run.
+        panoramas: per panorama used, its matches and inliers.
+        num_tracks, num_inliers: tracks in the geometry and inliers of the pose.
+        rms_reprojection_px: phone-frame RMS reprojection error of the inliers.
+        timings_ms: per stage ("panoramas", "views", "frame_features", "matching",
+            "kvld", "geometry", "total").
+    """
+
+    status: str
+    message: str
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    heading_deg: float
+    pitch_deg: float
+    roll_deg: float
+    center_enu: np.ndarray
+    enu_from_cam: np.ndarray
+    position_covariance: np.ndarray
+    enu_origin: LocalFrame | None
+    method: str
+    min_common_panoramas: int
+    panoramas: tuple[PanoramaUse, ...]
+    num_tracks: int
+    num_inliers: int
+    rms_reprojection_px: float
+    timings_ms: dict[str, float]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def position_sigma_m(self) -> float:
+        """Horizontal 1-sigma uncertainty, m: sqrt of the mean of the E and N variances (NaN if unknown)."""
+        return float(math.sqrt(0.5 * (self.position_covariance[0, 0] + self.position_covariance[1, 1])))
+
+
+# ----------------------------------------------------------------------------- views
+
+
+@dataclass
+class _View:
+    """A panorama's virtual view: grey image, its K-VLD pyramid and features."""
+
+    heading_deg: float
+    image: np.ndarray
+    features: _core.Features
+    pyramid: _core.KvldPyramid | None = None
+
+    def kvld_pyramid(self, num_threads: int) -> _core.KvldPyramid:
+        if self.pyramid is None:
+            self.pyramid = _core.KvldPyramid(self.image, num_threads=num_threads)
+        return self.pyramid
+
+
+class _ViewCache:
+    """A bounded in-memory LRU of panorama views, shared by the frames of a process."""
+
+    def __init__(self, max_entries: int = 256) -> None:
+        self.max_entries = max_entries
+        self._entries: OrderedDict[tuple, _View] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: tuple) -> _View | None:
+        with self._lock:
+            view = self._entries.get(key)
+            if view is not None:
+                self._entries.move_to_end(key)
+            return view
+
+    def put(self, key: tuple, view: _View) -> None:
+        with self._lock:
+            self._entries[key] = view
+            self._entries.move_to_end(key)
+            while len(self._entries) > self.max_entries:
+                self._entries.popitem(last=False)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+
+
+_VIEWS = _ViewCache()
+
+
+def clear_view_cache() -> None:
+    """Forget the views kept in memory (the store's feature cache is left as it is)."""
+    _VIEWS.clear()
+
+
+def _view_key(camera: _core.Camera, heading_deg: float, options: LocalizeOptions) -> str:
+    return (f"view-v{_VIEW_CACHE_VERSION}/sift{options.max_features}/h{heading_deg:.3f}/"
+            f"{camera.width}x{camera.height}/f{camera.fx:.4f},{camera.fy:.4f}/c{camera.cx:.4f},{camera.cy:.4f}")
+
+
+class _Source:
+    """Uniform access to the panoramas of a store or of a list."""
+
+    def __init__(self, panoramas) -> None:
+        from gsvloc.store import PanoramaStore  # the store module imports this one's users
+
+        self.store = panoramas if isinstance(panoramas, PanoramaStore) else None
+        if self.store is None:
+            if isinstance(panoramas, (str, bytes, Path)) or not isinstance(panoramas, Sequence):
+                raise TypeError("localize_frame: panoramas must be a PanoramaStore or a sequence of panoramas "
+                                f"(got {type(panoramas).__name__})")
+            for i, p in enumerate(panoramas):
+                for name in ("pano_id", "lat_deg", "lon_deg", "heading_deg"):
+                    if not hasattr(p, name):
+                        raise TypeError(f"localize_frame: panoramas[{i}] has no {name} (got {type(p).__name__})")
+                if getattr(p, "image", None) is None and getattr(p, "image_path", None) is None:
+                    raise ValueError(f"localize_frame: panoramas[{i}] ({p.pano_id}) has neither image nor image_path")
+                for name in ("lat_deg", "lon_deg", "heading_deg"):
+                    _check_real("localize_frame", f"panoramas[{i}].{name}", getattr(p, name), -1e6, 1e6)
+            self.items = list(panoramas)
+            self.tag = ("list",)
+        else:
+            self.tag = ("store", str(panoramas.path))
+
+    def near(self, lat_deg: float, lon_deg: float, radius_m: float, k: int) -> list[tuple[Any, float]]:
+        if self.store is not None:
+            return [(p, p.distance_m) for p in self.store.near(lat_deg, lon_deg, radius_m=radius_m, k=k)]
+        if not self.items:
+            return []
+        frame = LocalFrame(lat_deg, lon_deg)
+        enu = frame.to_enu([p.lat_deg for p in self.items], [p.lon_deg for p in self.items])
+        d = np.hypot(enu[:, 0], enu[:, 1])
+        order = np.argsort(d, kind="stable")
+        return [(self.items[i], float(d[i])) for i in order[:k] if d[i] <= radius_m]
+
+    def image(self, pano) -> np.ndarray:
+        if self.store is not None:
+            return self.store.image(pano.pano_id)
+        if getattr(pano, "image", None) is not None:
+            return np.asarray(pano.image)
+        return read_image(pano.image_path)
+
+    def view(self, pano, camera: _core.Camera, heading_deg: float, options: LocalizeOptions) -> _View:
+        key = _view_key(camera, heading_deg, options)
+        memory_key = (*self.tag, pano.pano_id, _image_identity(pano), key)
+        if options.cache_views:
+            view = _VIEWS.get(memory_key)
+            if view is not None:
+                return view
+            if self.store is not None:
+                cached = self.store.get_features(pano.pano_id, key)
+                if isinstance(cached, dict) and {"image", "xy", "scale", "orientation_rad", "response",
+                                                 "descriptors"} <= cached.keys():
+                    view = _View(heading_deg, cached["image"], _core.Features(
+                        cached["xy"], cached["scale"], cached["orientation_rad"], cached["response"],
+                        cached["descriptors"]))
+                    _VIEWS.put(memory_key, view)
+                    return view
+        pano_image = self.image(pano)
+        rendered = _core.backproject(pano_image, camera, heading_deg, 0.0, 0.0, float(pano.heading_deg),
+                                     num_threads=options.num_threads)
+        grey = _grey(rendered)
+        features = _core.extract_features(grey, max_features=options.max_features)
+        view = _View(heading_deg, grey, features)
+        if options.cache_views:
+            _VIEWS.put(memory_key, view)
+            if self.store is not None:
+                self.store.put_features(pano.pano_id, key, {
+                    "image": grey, "xy": features.xy, "scale": features.scale,
+                    "orientation_rad": features.orientation_rad, "response": features.response,
+                    "descriptors": features.descriptors})
+        return view
+
+
+def _image_identity(pano) -> Any:
+    image = getattr(pano, "image", None)
+    if image is not None:
+        return ("array", id(image))
+    return ("file", str(getattr(pano, "image_path", "")))
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 2:
+        return np.ascontiguousarray(image)
+    if image.shape[2] == 1:
+        return np.ascontiguousarray(image[..., 0])
+    code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+    return cv2.cvtColor(image, code)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _check_real(owner: str, name: str, value, low: float, high: float, low_open: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or \
+            not math.isfinite(float(value)):
+        raise ValueError(f"{owner}: {name} must be a finite number (got {value!r})")
+    v = float(value)
+    if v < low or v > high or (low_open and v == low):
+        raise ValueError(f"{owner}: {name} must be in {'(' if low_open else '['}{low}, {high}] (got {value!r})")
+    return v
+
+
+def virtual_cam_angles(enu_from_cam: np.ndarray) -> tuple[float, float, float]:
+    """(heading_deg, pitch_deg, roll_deg) with ``enu_from_virtual_cam(h, p, r) == enu_from_cam``.
+
+    Convention:
+        The inverse of :func:`gsvloc.enu_from_virtual_cam`; heading in [0, 360), pitch in
+        [-90, 90], roll in [-180, 180).
+    """
+    r = np.asarray(enu_from_cam, dtype=np.float64)
+    forward = r[:, 2]
+    heading = math.degrees(math.atan2(forward[0], forward[1])) % 360.0
+    pitch = math.degrees(math.asin(float(np.clip(forward[2], -1.0, 1.0))))
+    level = _core.enu_from_virtual_cam(heading, pitch, 0.0)
+    m = level.T @ r
+    roll = float(wrap_deg(math.degrees(math.atan2(m[1, 0], m[0, 0]))))
+    return heading, pitch, roll
+
+
+def _check_frame(frame, camera: _core.Camera) -> np.ndarray:
+    if not isinstance(frame, np.ndarray):
+        raise ValueError(f"localize_frame: frame must be a numpy.ndarray (got {type(frame).__name__})")
+    ok = frame.dtype == np.uint8 and (frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] in (1, 3, 4)))
+    if not ok or frame.size == 0:
+        raise ValueError("localize_frame: frame must be a non-empty HxW or HxWxC (C = 1, 3 or 4) uint8 image "
+                         f"(got {frame.dtype} with shape {frame.shape})")
+    if frame.shape[:2] != (camera.height, camera.width):
+        raise ValueError(f"localize_frame: frame is {frame.shape[1]}x{frame.shape[0]} but the camera is "
+                         f"{camera.width}x{camera.height}")
+    return _grey(frame)
+
+
+def _options_from(options) -> LocalizeOptions:
+    if options is None:
+        options = LocalizeOptions()
+    elif isinstance(options, Mapping):
+        options = LocalizeOptions.from_dict(options)
+    elif not isinstance(options, LocalizeOptions):
+        raise TypeError("localize_frame: options must be a LocalizeOptions, a dict or None "
+                        f"(got {type(options).__name__})")
+    options.check()
+    return options
+
+
+def _pano_rotation(pano) -> np.ndarray:
+    return _core.enu_from_pano(float(pano.heading_deg), float(getattr(pano, "pitch_deg", 0.0) or 0.0),
+                               float(getattr(pano, "roll_deg", 0.0) or 0.0))
+
+
+# ----------------------------------------------------------------------------- the frame
+
+
+def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Prior | None = None,
+                   options: LocalizeOptions | Mapping[str, Any] | None = None) -> FrameResult:
+    """Localize one phone frame against the panoramas near its prior.
+
+    Args:
+        frame: the phone image, HxW or HxWxC (BGR/BGRA) uint8, of the camera's size.
+        panoramas: a :class:`gsvloc.PanoramaStore` (queried near the prior) or a
+            sequence of panoramas with metadata (:class:`Panorama`,
+            :class:`gsvloc.StoredPanorama`, ...).
+        camera: the phone camera's intrinsics (``gsvloc.Camera``).
+        prior: the EKF's estimate or a GPS fix. Without one (lists only) the frame
+            is localized near the panoramas given, with the heading searched.
+        options: :class:`LocalizeOptions`, a dict of its fields, or None.
+
+    Returns:
+        A :class:`FrameResult`; ``status`` says whether it holds a pose.
+
+    Raises:
+        ValueError: a malformed frame, camera, prior or option value.
+        TypeError: arguments of the wrong type, an unknown option.
+
+    Convention:
+        See the module docstring.
+    """
+    t_start = time.perf_counter()
+    timings = {k: 0.0 for k in ("panoramas", "views", "frame_features", "matching", "kvld", "geometry")}
+    if not isinstance(camera, _core.Camera):
+        raise TypeError(f"localize_frame: camera must be a gsvloc.Camera (got {type(camera).__name__})")
+    grey = _check_frame(frame, camera)
+    options = _options_from(options)
+    if prior is not None and not isinstance(prior, Prior):
+        raise TypeError(f"localize_frame: prior must be a gsvloc.Prior or None (got {type(prior).__name__})")
+    source = _Source(panoramas)
+    if prior is None and source.store is not None:
+        raise ValueError("localize_frame: a PanoramaStore needs a prior to search near")
+
+    def failed(status: str, message: str, origin=None, uses=(), num_tracks=0) -> FrameResult:
+        timings["total"] = (time.perf_counter() - t_start) * 1e3
+        nan3 = np.full(3, np.nan)
+        return FrameResult(status, message, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, nan3,
+                           np.full((3, 3), np.nan), np.full((3, 3), np.nan), origin, options.method,
+                           options.min_common_panoramas, tuple(uses), num_tracks, 0, math.nan, dict(timings))
+
+    # 1. Panoramas near the prior.
+    t0 = time.perf_counter()
+    if prior is None:
+        if not source.items:
+            return failed("no_panorama_in_range", "no panoramas were given")
+        lat = float(np.mean([p.lat_deg for p in source.items]))
+        lon = float(np.mean([p.lon_deg for p in source.items]))
+        spread = LocalFrame(lat, lon).to_enu([p.lat_deg for p in source.items], [p.lon_deg for p in source.items])
+        prior = Prior(lat, lon, None, max(float(np.max(np.hypot(spread[:, 0], spread[:, 1]))), 1.0), 180.0)
+        radius = math.inf
+    else:
+        radius = options.search_radius_m
+    nearby = source.near(prior.lat_deg, prior.lon_deg, radius, options.num_panoramas)
+    timings["panoramas"] = (time.perf_counter() - t0) * 1e3
+    if not nearby:
+        return failed("no_panorama_in_range", f"no panorama within {radius:g} m of the prior")
+
+    known_alt = [p.alt_m for p, _ in nearby if getattr(p, "alt_m", None) is not None and math.isfinite(p.alt_m)]
+    origin_alt = float(np.mean(known_alt)) if known_alt else 0.0
+    origin = LocalFrame(prior.lat_deg, prior.lon_deg, origin_alt)
+    pano_centers = np.array([origin.to_enu(p.lat_deg, p.lon_deg,
+                                           p.alt_m if getattr(p, "alt_m", None) is not None else origin_alt)
+                             for p, _ in nearby]).reshape(-1, 3)
+    pano_rotations = np.stack([_pano_rotation(p) for p, _ in nearby])
+
+    # 2-3. Frame features, then views, matches and K-VLD per panorama.
+    t0 = time.perf_counter()
+    frame_features = _core.extract_features(grey, max_features=options.max_features)
+    frame_pyramid = _core.KvldPyramid(grey, num_threads=options.num_threads)
+    timings["frame_features"] = (time.perf_counter() - t0) * 1e3
+    if len(frame_features) < options.min_matches:
+        return failed("too_few_matches", f"the frame has only {len(frame_features)} features", origin)
+    kvld_options = options.kvld_options()
+    unreadable: dict[str, str] = {}
+
+    def match(pano, heading: float) -> tuple[_View, int, np.ndarray]:
+        t = time.perf_counter()
+        try:
+            view = source.view(pano, camera, heading, options)
+        except (InputError, ValueError) as exc:  # a missing or corrupt image: the panorama is skipped
+            unreadable[pano.pano_id] = str(exc)
+            return None, 0, np.zeros((0, 2), np.int64)
+        finally:
+            timings["views"] += (time.perf_counter() - t) * 1e3
+        if len(view.features) < 2:
+            return view, 0, np.zeros((0, 2), np.int64)
+        t = time.perf_counter()
+        matches = _core.match_features(frame_features, view.features, options.ratio, seed=options.seed,
+                                       num_threads=options.num_threads)
+        timings["matching"] += (time.perf_counter() - t) * 1e3
+        if len(matches) < options.min_matches:
+            return view, len(matches), np.zeros((0, 2), np.int64)
+        t = time.perf_counter()
+        kept = _core.kvld_filter(frame_pyramid, view.kvld_pyramid(options.num_threads), frame_features,
+                                 view.features, matches, kvld_options).kept
+        timings["kvld"] += (time.perf_counter() - t) * 1e3
+        return view, len(matches), matches.indices[kept]
+
+    heading = prior.heading_deg
+    searched: dict[float, tuple] = {}
+    if heading is None or prior.heading_sigma_deg > options.max_heading_sigma_deg:
+        # Unknown heading: try views of the nearest panorama all around, keep the best.
+        step = options.heading_search_step_deg
+        best = None
+        for h in np.arange(0.0, 360.0, step):
+            result = match(nearby[0][0], float(h))
+            searched[float(h)] = result
+            if best is None or len(result[2]) > len(searched[best][2]):
+                best = float(h)
+        heading = best
+    view_heading = (round(float(heading) / options.heading_step_deg) * options.heading_step_deg) % 360.0
+
+    uses, per_pano = [], []
+    for i, (pano, distance) in enumerate(nearby):
+        if i == 0 and view_heading in searched:
+            view, num_matches, kept = searched[view_heading]
+        else:
+            view, num_matches, kept = match(pano, view_heading)
+        per_pano.append((view, kept))
+        uses.append([pano.pano_id, float(distance), view_heading, num_matches, len(kept), 0, 0])
+
+    # 4. Tracks: frame feature -> (panorama, bearing in its own frame).
+    view_cam = _core.enu_from_virtual_cam(view_heading, 0.0, 0.0)
+    obs_frame, obs_pano, obs_bearing = [], [], []
+    # SIFT repeats a keypoint once per dominant orientation: one track per frame
+    # location, one frame feature per view location.
+    frame_first = _first_of_each_location(frame_features.xy)
+    for p, (view, kept) in enumerate(per_pano):
+        if len(kept):
+            kept = kept[frame_first[kept[:, 0]] == kept[:, 0]]
+            kept = kept[np.unique(_first_of_each_location(view.features.xy)[kept[:, 1]], return_index=True)[1]]
+        if len(kept) < options.min_matches:
+            continue
+        xy = view.features.xy[kept[:, 1]].astype(np.float64)
+        rays = np.c_[(xy[:, 0] - camera.cx) / camera.fx, (xy[:, 1] - camera.cy) / camera.fy, np.ones(len(xy))]
+        pano_from_view = _core.enu_from_pano(float(nearby[p][0].heading_deg)).T @ view_cam
+        bearings = rays @ pano_from_view.T
+        bearings /= np.linalg.norm(bearings, axis=1, keepdims=True)
+        obs_frame.append(kept[:, 0])
+        obs_pano.append(np.full(len(kept), p))
+        obs_bearing.append(bearings)
+    if not obs_frame:
+        note = "".join(f"; {k}: {v}" for k, v in unreadable.items())
+        return failed("too_few_matches", f"no panorama kept {options.min_matches} or more matches after K-VLD"
+                      + note, origin, _uses(uses))
+    obs_frame = np.concatenate(obs_frame)
+    obs_pano = np.concatenate(obs_pano)
+    obs_bearing = np.concatenate(obs_bearing)
+    n_min = options.min_common_panoramas if options.method == "bundle" else max(options.min_common_panoramas, 2)
+    frame_ids, obs_track = np.unique(obs_frame, return_inverse=True)
+    counts = np.bincount(obs_track, minlength=len(frame_ids))
+    keep_track = counts >= n_min
+    keep_obs = keep_track[obs_track]
+    new_index = np.cumsum(keep_track) - 1
+    frame_ids = frame_ids[keep_track]
+    obs_track = new_index[obs_track[keep_obs]]
+    obs_pano, obs_bearing = obs_pano[keep_obs], obs_bearing[keep_obs]
+    for p in range(len(nearby)):
+        uses[p][5] = int(np.sum(obs_pano == p))
+    if len(frame_ids) < options.min_inliers:
+        return failed("too_few_tracks", f"{len(frame_ids)} tracks are matched in at least {n_min} panoramas "
+                      f"(need {options.min_inliers})", origin, _uses(uses), len(frame_ids))
+
+    # 5. Geometry.
+    t0 = time.perf_counter()
+    pixels = frame_features.xy[frame_ids].astype(np.float64)
+    prior_center = np.zeros(3)
+    prior_sigma = prior.position_sigma_m if options.use_prior_position else 0.0
+    bundle = _core.LocalBundle(camera, pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing,
+                               prior_center, prior_sigma)
+    bundle_options = _core.BundleOptions(
+        position_bound_m=options.position_bound_m, rotation_bound_deg=options.rotation_bound_deg,
+        pano_position_sigma_m=options.pano_position_sigma_m, pano_heading_sigma_deg=options.pano_heading_sigma_deg,
+        pixel_sigma_px=options.pixel_sigma_px, bearing_sigma_rad=options.pixel_sigma_px / camera.fx,
+        tukey_c=options.tukey_c, linear_solver=options.linear_solver, min_inliers=options.min_inliers,
+        seed=options.seed, fix_panoramas=options.method == "fixed")
+    if options.method == "fixed":
+        start = _fixed_start(pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing, camera,
+                             options)
+        if isinstance(start, str):
+            timings["geometry"] = (time.perf_counter() - t0) * 1e3
+            return failed("degenerate_geometry", start, origin, _uses(uses), len(frame_ids))
+        solved = bundle.solve(*start, options=bundle_options)
+    else:
+        init = bundle.initialize(bundle_options)
+        if init.status != "ok":
+            timings["geometry"] = (time.perf_counter() - t0) * 1e3
+            status = "degenerate_geometry" if init.status == "initialization_failed" else "too_few_tracks"
+            return failed(status, f"bundle initialisation: {init.status}", origin, _uses(uses), len(frame_ids))
+        solved = bundle.solve_from(init, bundle_options)
+    timings["geometry"] = (time.perf_counter() - t0) * 1e3
+    if solved.status != "ok":
+        status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed"}.get(solved.status,
+                                                                                             "too_few_inliers")
+        return failed(status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)", origin,
+                      _uses(uses), len(frame_ids))
+    for p in range(len(nearby)):
+        uses[p][6] = int(solved.pano_inliers[p])
+    if solved.rms_reprojection_px > options.max_rms_reprojection_px:
+        return failed("implausible_solution", f"RMS reprojection error {solved.rms_reprojection_px:.2f} px exceeds "
+                      f"{options.max_rms_reprojection_px:g} px", origin, _uses(uses), len(frame_ids))
+    center = solved.center_enu
+    nearest = float(np.min(np.linalg.norm(pano_centers[:, :2] - center[:2], axis=1)))
+    if nearest > options.search_radius_m or np.linalg.norm(center[:2]) > radius + 3 * prior.position_sigma_m:
+        return failed("implausible_solution", f"the solution lies {nearest:.1f} m from the nearest panorama",
+                      origin, _uses(uses), len(frame_ids))
+
+    # 6. To WGS-84.
+    lat, lon, alt = origin.to_geodetic(center)
+    heading_deg, pitch_deg, roll_deg = virtual_cam_angles(solved.enu_from_cam)
+    timings["total"] = (time.perf_counter() - t_start) * 1e3
+    return FrameResult(
+        "ok", "", float(lat), float(lon), float(alt) if known_alt else math.nan, heading_deg, pitch_deg, roll_deg,
+        center.copy(), solved.enu_from_cam.copy(), solved.center_covariance.copy(), origin, options.method,
+        options.min_common_panoramas, _uses(uses), len(frame_ids), int(solved.num_inliers),
+        float(solved.rms_reprojection_px), dict(timings))
+
+
+def _first_of_each_location(xy: np.ndarray) -> np.ndarray:
+    """For each feature, the index of the first feature at the same pixel location (to 1/100 px)."""
+    if len(xy) == 0:
+        return np.zeros(0, np.int64)
+    _, first, inverse = np.unique(np.round(np.asarray(xy, np.float64) * 100.0), axis=0, return_index=True,
+                                  return_inverse=True)
+    return first[inverse.reshape(-1)]
+
+
+def _uses(rows: list[list]) -> tuple[PanoramaUse, ...]:
+    return tuple(PanoramaUse(*row) for row in rows)
+
+
+def _fixed_start(pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing, camera, options):
+    """Triangulated points (panoramas fixed) and a PnP pose: the start of the fixed-pose BA, or a reason."""
+    num_tracks = len(pixels)
+    points = np.zeros((num_tracks, 3))
+    valid = np.zeros(num_tracks, bool)
+    order = np.argsort(obs_track, kind="stable")
+    bounds = np.searchsorted(obs_track[order], np.arange(num_tracks + 1))
+    for t in range(num_tracks):
+        obs = order[bounds[t]:bounds[t + 1]]
+        tri = _core.triangulate_from_panoramas(pano_centers[obs_pano[obs]], pano_rotations[obs_pano[obs]],
+                                               obs_bearing[obs])
+        if tri.status == "ok" and tri.rms_angle_rad <= options.tukey_c * options.pixel_sigma_px / camera.fx:
+            points[t] = tri.point_enu
+            valid[t] = True
+    if valid.sum() < options.min_inliers:
+        return f"{int(valid.sum())} tracks triangulate from the panoramas (need {options.min_inliers})"
+    idx = np.flatnonzero(valid)
+    pnp = _core.estimate_camera_pose(points[idx], pixels[idx], camera,
+                                     ransac_threshold_px=options.tukey_c * options.pixel_sigma_px,
+                                     min_inliers=options.min_inliers)
+    if pnp.status != "ok":
+        return f"PnP: {pnp.status}"
+    inlier = np.zeros(num_tracks, bool)
+    inlier[idx[pnp.inliers]] = True
+    return pnp.enu_from_cam, pnp.center_enu, points, inlier
