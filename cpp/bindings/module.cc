@@ -1264,6 +1264,8 @@ Fields (units in the names):
     max_iterations (per stage), num_threads, compute_covariance.
     min_inliers: fewer inlier tracks is a failure.
     min_depth_m: points nearer the initial phone pose are dropped.
+    min_spread_ratio, max_position_sigma_m: degeneracy tests (inliers on a
+        line; a centre sigma above this) that give status "degenerate".
     essential_threshold_px, essential_iterations, min_pair_matches, seed:
         the 8-point RANSAC of initialize().
 )doc")
@@ -1294,6 +1296,8 @@ Fields (units in the names):
       .def_readwrite("compute_covariance", &gsvloc::BundleOptions::compute_covariance)
       .def_readwrite("min_inliers", &gsvloc::BundleOptions::min_inliers)
       .def_readwrite("min_depth_m", &gsvloc::BundleOptions::min_depth_m)
+      .def_readwrite("min_spread_ratio", &gsvloc::BundleOptions::min_spread_ratio)
+      .def_readwrite("max_position_sigma_m", &gsvloc::BundleOptions::max_position_sigma_m)
       .def_readwrite("essential_threshold_px", &gsvloc::BundleOptions::essential_threshold_px)
       .def_readwrite("essential_iterations", &gsvloc::BundleOptions::essential_iterations)
       .def_readwrite("min_pair_matches", &gsvloc::BundleOptions::min_pair_matches)
@@ -1330,7 +1334,8 @@ Convention:
 The solved local bundle.
 
 Convention:
-    status: "ok", "too_few_tracks", "solver_failed" or "too_few_inliers"; the
+    status: "ok", "too_few_tracks", "solver_failed", "too_few_inliers" or
+    "degenerate"; the
     pose means something only when it is "ok". enu_from_cam (3, 3), center_enu
     (3,) ENU metres; center_covariance (3, 3) m^2 (NaN unless covariance_ok;
     conditional on the panoramas unless a pano prior is on).

@@ -624,6 +624,7 @@ const char* ToString(BundleStatus status) {
     case BundleStatus::kInitializationFailed: return "initialization_failed";
     case BundleStatus::kSolverFailed: return "solver_failed";
     case BundleStatus::kTooFewInliers: return "too_few_inliers";
+    case BundleStatus::kDegenerate: return "degenerate";
   }
   return "unknown";
 }
@@ -651,6 +652,8 @@ bool BundleOptions::Check(std::string* error) const {
   if (num_threads < 1 || num_threads > 256) return fail("num_threads must be in [1, 256]");
   if (min_inliers < 3) return fail("min_inliers must be >= 3");
   if (!non_negative(min_depth_m)) return fail("min_depth_m must be finite and >= 0");
+  if (!(min_spread_ratio >= 0.0 && min_spread_ratio < 1.0)) return fail("min_spread_ratio must be in [0, 1)");
+  if (!positive(max_position_sigma_m)) return fail("max_position_sigma_m must be finite and > 0");
   if (!positive(essential_threshold_px)) return fail("essential_threshold_px must be finite and > 0");
   if (essential_iterations < 1) return fail("essential_iterations must be >= 1");
   if (min_pair_matches < 8) return fail("min_pair_matches must be >= 8 (the 8-point algorithm)");
@@ -885,9 +888,23 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
   for (auto& p : local_panos) p.center_enu -= origin;
   Eigen::Quaterniond cam_from_enu(enu_from_cam.transpose());
   cam_from_enu.normalize();
-  double q[4] = {cam_from_enu.x(), cam_from_enu.y(), cam_from_enu.z(), cam_from_enu.w()};
-  Eigen::Vector3d center = center_enu - origin;
-  std::vector<Eigen::Vector3d> points(num_tracks);
+  // All parameters live in one buffer in a fixed layout [q, centre, deltas,
+  // points]: Ceres orders covariance blocks by address, so separate heap
+  // blocks would make the covariance depend on the allocator.
+  std::vector<double> parameters(7 + 6 * num_panos + 3 * num_tracks, 0.0);
+  double* q = parameters.data();
+  q[0] = cam_from_enu.x();
+  q[1] = cam_from_enu.y();
+  q[2] = cam_from_enu.z();
+  q[3] = cam_from_enu.w();
+  Eigen::Map<Eigen::Vector3d> center(parameters.data() + 4);
+  center = center_enu - origin;
+  std::vector<Eigen::Map<Eigen::Matrix<double, 6, 1>>> deltas;
+  std::vector<Eigen::Map<Eigen::Vector3d>> points;
+  deltas.reserve(num_panos);
+  points.reserve(num_tracks);
+  for (int p = 0; p < num_panos; ++p) deltas.emplace_back(parameters.data() + 7 + 6 * p);
+  for (int t = 0; t < num_tracks; ++t) points.emplace_back(parameters.data() + 7 + 6 * num_panos + 3 * t);
   int num_used = 0;
   for (int t = 0; t < num_tracks; ++t) {
     bool any_obs = false;
@@ -909,7 +926,6 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
   problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(problem_options);
   ceres::LossFunctionWrapper loss(new ceres::TukeyLoss(options.tukey_c), ceres::TAKE_OWNERSHIP);
-  std::vector<Eigen::Matrix<double, 6, 1>> deltas(num_panos, Eigen::Matrix<double, 6, 1>::Zero());
   std::vector<bool> observed(num_panos, false);
   std::vector<PhonePixelCost> phone_costs;
   std::vector<std::vector<PanoBearingCost>> pano_costs(num_tracks);
@@ -1053,6 +1069,46 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
     result.status = BundleStatus::kTooFewInliers;
     return result;
   }
+  // Inliers that all lie on one image line or one 3D line pin no pose down.
+  // The 3D spread leaves out points over 5x the median distance from the
+  // phone: a few far, low-parallax points would dominate it.
+  {
+    std::vector<double> distances;
+    for (int t = 0; t < num_tracks; ++t) {
+      if (result.inlier[t]) distances.push_back((result.points_enu[t] - result.center_enu).norm());
+    }
+    std::nth_element(distances.begin(), distances.begin() + distances.size() / 2, distances.end());
+    const double max_distance = 5.0 * distances[distances.size() / 2];
+    Eigen::Vector2d mean_px = Eigen::Vector2d::Zero();
+    Eigen::Vector3d mean_pt = Eigen::Vector3d::Zero();
+    int num_near = 0;
+    for (int t = 0; t < num_tracks; ++t) {
+      if (!result.inlier[t]) continue;
+      mean_px += input.tracks[t].pixel;
+      if ((result.points_enu[t] - result.center_enu).norm() > max_distance) continue;
+      mean_pt += result.points_enu[t];
+      ++num_near;
+    }
+    mean_px /= result.num_inliers;
+    mean_pt /= std::max(num_near, 1);
+    Eigen::Matrix2d cov_px = Eigen::Matrix2d::Zero();
+    Eigen::Matrix3d cov_pt = Eigen::Matrix3d::Zero();
+    for (int t = 0; t < num_tracks; ++t) {
+      if (!result.inlier[t]) continue;
+      const Eigen::Vector2d d = input.tracks[t].pixel - mean_px;
+      cov_px += d * d.transpose();
+      if ((result.points_enu[t] - result.center_enu).norm() > max_distance) continue;
+      const Eigen::Vector3d e = result.points_enu[t] - mean_pt;
+      cov_pt += e * e.transpose();
+    }
+    const Eigen::Vector2d ev_px = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(cov_px / result.num_inliers).eigenvalues();
+    const Eigen::Vector3d ev_pt = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov_pt / std::max(num_near, 1)).eigenvalues();
+    const double spread = options.min_spread_ratio * options.min_spread_ratio;
+    if (!(ev_px[1] >= 4.0) || !(ev_px[0] >= spread * ev_px[1]) || !(ev_pt[1] >= spread * ev_pt[2])) {
+      result.status = BundleStatus::kDegenerate;
+      return result;
+    }
+  }
   result.status = BundleStatus::kOk;
 
   if (options.compute_covariance) {
@@ -1077,6 +1133,8 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
         cov.allFinite()) {
       result.center_covariance = cov;
       result.covariance_ok = true;
+      const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues()[2];
+      if (!(std::sqrt(std::max(largest, 0.0)) <= options.max_position_sigma_m)) result.status = BundleStatus::kDegenerate;
     }
   }
   return result;

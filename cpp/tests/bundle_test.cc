@@ -670,8 +670,6 @@ TEST(LocalBundle, IdenticalPixelsAreNotASuccess) {
 }
 
 TEST(LocalBundle, IdenticalPixelsAreNotASuccessFromAGivenStart) {
-  GTEST_SKIP() << "with graduated robustness SolveLocalBundle returns kOk with all 60 tracks inliers and the "
-                  "phone about 660 km away, where every point projects to the principal point";
   // The same pixels from the true pose and points, as an EKF prediction
   // would start it, with the graduated Tukey constants.
   const BundleScene scene = MakeIdenticalPixelScene();
@@ -708,8 +706,6 @@ BundleScene MakeCollinearScene() {
 }
 
 TEST(LocalBundle, CollinearPointsAreNotASuccess) {
-  GTEST_SKIP() << "InitializeLocalBundle and SolveLocalBundle return kOk with (nearly) all 40 tracks inliers "
-                  "and the phone metres from the truth, turned round the line of points";
   const BundleScene scene = MakeCollinearScene();
   BundleOptions options;
   options.fix_panoramas = true;
@@ -719,8 +715,6 @@ TEST(LocalBundle, CollinearPointsAreNotASuccess) {
 }
 
 TEST(LocalBundle, CollinearPointsAreNotASuccessFromAGivenStart) {
-  GTEST_SKIP() << "started at the true pose, SolveLocalBundle turns the phone 60 to 88 deg round the line of "
-                  "points, 7 to 10 m from the truth, and returns kOk with all 40 tracks inliers";
   const BundleScene scene = MakeCollinearScene();
   BundleOptions options;
   options.fix_panoramas = true;
@@ -797,8 +791,6 @@ TEST(LocalBundle, RunsAreBitIdentical) {
 }
 
 TEST(LocalBundle, CovarianceIsBitIdentical) {
-  GTEST_SKIP() << "with free panoramas the phone-centre covariance of identical calls differs in its last bits, "
-                  "depending on whether the points' or the panoramas' parameter buffer lies lower in the heap";
   const BundleScene scene = MakeBundleScene(80, 0.2, 24);
   const BundleOptions options = FreePanoramasWithPrior();
   const BundleInit init = InitializeLocalBundle(scene.input, options);

@@ -18,12 +18,16 @@ except ImportError as exc:  # pragma: no cover - exercised in a subprocess test
     ) from exc
 
 from gsvloc._core import (
+    BundleInit,
+    BundleOptions,
+    BundleResult,
     Camera,
     Features,
     GsvlocError,
     KvldOptions,
     KvldPyramid,
     KvldResult,
+    LocalBundle,
     Matches,
     PnpResult,
     Scene,
@@ -43,31 +47,51 @@ from gsvloc._core import (
 
 from gsvloc.dataset import Dataset, DatasetWriter  # noqa: E402
 from gsvloc.geo import LocalFrame  # noqa: E402
+from gsvloc.localize import (  # noqa: E402
+    FrameResult,
+    LocalizeOptions,
+    Panorama,
+    PanoramaUse,
+    Prior,
+    clear_view_cache,
+    localize_frame,
+    virtual_cam_angles,
+)
 from gsvloc.readers import read_arkit_csv, read_arkit_logger, read_comma2k19, read_kitti_poses  # noqa: E402
 from gsvloc.store import ImportReport, PanoramaStore, StoredPanorama, import_source  # noqa: E402
 
 __version__ = _core.__version__
 
 __all__ = [
+    "BundleInit",
+    "BundleOptions",
+    "BundleResult",
     "Camera",
     "Dataset",
     "DatasetWriter",
     "Features",
+    "FrameResult",
     "GsvlocError",
     "ImportReport",
     "KvldOptions",
     "KvldPyramid",
     "KvldResult",
+    "LocalBundle",
     "LocalFrame",
+    "LocalizeOptions",
     "Matches",
+    "Panorama",
     "PanoramaStore",
+    "PanoramaUse",
     "PnpResult",
+    "Prior",
     "Scene",
     "StoredPanorama",
     "Triangulation",
     "__version__",
     "backproject",
     "build_info",
+    "clear_view_cache",
     "enu_direction_from_pano_pixel",
     "enu_from_pano",
     "enu_from_virtual_cam",
@@ -75,6 +99,7 @@ __all__ = [
     "extract_features",
     "import_source",
     "kvld_filter",
+    "localize_frame",
     "match_features",
     "pano_pixel_from_enu_direction",
     "read_arkit_csv",
@@ -82,4 +107,5 @@ __all__ = [
     "read_comma2k19",
     "read_kitti_poses",
     "triangulate_from_panoramas",
+    "virtual_cam_angles",
 ]

@@ -222,6 +222,8 @@ class BundleOptions:
     compute_covariance: bool
     min_inliers: int
     min_depth_m: float
+    min_spread_ratio: float
+    max_position_sigma_m: float
     essential_threshold_px: float
     essential_iterations: int
     min_pair_matches: int

@@ -120,7 +120,7 @@ class LocalizeOptions(Options):
     """
 
     method: str = "bundle"  # "bundle" (full local BA) or "fixed" (fixed-pose BA with PnP)
-    min_common_panoramas: int = 1  # n: a track must be matched in at least n panoramas ("fixed" needs 2 rays)
+    min_common_panoramas: int = 2  # n: a track must be matched in at least n panoramas ("fixed" needs 2 rays)
     num_panoramas: int = 4  # panoramas used, nearest the prior first
     search_radius_m: float = 50.0  # m, panoramas further from the prior are not used
     heading_step_deg: float = 10.0  # deg, view headings are the prior heading rounded to this step
@@ -657,8 +657,8 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
         solved = bundle.solve_from(init, bundle_options)
     timings["geometry"] = (time.perf_counter() - t0) * 1e3
     if solved.status != "ok":
-        status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed"}.get(solved.status,
-                                                                                             "too_few_inliers")
+        status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed",
+                  "degenerate": "degenerate_geometry"}.get(solved.status, "too_few_inliers")
         return failed(status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)", origin,
                       _uses(uses), len(frame_ids))
     for p in range(len(nearby)):

@@ -181,6 +181,12 @@ struct BundleOptions {
   bool compute_covariance = true;      // Phone centre covariance (ceres::Covariance).
   int min_inliers = 6;                 // Fewer inlier tracks is a failure.
   double min_depth_m = 0.2;            // m, points closer to (or behind) the phone are dropped.
+  // Degeneracy: the inliers' second principal spread (pixels in the frame,
+  // points in 3D) must be at least this fraction of the first, the pixels
+  // must spread over 2 px, and the centre's largest 1-sigma (when the
+  // covariance is computed) must not exceed max_position_sigma_m.
+  double min_spread_ratio = 0.05;
+  double max_position_sigma_m = 10.0;  // m
   // Initialisation (InitializeLocalBundle).
   double essential_threshold_px = 3.0; // px (phone), Sampson error of an 8-point RANSAC inlier.
   int essential_iterations = 400;      // RANSAC iterations per (frame, panorama) pair.
@@ -195,6 +201,7 @@ enum class BundleStatus {
   kInitializationFailed,  // No (frame, panorama) pair gave an essential matrix.
   kSolverFailed,          // Ceres returned no usable solution.
   kTooFewInliers,         // A solution, but fewer than min_inliers inlier tracks.
+  kDegenerate,            // Inliers on a line, or a centre the data does not pin down.
 };
 const char* ToString(BundleStatus status);
 

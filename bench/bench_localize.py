@@ -1,0 +1,72 @@
+"""Per-frame latency of gsvloc.localize_frame and its breakdown by stage.
+
+Simulates a short drive (640x480 frames, 4096-wide panoramas), then localizes
+its frames against the 4 nearest panoramas, both strategies, twice: once with
+cold view caches (each panorama's view rendered and its features extracted)
+and once warm (views from the cache, as in a drive where consecutive frames
+share panoramas). Prints a Markdown table of median milliseconds per stage and
+the median position error against the ground truth.
+
+    python bench/bench_localize.py [--frames N] [--threads T]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+import gsvloc
+from gsvloc.sim.simulate import SimulationOptions, simulate
+from gsvloc.sim.trajectory import RouteOptions
+
+STAGES = ("views", "frame_features", "matching", "kvld", "geometry", "total")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=24, help="frames to localize")
+    parser.add_argument("--threads", type=int, default=0, help="threads (0: OpenMP's default)")
+    parser.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "data",
+                        help="folder of the real photographs used for the simulator's textures")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        options = SimulationOptions(seed=3, route=RouteOptions(length_m=150.0, num_turns=2, min_straight_m=30.0,
+                                                               num_stops=0), pano_width=4096, frame_rate_hz=1.0)
+        simulate(Path(tmp) / "drive", options, progress=False, photo_dir=args.shared)
+        ds = gsvloc.Dataset.open(Path(tmp) / "drive")
+        panoramas = [gsvloc.Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
+                                     image_path=ds.panorama_path(r.pano_id)) for r in ds.panoramas]
+        gt = ds.ground_truth
+        frames = list(range(min(args.frames, ds.num_frames)))
+        print(f"{len(frames)} frames {ds.camera.width}x{ds.camera.height}, 4 panoramas of 4096x2048 per frame, "
+              f"threads={args.threads or 'default'}\n")
+        print("| method | caches | ok | " + " | ".join(f"{s} ms" for s in STAGES) + " | median error m |")
+        print("|---|---|---|" + "---|" * len(STAGES) + "---|")
+        for method in ("fixed", "bundle"):
+            gsvloc.clear_view_cache()
+            for caches in ("cold", "warm"):
+                rng = np.random.default_rng(0)
+                timings = {s: [] for s in STAGES}
+                errors = []
+                for i in frames:
+                    e = ds.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i])
+                    lat, lon, _ = ds.enu_origin.to_geodetic(np.r_[e[:2] + rng.normal(0, 3, 2), 0.0])
+                    prior = gsvloc.Prior(float(lat), float(lon), float(gt.heading_deg[i] + rng.normal(0, 3)), 5.0,
+                                         5.0)
+                    r = gsvloc.localize_frame(ds.frame_image(i), panoramas, ds.camera, prior,
+                                              {"method": method, "num_threads": args.threads})
+                    for s in STAGES:
+                        timings[s].append(r.timings_ms[s])
+                    if r.ok:
+                        est = ds.enu_origin.to_enu(r.lat_deg, r.lon_deg, r.alt_m)
+                        errors.append(np.linalg.norm(est[:2] - e[:2]))
+                cells = " | ".join(f"{np.median(timings[s]):.1f}" for s in STAGES)
+                err = f"{np.median(errors):.2f}" if errors else "-"
+                print(f"| {method} | {caches} | {len(errors)}/{len(frames)} | {cells} | {err} |")
+
+
+if __name__ == "__main__":
+    main()

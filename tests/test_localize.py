@@ -1,0 +1,195 @@
+"""gsvloc.localize_frame on simulated drives: accuracy against ground truth, strategies, failures, caching."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import gsvloc
+from gsvloc.geo import wrap_deg
+from gsvloc.sim.simulate import SimulationOptions, simulate
+from gsvloc.sim.trajectory import RouteOptions
+
+from conftest import SHARED_DATA
+
+# A short drive with Street View-like panorama resolution (a 640x480 view at
+# 60 deg samples a 4096-wide panorama at about 1 px per px).
+DRIVE = SimulationOptions(seed=3, route=RouteOptions(length_m=150.0, num_turns=2, min_straight_m=30.0, num_stops=0),
+                          pano_width=4096, frame_rate_hz=1.0)
+FRAMES = list(range(0, 26, 2))  # frames along the straights and the first turn
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    out = tmp_path_factory.mktemp("localize") / "drive"
+    simulate(out, DRIVE, progress=False, photo_dir=SHARED_DATA)
+    return gsvloc.Dataset.open(out)
+
+
+def panoramas_of(dataset, truth: bool):
+    records = dataset.panoramas_truth.records if truth else dataset.panoramas
+    return [gsvloc.Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
+                            image_path=dataset.panorama_path(r.pano_id)) for r in records]
+
+
+def gps_prior(dataset, i, rng, sigma_m=3.0, heading_sigma_deg=3.0):
+    """A GPS-like prior: the true position with a 3 m error, the heading with a 3 deg error."""
+    gt = dataset.ground_truth
+    e = dataset.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i])
+    lat, lon, _ = dataset.enu_origin.to_geodetic(np.r_[e[:2] + rng.normal(0.0, sigma_m, 2), 0.0])
+    return gsvloc.Prior(float(lat), float(lon), float(gt.heading_deg[i] + rng.normal(0.0, heading_sigma_deg)),
+                        5.0, 5.0)
+
+
+def errors(dataset, results):
+    """Horizontal position error (m) and absolute heading error (deg) of each ok result."""
+    gt = dataset.ground_truth
+    out = []
+    for i, r in results:
+        if not r.ok:
+            continue
+        truth = dataset.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i])
+        est = dataset.enu_origin.to_enu(r.lat_deg, r.lon_deg, r.alt_m)
+        out.append((np.linalg.norm(est[:2] - truth[:2]), abs(float(wrap_deg(r.heading_deg - gt.heading_deg[i])))))
+    return np.array(out).reshape(-1, 2)
+
+
+def run(dataset, panoramas, options, seed=0):
+    rng = np.random.default_rng(seed)
+    return [(i, gsvloc.localize_frame(dataset.frame_image(i), panoramas, dataset.camera,
+                                      gps_prior(dataset, i, rng), options)) for i in FRAMES]
+
+
+@pytest.fixture(scope="module")
+def exact_results(drive):
+    panoramas = panoramas_of(drive, truth=True)
+    return {method: run(drive, panoramas, {"method": method, "min_common_panoramas": 2})
+            for method in ("fixed", "bundle")}
+
+
+@pytest.mark.parametrize("method", ["fixed", "bundle"])
+def test_exact_metadata_recovers_the_pose(drive, exact_results, method):
+    results = exact_results[method]
+    err = errors(drive, results)
+    assert len(err) >= 9, [r.status for _, r in results]
+    assert np.median(err[:, 0]) < 0.3, err[:, 0]
+    assert np.median(err[:, 1]) < 0.5, err[:, 1]
+    for _, r in results:
+        if r.ok:
+            assert r.num_inliers >= 8 and r.rms_reprojection_px < 3.0
+            assert set(r.timings_ms) >= {"views", "frame_features", "matching", "kvld", "geometry", "total"}
+            assert sum(u.num_inliers for u in r.panoramas) >= r.num_inliers
+        else:
+            assert np.isnan(r.lat_deg) and r.message
+
+
+def test_noisy_metadata_bundle_with_prior_beats_fixed_and_the_unbounded_prior_free_ba(drive):
+    panoramas = panoramas_of(drive, truth=False)
+    fixed = errors(drive, run(drive, panoramas, {"method": "fixed", "min_common_panoramas": 2}))
+    bundle = errors(drive, run(drive, panoramas, {"method": "bundle", "min_common_panoramas": 2}))
+    paper = errors(drive, run(drive, panoramas, {"method": "bundle", "min_common_panoramas": 2,
+                                                 "pano_position_sigma_m": 0.0, "pano_heading_sigma_deg": 0.0}))
+    assert len(bundle) >= len(fixed)
+    assert np.median(bundle[:, 0]) <= np.median(fixed[:, 0])
+    assert np.median(bundle[:, 0]) <= np.median(paper[:, 0])
+    assert np.median(bundle[:, 0]) < 1.0
+
+
+def test_covariance_is_a_position_covariance(exact_results):
+    covs = [r.position_covariance for _, r in exact_results["bundle"] if r.ok and np.isfinite(r.position_covariance).all()]
+    assert covs
+    for c in covs:
+        assert np.allclose(c, c.T, atol=1e-12)
+        assert np.all(np.linalg.eigvalsh(c) > 0)
+        assert 1e-3 < np.sqrt(c[0, 0]) < 5.0
+
+
+def test_store_caches_views_and_gives_the_same_answer(drive, tmp_path):
+    gsvloc.clear_view_cache()
+    store = gsvloc.PanoramaStore(tmp_path / "store.sqlite")
+    store.import_dataset(drive)
+    rng = np.random.default_rng(5)
+    i = 16
+    prior = gps_prior(drive, i, rng)
+    first = gsvloc.localize_frame(drive.frame_image(i), store, drive.camera, prior)
+    assert first.ok, first.message
+    assert sum(store.has_features(u.pano_id, k) for u in first.panoramas for k in _keys(store, u.pano_id)) >= 1
+    gsvloc.clear_view_cache()  # the views now come from the store's cache, not from the images
+    second = gsvloc.localize_frame(drive.frame_image(i), store, drive.camera, prior)
+    assert second.ok
+    np.testing.assert_allclose(second.center_enu, first.center_enu, atol=1e-9)
+    third = gsvloc.localize_frame(drive.frame_image(i), store, drive.camera, prior)
+    assert third.timings_ms["views"] < first.timings_ms["views"]
+    store.close()
+
+
+def _keys(store, pano_id):
+    return [row[0] for row in store._db.execute(
+        "SELECT key FROM features JOIN panoramas ON panoramas.id = features.panorama WHERE pano_id = ?", (pano_id,))]
+
+
+def test_unknown_heading_is_searched(drive):
+    panoramas = panoramas_of(drive, truth=True)
+    i = 16
+    gt = drive.ground_truth
+    near = sorted(panoramas, key=lambda p: np.hypot(p.lat_deg - gt.lat_deg[i], p.lon_deg - gt.lon_deg[i]))[:4]
+    result = gsvloc.localize_frame(drive.frame_image(i), near, drive.camera, None, {"min_common_panoramas": 2})
+    assert result.ok, result.message
+    assert abs(float(wrap_deg(result.heading_deg - gt.heading_deg[i]))) < 2.0
+
+
+def test_failures_are_statuses(drive):
+    panoramas = panoramas_of(drive, truth=True)
+    camera = drive.camera
+    frame = drive.frame_image(16)
+    far = gsvloc.Prior(drive.enu_origin.lat_deg + 0.1, drive.enu_origin.lon_deg, 0.0, 5.0, 5.0)
+    r = gsvloc.localize_frame(frame, panoramas, camera, far)
+    assert r.status == "no_panorama_in_range" and np.isnan(r.center_enu).all()
+    prior = gps_prior(drive, 16, np.random.default_rng(1))
+    blank = np.full_like(frame, 127)
+    assert gsvloc.localize_frame(blank, panoramas, camera, prior).status == "too_few_matches"
+    noise = np.random.default_rng(2).integers(0, 256, frame.shape, dtype=np.uint8)
+    assert gsvloc.localize_frame(noise, panoramas, camera, prior).status != "ok"
+    # A frame looking the other way: views at the prior heading see another street.
+    turned = dataclasses.replace(prior, heading_deg=prior.heading_deg + 180.0)
+    assert gsvloc.localize_frame(frame, panoramas, camera, turned).status != "ok"
+    assert gsvloc.localize_frame(frame, [], camera, prior).status == "no_panorama_in_range"
+    # A missing panorama image is skipped, not a crash.
+    broken = [dataclasses.replace(p, image_path=p.image_path.with_name("missing.jpg")) for p in panoramas]
+    r = gsvloc.localize_frame(frame, broken, camera, prior)
+    assert r.status == "too_few_matches" and "missing.jpg" in r.message
+
+
+def test_bad_arguments_raise(drive):
+    panoramas = panoramas_of(drive, truth=True)
+    camera = drive.camera
+    frame = drive.frame_image(0)
+    prior = gsvloc.Prior(drive.enu_origin.lat_deg, drive.enu_origin.lon_deg, 0.0)
+    with pytest.raises(ValueError, match="uint8"):
+        gsvloc.localize_frame(frame.astype(np.float32), panoramas, camera, prior)
+    with pytest.raises(ValueError, match="camera is 640x480"):
+        gsvloc.localize_frame(frame[:100], panoramas, camera, prior)
+    with pytest.raises(TypeError, match="closest field is 'min_common_panoramas'"):
+        gsvloc.localize_frame(frame, panoramas, camera, prior, {"min_common_panorama": 2})
+    with pytest.raises(ValueError, match="method"):
+        gsvloc.localize_frame(frame, panoramas, camera, prior, {"method": "magic"})
+    with pytest.raises(ValueError, match="linear_solver"):
+        gsvloc.LocalizeOptions(linear_solver="cholmod").check()
+    with pytest.raises(ValueError, match="lat_deg"):
+        gsvloc.Prior(float("nan"), 0.0)
+    with pytest.raises(ValueError, match="position_sigma_m"):
+        gsvloc.Prior(0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(TypeError, match="PanoramaStore or a sequence"):
+        gsvloc.localize_frame(frame, "panoramas.csv", camera, prior)
+    with pytest.raises(TypeError, match="camera"):
+        gsvloc.localize_frame(frame, panoramas, None, prior)
+
+
+def test_virtual_cam_angles_invert_enu_from_virtual_cam():
+    rng = np.random.default_rng(0)
+    for h, p, r in zip(rng.uniform(0, 360, 50), rng.uniform(-80, 80, 50), rng.uniform(-170, 170, 50)):
+        angles = gsvloc.virtual_cam_angles(gsvloc.enu_from_virtual_cam(h, p, r))
+        np.testing.assert_allclose(gsvloc.enu_from_virtual_cam(*angles), gsvloc.enu_from_virtual_cam(h, p, r),
+                                   atol=1e-9)
