@@ -561,7 +561,7 @@ PairEstimate EstimatePair(const BundleInput& input, int pano, const BundleOption
 }
 
 // Least-squares midpoint of a track's rays from its panoramas' metadata
-// poses; false unless two rays are 2+ deg apart and the point lies in front
+// poses; false unless two rays are 1+ deg apart and the point lies in front
 // of every panorama.
 bool MidpointFromPanoramas(const BundleInput& input, const BundleTrack& track, Eigen::Vector3d* point) {
   const size_t n = track.panoramas.size();
@@ -580,7 +580,7 @@ bool MidpointFromPanoramas(const BundleInput& input, const BundleTrack& track, E
   for (size_t i = 0; i < n; ++i) {
     for (size_t j = i + 1; j < n; ++j) max_cos = std::min(max_cos, rays[i].dot(rays[j]));
   }
-  if (max_cos > std::cos(2.0 * kDegToRad)) return false;
+  if (max_cos > std::cos(1.0 * kDegToRad)) return false;
   *point = a.ldlt().solve(b);
   if (!point->allFinite()) return false;
   for (size_t k = 0; k < n; ++k) {
@@ -717,21 +717,32 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
     init.pair_inliers[p] = pairs[p].inliers;
     if (best < 0 || pairs[p].inliers > pairs[best].inliers) best = p;
   }
-  if (best < 0) {
-    init.status = BundleStatus::kInitializationFailed;
-    return init;
-  }
-  const int source = pairs[reference].ok ? reference : best;
   init.reference_panorama = reference;
 
   // Each pair's metric scale: the median ratio of its points' distances to
-  // the same points triangulated from two or more panoramas' metadata, or,
+  // the same points triangulated from two or more panoramas' metadata
+  // (angular-error optimal, as in the fixed-pose strategy), or,
   // with fewer than 5 of those, the baseline that puts the phone nearest the
   // prior along the recovered direction.
   std::vector<Eigen::Vector3d> metric(num_tracks);
   std::vector<bool> has_metric(num_tracks, false);
+  TriangulationOptions tri_options;
+  tri_options.max_iterations = 10;
+  // The panoramas' own rotation errors add to the rays' disagreement.
+  const double pano_rotation_rad =
+      (options.pano_heading_sigma_deg > 0.0 ? 2.0 * options.pano_heading_sigma_deg : options.rotation_bound_deg) *
+      kDegToRad;
+  const double max_rms_rad = options.tukey_c * options.bearing_sigma_rad + pano_rotation_rad;
   for (int t = 0; t < num_tracks; ++t) {
-    has_metric[t] = MidpointFromPanoramas(input, input.tracks[t], &metric[t]);
+    const BundleTrack& track = input.tracks[t];
+    if (track.panoramas.size() < 2) continue;
+    std::vector<PanoPose> poses;
+    for (const int p : track.panoramas) poses.push_back(input.panoramas[p]);
+    const Triangulation tri = TriangulateFromPanoramas(poses, track.bearings, tri_options);
+    if (tri.status == TriangulationStatus::kOk && tri.rms_angle_rad <= max_rms_rad) {
+      metric[t] = tri.point_enu;
+      has_metric[t] = true;
+    }
   }
   std::vector<double> scales(num_panos, 0.0);
   for (int p = 0; p < num_panos; ++p) {
@@ -749,8 +760,19 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
       scales[p] = std::max({pairs[p].direction.dot(to_prior), 0.25 * to_prior.norm(), 0.5});
     }
   }
-  init.enu_from_cam = pairs[source].enu_from_cam;
-  init.center_enu = input.panoramas[source].center_enu + scales[source] * pairs[source].direction;
+  int num_metric = 0;
+  for (int t = 0; t < num_tracks; ++t) num_metric += has_metric[t];
+  // Without any essential matrix the points triangulated from the panoramas
+  // alone still give PnP something to work on.
+  if (best < 0 && num_metric < options.min_inliers) {
+    init.status = BundleStatus::kInitializationFailed;
+    return init;
+  }
+  const int source = best < 0 ? -1 : (pairs[reference].ok ? reference : best);
+  if (source >= 0) {
+    init.enu_from_cam = pairs[source].enu_from_cam;
+    init.center_enu = input.panoramas[source].center_enu + scales[source] * pairs[source].direction;
+  }
 
   // Every estimate of a point, as its distance from the reference panorama;
   // keep the estimate with the median norm.
@@ -765,7 +787,7 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
   int num_valid = 0;
   for (int t = 0; t < num_tracks; ++t) {
     auto& c = candidates[t];
-    if (c.empty()) continue;
+    if (c.empty() && !has_metric[t]) continue;
     std::sort(c.begin(), c.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     // A point triangulated from two or more panoramas is metric already and
     // independent of any pair's relative pose: it is preferred.
@@ -797,17 +819,26 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
   // of different pairs disagree with any one of them. PnP on the selected
   // points gives the phone pose the majority agrees with; every track is then
   // re-triangulated from its panorama rays and the phone's ray.
-  std::vector<Eigen::Vector3d> pnp_points;
-  std::vector<Eigen::Vector2d> pnp_pixels;
-  for (int t = 0; t < num_tracks; ++t) {
-    if (!init.valid[t]) continue;
-    pnp_points.push_back(init.points_enu[t]);
-    pnp_pixels.push_back(input.tracks[t].pixel);
-  }
+  // The metric points come first; the pair-scaled ones only when those fail.
   PnpOptions pnp_options;
   pnp_options.ransac_threshold_px = options.tukey_c * options.pixel_sigma_px;
   pnp_options.min_inliers = std::max(options.min_inliers, 4);
-  const PnpResult pnp = EstimateCameraPose(pnp_points, pnp_pixels, input.camera, pnp_options);
+  PnpResult pnp;
+  for (const bool metric_only : {true, false}) {
+    std::vector<Eigen::Vector3d> pnp_points;
+    std::vector<Eigen::Vector2d> pnp_pixels;
+    for (int t = 0; t < num_tracks; ++t) {
+      if (!init.valid[t] || (metric_only && !has_metric[t])) continue;
+      pnp_points.push_back(init.points_enu[t]);
+      pnp_pixels.push_back(input.tracks[t].pixel);
+    }
+    pnp = EstimateCameraPose(pnp_points, pnp_pixels, input.camera, pnp_options);
+    if (pnp.status == PnpStatus::kOk) break;
+  }
+  if (pnp.status != PnpStatus::kOk && source < 0) {
+    init.status = BundleStatus::kInitializationFailed;
+    return init;
+  }
   if (pnp.status == PnpStatus::kOk) {
     init.enu_from_cam = pnp.enu_from_cam;
     init.center_enu = pnp.center_enu;

@@ -132,7 +132,7 @@ class LocalizeOptions(Options):
     kvld: Mapping[str, Any] | None = None  # gsvloc.KvldOptions fields; None: the reference defaults
     min_matches: int = 8  # K-VLD matches a panorama needs to be used
     # Geometry.
-    pixel_sigma_px: float = 2.0  # px, observation sigma in the frame and in the views
+    pixel_sigma_px: float = 1.5  # px, observation sigma in the frame and in the views
     position_bound_m: float = 5.0  # m, bound on each coordinate of a panorama's centre change ("bundle")
     rotation_bound_deg: float = 5.0  # deg, bound on each coordinate of its rotation change ("bundle")
     pano_position_sigma_m: float = 1.0  # m, Gaussian prior on panorama centres; 0: none (the paper's BA)

@@ -190,7 +190,7 @@ struct BundleOptions {
   // Initialisation (InitializeLocalBundle).
   double essential_threshold_px = 3.0; // px (phone), Sampson error of an 8-point RANSAC inlier.
   int essential_iterations = 400;      // RANSAC iterations per (frame, panorama) pair.
-  int min_pair_matches = 8;            // A pair needs this many tracks for an essential matrix.
+  int min_pair_matches = 15;           // A pair needs this many tracks (and inliers) for an essential matrix.
   unsigned int seed = 0;               // RANSAC seed; results are deterministic.
   bool Check(std::string* error) const;
 };
@@ -198,7 +198,7 @@ struct BundleOptions {
 enum class BundleStatus {
   kOk,
   kTooFewTracks,          // Fewer than min_inliers usable tracks.
-  kInitializationFailed,  // No (frame, panorama) pair gave an essential matrix.
+  kInitializationFailed,  // Neither an essential matrix nor PnP on panorama-triangulated points gave a pose.
   kSolverFailed,          // Ceres returned no usable solution.
   kTooFewInliers,         // A solution, but fewer than min_inliers inlier tracks.
   kDegenerate,            // Inliers on a line, or a centre the data does not pin down.
