@@ -5,9 +5,12 @@ its frames against the 4 nearest panoramas, both strategies, twice: once with
 cold view caches (each panorama's view rendered and its features extracted)
 and once warm (views from the cache, as in a drive where consecutive frames
 share panoramas). Prints a Markdown table of median milliseconds per stage and
-the median position error against the ground truth.
+the median position error against the ground truth. With --accuracy it also
+compares the strategies over "min common panoramas" n = 1..4 with exact and
+with noisy (default simulator) panorama metadata, as the paper's Table II
+does for its strategies.
 
-    python bench/bench_localize.py [--frames N] [--threads T]
+    python bench/bench_localize.py [--frames N] [--threads T] [--accuracy]
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=24, help="frames to localize")
     parser.add_argument("--threads", type=int, default=0, help="threads (0: OpenMP's default)")
+    parser.add_argument("--accuracy", action="store_true", help="also the strategies over n = 1..4")
     parser.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "data",
                         help="folder of the real photographs used for the simulator's textures")
     args = parser.parse_args()
@@ -66,6 +70,42 @@ def main() -> None:
                 cells = " | ".join(f"{np.median(timings[s]):.1f}" for s in STAGES)
                 err = f"{np.median(errors):.2f}" if errors else "-"
                 print(f"| {method} | {caches} | {len(errors)}/{len(frames)} | {cells} | {err} |")
+        if args.accuracy:
+            accuracy_table(ds, frames)
+
+
+def accuracy_table(ds, frames) -> None:
+    """Horizontal error over frames for each strategy, n and metadata (exact or noisy)."""
+    gt = ds.ground_truth
+    print("\n| metadata | method | n | ok | median m | p90 m | median heading deg |")
+    print("|---|---|---|---|---|---|---|")
+    for label, records in (("exact", ds.panoramas_truth.records), ("noisy", ds.panoramas)):
+        panoramas = [gsvloc.Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
+                                     image_path=ds.panorama_path(r.pano_id)) for r in records]
+        variants = [("fixed", {}), ("bundle", {}),
+                    ("bundle, no pano prior", {"pano_position_sigma_m": 0.0, "pano_heading_sigma_deg": 0.0})]
+        for name, extra in variants:
+            for n in (1, 2, 3, 4):
+                if name == "fixed" and n == 1:
+                    continue  # a point needs two panorama rays when the panoramas are fixed
+                rng = np.random.default_rng(0)
+                pos, head = [], []
+                for i in frames:
+                    e = ds.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i])
+                    lat, lon, _ = ds.enu_origin.to_geodetic(np.r_[e[:2] + rng.normal(0, 3, 2), 0.0])
+                    prior = gsvloc.Prior(float(lat), float(lon), float(gt.heading_deg[i] + rng.normal(0, 3)), 5.0,
+                                         5.0)
+                    r = gsvloc.localize_frame(ds.frame_image(i), panoramas, ds.camera, prior,
+                                              {"method": name.split(",")[0], "min_common_panoramas": n, **extra})
+                    if r.ok:
+                        est = ds.enu_origin.to_enu(r.lat_deg, r.lon_deg, r.alt_m)
+                        pos.append(np.linalg.norm(est[:2] - e[:2]))
+                        head.append(abs(float(gsvloc.geo.wrap_deg(r.heading_deg - gt.heading_deg[i]))))
+                if pos:
+                    print(f"| {label} | {name} | {n} | {len(pos)}/{len(frames)} | {np.median(pos):.2f} | "
+                          f"{np.percentile(pos, 90):.2f} | {np.median(head):.2f} |")
+                else:
+                    print(f"| {label} | {name} | {n} | 0/{len(frames)} | - | - | - |")
 
 
 if __name__ == "__main__":

@@ -65,16 +65,16 @@ def run(dataset, panoramas, options, seed=0):
 @pytest.fixture(scope="module")
 def exact_results(drive):
     panoramas = panoramas_of(drive, truth=True)
-    return {method: run(drive, panoramas, {"method": method, "min_common_panoramas": 2})
-            for method in ("fixed", "bundle")}
+    return {method: run(drive, panoramas, {"method": method}) for method in ("fixed", "bundle")}
 
 
 @pytest.mark.parametrize("method", ["fixed", "bundle"])
 def test_exact_metadata_recovers_the_pose(drive, exact_results, method):
     results = exact_results[method]
     err = errors(drive, results)
-    assert len(err) >= 9, [r.status for _, r in results]
-    assert np.median(err[:, 0]) < 0.3, err[:, 0]
+    assert len(err) >= 8, [r.status for _, r in results]
+    assert np.median(err[:, 0]) < 0.2, err[:, 0]
+    assert np.percentile(err[:, 0], 75) < 0.3, err[:, 0]
     assert np.median(err[:, 1]) < 0.5, err[:, 1]
     for _, r in results:
         if r.ok:
@@ -87,14 +87,14 @@ def test_exact_metadata_recovers_the_pose(drive, exact_results, method):
 
 def test_noisy_metadata_bundle_with_prior_beats_fixed_and_the_unbounded_prior_free_ba(drive):
     panoramas = panoramas_of(drive, truth=False)
-    fixed = errors(drive, run(drive, panoramas, {"method": "fixed", "min_common_panoramas": 2}))
-    bundle = errors(drive, run(drive, panoramas, {"method": "bundle", "min_common_panoramas": 2}))
-    paper = errors(drive, run(drive, panoramas, {"method": "bundle", "min_common_panoramas": 2,
-                                                 "pano_position_sigma_m": 0.0, "pano_heading_sigma_deg": 0.0}))
+    fixed = errors(drive, run(drive, panoramas, {"method": "fixed"}))
+    bundle = errors(drive, run(drive, panoramas, {"method": "bundle"}))
+    paper = errors(drive, run(drive, panoramas, {"method": "bundle", "pano_position_sigma_m": 0.0,
+                                                 "pano_heading_sigma_deg": 0.0}))
     assert len(bundle) >= len(fixed)
     assert np.median(bundle[:, 0]) <= np.median(fixed[:, 0])
     assert np.median(bundle[:, 0]) <= np.median(paper[:, 0])
-    assert np.median(bundle[:, 0]) < 1.0
+    assert np.median(bundle[:, 0]) < 0.6
 
 
 def test_covariance_is_a_position_covariance(exact_results):
