@@ -139,6 +139,8 @@ class LocalizeOptions(Options):
     pano_heading_sigma_deg: float = 2.0  # deg, Gaussian prior on panorama headings; 0: none
     use_prior_position: bool = True  # the prior's position enters the BA as a Gaussian (sigma from the Prior)
     tukey_c: float = 3.0  # Tukey biweight constant, in sigmas
+    tukey_stages: int = 1  # graduated robustness: solves with c shrinking from c * tukey_initial_scale to c
+    tukey_initial_scale: float = 3.0  # the first stage's c, in units of tukey_c
     linear_solver: str = "dense_schur"  # Ceres linear solver
     min_inliers: int = 8  # inlier tracks a pose needs
     max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
@@ -170,6 +172,8 @@ class LocalizeOptions(Options):
         if not isinstance(self.use_prior_position, bool):
             fail(self, "use_prior_position", "must be a bool")
         check_number(self, "tukey_c", low=0.0, low_open=True)
+        check_number(self, "tukey_stages", low=1, high=10, integer=True)
+        check_number(self, "tukey_initial_scale", low=1.0)
         _core.BundleOptions(linear_solver=self.linear_solver)  # raises ValueError naming the choices
         check_number(self, "min_inliers", low=3, integer=True)
         check_number(self, "max_rms_reprojection_px", low=0.0, low_open=True)
@@ -639,7 +643,8 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
         position_bound_m=options.position_bound_m, rotation_bound_deg=options.rotation_bound_deg,
         pano_position_sigma_m=options.pano_position_sigma_m, pano_heading_sigma_deg=options.pano_heading_sigma_deg,
         pixel_sigma_px=options.pixel_sigma_px, bearing_sigma_rad=options.pixel_sigma_px / camera.fx,
-        tukey_c=options.tukey_c, linear_solver=options.linear_solver, min_inliers=options.min_inliers,
+        tukey_c=options.tukey_c, num_stages=options.tukey_stages, initial_scale=options.tukey_initial_scale,
+        linear_solver=options.linear_solver, min_inliers=options.min_inliers,
         seed=options.seed, fix_panoramas=options.method == "fixed")
     if options.method == "fixed":
         start = _fixed_start(pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing, camera,
