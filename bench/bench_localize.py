@@ -28,6 +28,14 @@ from gsvloc.sim.trajectory import RouteOptions
 STAGES = ("views", "frame_features", "matching", "kvld", "geometry", "total")
 
 
+def truth_and_prior(ds, i, rng):
+    """The true ENU position of frame i and a GPS-like prior: 3 m and 3 deg errors, 5 m / 5 deg sigmas."""
+    gt = ds.ground_truth
+    e = ds.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i])
+    lat, lon, _ = ds.enu_origin.to_geodetic(np.r_[e[:2] + rng.normal(0, 3, 2), 0.0])
+    return e, gsvloc.Prior(float(lat), float(lon), float(gt.heading_deg[i] + rng.normal(0, 3)), 5.0, 5.0)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=24, help="frames to localize")
@@ -56,10 +64,7 @@ def main() -> None:
                 timings = {s: [] for s in STAGES}
                 errors = []
                 for i in frames:
-                    e = ds.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i])
-                    lat, lon, _ = ds.enu_origin.to_geodetic(np.r_[e[:2] + rng.normal(0, 3, 2), 0.0])
-                    prior = gsvloc.Prior(float(lat), float(lon), float(gt.heading_deg[i] + rng.normal(0, 3)), 5.0,
-                                         5.0)
+                    e, prior = truth_and_prior(ds, i, rng)
                     r = gsvloc.localize_frame(ds.frame_image(i), panoramas, ds.camera, prior,
                                               {"method": method, "num_threads": args.threads})
                     for s in STAGES:
@@ -91,10 +96,7 @@ def accuracy_table(ds, frames) -> None:
                 rng = np.random.default_rng(0)
                 pos, head = [], []
                 for i in frames:
-                    e = ds.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i])
-                    lat, lon, _ = ds.enu_origin.to_geodetic(np.r_[e[:2] + rng.normal(0, 3, 2), 0.0])
-                    prior = gsvloc.Prior(float(lat), float(lon), float(gt.heading_deg[i] + rng.normal(0, 3)), 5.0,
-                                         5.0)
+                    e, prior = truth_and_prior(ds, i, rng)
                     r = gsvloc.localize_frame(ds.frame_image(i), panoramas, ds.camera, prior,
                                               {"method": name.split(",")[0], "min_common_panoramas": n, **extra})
                     if r.ok:
