@@ -105,6 +105,8 @@ run_bench() {
   "$PY" bench/bench_store.py
   "$PY" bench/bench_matching.py
   "$PY" bench/bench_simulate.py
+  "$PY" bench/bench_localize.py
+  "$PY" bench/bench_bundle.py
 }
 
 cmd="${1:-setup}"

@@ -1050,6 +1050,43 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
       return result;
     }
   }
+  // Ceres projects its LM steps onto the bounds, which can stall short of
+  // the constrained minimum once a bound is active. Holding the coordinates
+  // that sit on a bound (SubsetManifold) and solving again finishes the job
+  // on that face; repeated while the active set grows.
+  if (!options.fix_panoramas) {
+    std::vector<std::vector<int>> active(num_panos);
+    for (int polish = 0; polish < 3; ++polish) {
+      bool grew = false;
+      for (int p = 0; p < num_panos; ++p) {
+        if (!observed[p]) continue;
+        const double rot = options.rotation_bound_deg * kDegToRad;
+        std::vector<int> now;
+        for (int i = 0; i < 6; ++i) {
+          const double bound = i < 3 ? rot : options.position_bound_m;
+          if (std::abs(deltas[p][i]) >= bound * (1.0 - 1e-9)) now.push_back(i);
+        }
+        if (now.size() > active[p].size()) {
+          active[p] = now;
+          grew = true;
+          if (now.size() == 6) {
+            problem.SetParameterBlockConstant(deltas[p].data());
+          } else {
+            problem.SetManifold(deltas[p].data(), new ceres::SubsetManifold(6, now));
+          }
+        }
+      }
+      if (!grew) break;
+      ceres::Solver::Summary summary;
+      ceres::Solve(solver, &problem, &summary);
+      result.iterations += summary.num_successful_steps + summary.num_unsuccessful_steps;
+      if (!summary.IsSolutionUsable()) {
+        result.status = BundleStatus::kSolverFailed;
+        return result;
+      }
+      result.final_cost = summary.final_cost;
+    }
+  }
   Eigen::Quaterniond solved(q[3], q[0], q[1], q[2]);
   solved.normalize();
   if (!solved.coeffs().allFinite() || !center.allFinite()) {
