@@ -193,3 +193,20 @@ def test_virtual_cam_angles_invert_enu_from_virtual_cam():
         angles = gsvloc.virtual_cam_angles(gsvloc.enu_from_virtual_cam(h, p, r))
         np.testing.assert_allclose(gsvloc.enu_from_virtual_cam(*angles), gsvloc.enu_from_virtual_cam(h, p, r),
                                    atol=1e-9)
+
+
+def test_views_follow_the_panorama_heading_metadata(drive):
+    """A cached view is not reused for the same image with other heading metadata."""
+    gsvloc.clear_view_cache()
+    rng = np.random.default_rng(3)
+    i = 16
+    prior = gps_prior(drive, i, rng)
+    truth = panoramas_of(drive, truth=True)
+    first = gsvloc.localize_frame(drive.frame_image(i), truth, drive.camera, prior)
+    turned = [dataclasses.replace(p, heading_deg=p.heading_deg + 7.0) for p in truth]
+    gsvloc.localize_frame(drive.frame_image(i), turned, drive.camera, prior)
+    again = gsvloc.localize_frame(drive.frame_image(i), truth, drive.camera, prior)
+    assert first.ok and again.ok
+    np.testing.assert_allclose(again.center_enu, first.center_enu, atol=1e-9)
+    views = {key for key in gsvloc.localize._VIEWS._entries}
+    assert len(views) >= 2 * len([u for u in first.panoramas])

@@ -308,8 +308,9 @@ def clear_view_cache() -> None:
     _VIEWS.clear()
 
 
-def _view_key(camera: _core.Camera, heading_deg: float, options: LocalizeOptions) -> str:
-    return (f"view-v{_VIEW_CACHE_VERSION}/sift{options.max_features}/h{heading_deg:.3f}/"
+def _view_key(camera: _core.Camera, heading_deg: float, pano_heading_deg: float, options: LocalizeOptions) -> str:
+    """The cache key of a view: it depends on the panorama's heading metadata as well as on the view."""
+    return (f"view-v{_VIEW_CACHE_VERSION}/sift{options.max_features}/h{heading_deg:.3f}/ph{pano_heading_deg:.6f}/"
             f"{camera.width}x{camera.height}/f{camera.fx:.4f},{camera.fy:.4f}/c{camera.cx:.4f},{camera.cy:.4f}")
 
 
@@ -356,7 +357,7 @@ class _Source:
         return read_image(pano.image_path)
 
     def view(self, pano, camera: _core.Camera, heading_deg: float, options: LocalizeOptions) -> _View:
-        key = _view_key(camera, heading_deg, options)
+        key = _view_key(camera, heading_deg, float(pano.heading_deg), options)
         memory_key = (*self.tag, pano.pano_id, _image_identity(pano), key)
         if options.cache_views:
             view = _VIEWS.get(memory_key)
