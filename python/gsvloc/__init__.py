@@ -59,7 +59,7 @@ from gsvloc.localize import (  # noqa: E402
 )
 from gsvloc.readers import read_arkit_csv, read_arkit_logger, read_comma2k19, read_kitti_poses  # noqa: E402
 from gsvloc.store import ImportReport, PanoramaStore, StoredPanorama, import_source  # noqa: E402
-from gsvloc import vo  # noqa: E402  (gsvloc.vo.relative_motion, VisualOdometry)
+from gsvloc import ins, vo  # noqa: E402  (gsvloc.vo.relative_motion, gsvloc.ins.InsEkf)
 
 __version__ = _core.__version__
 
@@ -109,5 +109,6 @@ __all__ = [
     "read_kitti_poses",
     "triangulate_from_panoramas",
     "virtual_cam_angles",
+    "ins",
     "vo",
 ]

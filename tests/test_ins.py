@@ -1,0 +1,126 @@
+"""The strapdown INS / error-state EKF: mechanisation, gating, covariance hygiene, real comma2k19 drive."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import gsvloc
+from gsvloc import ins
+
+from conftest import SHARED_DATA, shared_file
+
+
+@pytest.fixture(scope="module")
+def segment():
+    shared_file(SHARED_DATA / "comma2k19" / "segment" / "global_pose" / "frame_times")
+    return gsvloc.read_comma2k19(SHARED_DATA / "comma2k19" / "segment")
+
+
+def horizontal_rmse(segment, t_s, enu) -> float:
+    ref = segment.reference
+    ref_enu = segment.frame.to_enu(ref.lat_deg, ref.lon_deg, ref.alt_m)
+    ok = (t_s >= ref.t_s[0]) & (t_s <= ref.t_s[-1])
+    r = np.stack([np.interp(t_s[ok], ref.t_s, ref_enu[:, i]) for i in range(2)], axis=-1)
+    return float(np.sqrt(np.mean(np.sum((enu[ok, :2] - r) ** 2, axis=1))))
+
+
+def gnss_rmse(segment, gps) -> float:
+    return horizontal_rmse(segment, gps.t_s, segment.frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m))
+
+
+def test_imu_speed_and_phone_gnss_beat_phone_gnss_alone(segment):
+    gps = segment.gnss_qcom
+    track = ins.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_qcom_course, speed=segment.speed)
+    fused = horizontal_rmse(segment, track.t_s, track.position_m)
+    alone = gnss_rmse(segment, gps)
+    assert alone == pytest.approx(3.98, abs=0.05)
+    assert fused < 0.8 * alone, (fused, alone)
+
+
+def test_gnss_outage_error_stays_bounded(segment):
+    gps = segment.gnss_ublox
+    t0 = float(gps.t_s[0]) + 25.0
+    track = ins.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_ublox_course,
+                              speed=segment.speed, gps_outage_s=(t0, t0 + 10.0))
+    ref = segment.reference
+    ref_enu = segment.frame.to_enu(ref.lat_deg, ref.lon_deg, ref.alt_m)
+    inside = (track.t_s >= t0) & (track.t_s <= t0 + 10.0)
+    r = np.stack([np.interp(track.t_s[inside], ref.t_s, ref_enu[:, i]) for i in range(2)], axis=-1)
+    err = np.linalg.norm(track.position_m[inside, :2] - r, axis=1)
+    assert err.max() < 15.0, err.max()  # 10 s at ~30 m/s on speed and IMU alone
+    # The filter knows it is uncertain: its sigma grows through the outage.
+    assert track.position_sigma_m[inside][-1, 0] > 2 * track.position_sigma_m[inside][0, 0]
+
+
+def stationary_imu(seconds: float, rate_hz: float = 100.0):
+    t = np.arange(0.0, seconds, 1.0 / rate_hz)
+    accel = np.tile([0.0, 0.0, -ins.GRAVITY_M_S2], (len(t), 1))
+    return gsvloc.types.ImuSamples(t, accel, np.zeros((len(t), 3)))
+
+
+def test_mechanisation_at_rest_stays_put_and_level():
+    imu = stationary_imu(10.0)
+    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 30.0, imu.accel_m_s2[:100])
+    for k in range(1, len(imu.t_s)):
+        ekf.predict(imu.t_s[k], imu.gyro_rad_s[k - 1], imu.gyro_rad_s[k], imu.accel_m_s2[k - 1], imu.accel_m_s2[k])
+    assert np.linalg.norm(ekf.position_m) < 1e-6
+    assert ins.heading_deg_of(ekf.rotation) == pytest.approx(30.0, abs=1e-9)
+    np.testing.assert_allclose(ekf.rotation.T @ ekf.rotation, np.eye(3), atol=1e-12)
+    # Covariance: symmetric, positive semi-definite, growing.
+    c = ekf.covariance
+    assert np.allclose(c, c.T) and np.linalg.eigvalsh(c).min() > -1e-12
+    assert c[3, 3] > 5.0 ** 2
+
+
+def test_turning_at_constant_speed_is_integrated():
+    # A circle of radius 50 m at 10 m/s: yaw rate 0.2 rad/s, centripetal force to the right.
+    rate, speed, radius = 100.0, 10.0, 50.0
+    omega = speed / radius
+    t = np.arange(0.0, 20.0, 1.0 / rate)
+    gyro = np.tile([0.0, 0.0, omega], (len(t), 1))  # positive z (down): turning right
+    accel = np.tile([0.0, speed * omega, -ins.GRAVITY_M_S2], (len(t), 1))
+    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.array([0.0, speed, 0.0]), 0.0)
+    for k in range(1, len(t)):
+        ekf.predict(t[k], gyro[k - 1], gyro[k], accel[k - 1], accel[k])
+    angle = omega * t[-1]
+    expected = radius * np.array([1.0 - math.cos(angle), math.sin(angle)])
+    assert np.linalg.norm(ekf.position_m[:2] - expected) < 0.05
+    assert ins.heading_deg_of(ekf.rotation) == pytest.approx(math.degrees(angle) % 360.0, abs=0.01)
+
+
+def test_gating_rejects_an_outlier_fix_and_reports_it():
+    imu = stationary_imu(2.0)
+    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=ins.InsOptions(init_position_sigma_m=1.0))
+    for k in range(1, len(imu.t_s)):
+        ekf.predict(imu.t_s[k], imu.gyro_rad_s[k - 1], imu.gyro_rad_s[k], imu.accel_m_s2[k - 1], imu.accel_m_s2[k])
+        if k % 10 == 0:
+            assert ekf.update_gps(np.zeros(3), 1.0).accepted
+    before = ekf.position_m.copy()
+    report = ekf.update_gps(np.array([40.0, 0.0, 0.0]), 1.0)
+    assert not report.accepted and report.nis > 100
+    np.testing.assert_array_equal(ekf.position_m, before)
+    assert ekf.reports[-1] is report
+    assert ekf.update_gps(np.array([0.5, 0.0, 0.0]), 1.0).accepted
+
+
+def test_heading_update_pulls_the_heading():
+    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 10.0)
+    ekf.update_heading(14.0, 1.0)
+    assert 13.0 < ins.heading_deg_of(ekf.rotation) <= 14.0
+
+
+def test_bad_input_raises():
+    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0)
+    with pytest.raises(ValueError, match="time must increase"):
+        ekf.predict(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="covariance"):
+        ekf.update_position(np.zeros(3), np.eye(2))
+    with pytest.raises(ValueError, match="covariance"):
+        ekf.update_position(np.array([np.nan, 0, 0]), np.eye(3))
+    with pytest.raises(TypeError, match="closest field is 'speed_sigma_m_s'"):
+        ins.InsOptions(speed_sigma=1.0)
+    with pytest.raises(ValueError, match="gate_probability"):
+        ins.InsOptions(gate_probability=0.0).check()
