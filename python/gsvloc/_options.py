@@ -32,6 +32,23 @@ class Options:
         return super().__new__(cls)
 
     @classmethod
+    def coerce(cls, value, owner: str):
+        """The options ``value`` stands for (None: the defaults; a mapping; an instance), checked.
+
+        Raises:
+            TypeError: ``value`` is of another type (named with ``owner``), or a key is unknown.
+            ValueError: a field's value is invalid.
+        """
+        if value is None:
+            value = cls()
+        elif isinstance(value, Mapping):
+            value = cls.from_dict(value)
+        elif not isinstance(value, cls):
+            raise TypeError(f"{owner}: options must be a {cls.__name__}, a dict or None (got {type(value).__name__})")
+        value.check()
+        return value
+
+    @classmethod
     def from_dict(cls, values: Mapping[str, Any]):
         """Build the options from a mapping of field names to values (e.g. parsed JSON)."""
         return cls(**dict(values))

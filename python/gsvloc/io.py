@@ -79,3 +79,12 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     elif image.dtype != np.uint8:
         raise InputError(f"read_image: {path} has {image.dtype} pixels; expected 8 or 16 bit")
     return image
+
+
+def grey_image(image: np.ndarray) -> np.ndarray:
+    """A contiguous HxW uint8 view or copy of an HxW or HxWxC (C = 1, 3 BGR, 4 BGRA) uint8 image."""
+    if image.ndim == 2:
+        return np.ascontiguousarray(image)
+    if image.shape[2] == 1:
+        return np.ascontiguousarray(image[..., 0])
+    return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY)

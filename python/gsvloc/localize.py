@@ -52,7 +52,7 @@ import numpy as np
 from gsvloc import _core
 from gsvloc._options import Options, check_number, fail
 from gsvloc.geo import LocalFrame, wrap_deg
-from gsvloc.io import InputError, read_image
+from gsvloc.io import InputError, grey_image, read_image
 
 STATUSES = ("ok", "no_panorama_in_range", "too_few_matches", "too_few_tracks", "degenerate_geometry",
             "solver_failed", "too_few_inliers", "implausible_solution")
@@ -375,7 +375,7 @@ class _Source:
         pano_image = self.image(pano)
         rendered = _core.backproject(pano_image, camera, heading_deg, 0.0, 0.0, float(pano.heading_deg),
                                      num_threads=options.num_threads)
-        grey = _grey(rendered)
+        grey = grey_image(rendered)
         features = _core.extract_features(grey, max_features=options.max_features)
         view = _View(heading_deg, grey, features)
         if options.cache_views:
@@ -393,15 +393,6 @@ def _image_identity(pano) -> Any:
     if image is not None:
         return ("array", id(image))
     return ("file", str(getattr(pano, "image_path", "")))
-
-
-def _grey(image: np.ndarray) -> np.ndarray:
-    if image.ndim == 2:
-        return np.ascontiguousarray(image)
-    if image.shape[2] == 1:
-        return np.ascontiguousarray(image[..., 0])
-    code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
-    return cv2.cvtColor(image, code)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -444,19 +435,7 @@ def _check_frame(frame, camera: _core.Camera) -> np.ndarray:
     if frame.shape[:2] != (camera.height, camera.width):
         raise ValueError(f"localize_frame: frame is {frame.shape[1]}x{frame.shape[0]} but the camera is "
                          f"{camera.width}x{camera.height}")
-    return _grey(frame)
-
-
-def _options_from(options) -> LocalizeOptions:
-    if options is None:
-        options = LocalizeOptions()
-    elif isinstance(options, Mapping):
-        options = LocalizeOptions.from_dict(options)
-    elif not isinstance(options, LocalizeOptions):
-        raise TypeError("localize_frame: options must be a LocalizeOptions, a dict or None "
-                        f"(got {type(options).__name__})")
-    options.check()
-    return options
+    return grey_image(frame)
 
 
 def _pano_rotation(pano) -> np.ndarray:
@@ -496,7 +475,7 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
     if not isinstance(camera, _core.Camera):
         raise TypeError(f"localize_frame: camera must be a gsvloc.Camera (got {type(camera).__name__})")
     grey = _check_frame(frame, camera)
-    options = _options_from(options)
+    options = LocalizeOptions.coerce(options, "localize_frame")
     if prior is not None and not isinstance(prior, Prior):
         raise TypeError(f"localize_frame: prior must be a gsvloc.Prior or None (got {type(prior).__name__})")
     source = _Source(panoramas)

@@ -21,6 +21,7 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc._options import Options, check_number
+from gsvloc.io import grey_image
 from gsvloc.readers import quat_wxyz_from_rotation, rotation_from_quat_wxyz
 from gsvloc.types import PoseSeries
 
@@ -92,22 +93,11 @@ def _grey(image: np.ndarray, fn: str, name: str) -> np.ndarray:
             image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3, 4))):
         got = f"{image.dtype} with shape {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
         raise ValueError(f"{fn}: {name} must be a non-empty HxW or HxWxC (C = 1, 3 or 4) uint8 image (got {got})")
-    if image.ndim == 2:
-        return np.ascontiguousarray(image)
-    if image.shape[2] == 1:
-        return np.ascontiguousarray(image[..., 0])
-    return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+    return grey_image(image)
 
 
 def _options(options) -> VoOptions:
-    if options is None:
-        options = VoOptions()
-    elif isinstance(options, dict):
-        options = VoOptions.from_dict(options)
-    elif not isinstance(options, VoOptions):
-        raise TypeError(f"options must be a VoOptions, a dict or None (got {type(options).__name__})")
-    options.check()
-    return options
+    return VoOptions.coerce(options, "vo")
 
 
 def detect_corners(grey: np.ndarray, options: VoOptions, mask: np.ndarray | None = None) -> np.ndarray:
