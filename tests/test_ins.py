@@ -124,3 +124,28 @@ def test_bad_input_raises():
         ins.InsOptions(speed_sigma=1.0)
     with pytest.raises(ValueError, match="gate_probability"):
         ins.InsOptions(gate_probability=0.0).check()
+
+
+def test_raw_logs_with_nan_duplicate_and_out_of_order_rows_are_cleaned(segment):
+    imu = segment.imu
+    t = imu.t_s.copy()
+    accel, gyro = imu.accel_m_s2.copy(), imu.gyro_rad_s.copy()
+    accel[100] = np.nan                      # a corrupt sample
+    t = np.insert(t, 201, t[200])            # a duplicated packet
+    accel = np.insert(accel, 201, accel[200], axis=0)
+    gyro = np.insert(gyro, 201, gyro[200], axis=0)
+    t = np.insert(t, 301, t[250])            # a late packet
+    accel = np.insert(accel, 301, accel[250], axis=0)
+    gyro = np.insert(gyro, 301, gyro[250], axis=0)
+    report = ins.clean_samples(t, accel, gyro)
+    assert (report.num_non_finite, report.num_duplicates, report.num_out_of_order) == (1, 1, 1)
+    assert report.num_kept == len(imu.t_s) - 1
+    cleaned = gsvloc.types.ImuSamples(t[report.kept], accel[report.kept], gyro[report.kept])
+    clean = ins.fuse_imu_gnss(cleaned, segment.gnss_qcom, segment.frame, course=segment.gnss_qcom_course,
+                              speed=segment.speed)
+    reference = ins.fuse_imu_gnss(imu, segment.gnss_qcom, segment.frame, course=segment.gnss_qcom_course,
+                                  speed=segment.speed)
+    # One dropped sample in 6000 changes the fused track by millimetres.
+    assert np.max(np.abs(clean.position_at(reference.t_s[500:-500]) - reference.position_m[500:-500])) < 0.05
+    with pytest.raises(ValueError, match="column 0"):
+        ins.clean_samples(t, accel[:-1])

@@ -430,5 +430,59 @@ def fuse_imu_gnss(imu, gps, frame, *, course=None, speed=None, options: InsOptio
     return FusedTrack(np.array(ts), np.array(pos), np.array(vel), np.array(head), np.array(sig), ekf.reports)
 
 
-__all__ = ["GRAVITY_M_S2", "FusedTrack", "InsEkf", "InsOptions", "UpdateReport", "enu_from_body", "fuse_imu_gnss",
-           "heading_deg_of"]
+@dataclass(frozen=True)
+class CleaningReport:
+    """What :func:`clean_samples` dropped from a raw sensor log."""
+
+    num_input: int
+    num_non_finite: int  # rows with a NaN or inf
+    num_duplicates: int  # rows with the time of an earlier kept row
+    num_out_of_order: int  # rows earlier than the row before them
+    kept: np.ndarray  # (num_input,) bool
+
+    @property
+    def num_kept(self) -> int:
+        return int(self.kept.sum())
+
+
+def clean_samples(t_s, *columns) -> CleaningReport:
+    """Which rows of a raw log to keep so that times strictly increase and every value is finite.
+
+    Rows are dropped, never reordered or interpolated: a row with a non-finite time or
+    value; a row whose time equals the last kept time (a duplicate); a row whose time
+    is earlier than the last kept time (out of order, e.g. a late packet).
+
+    Args:
+        t_s: (N,) times.
+        columns: arrays with N rows (e.g. accel (N, 3), gyro (N, 3)).
+
+    Returns:
+        A :class:`CleaningReport` whose ``kept`` mask selects the rows.
+
+    Raises:
+        ValueError: a column with another number of rows.
+    """
+    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    n = len(t)
+    finite = np.isfinite(t)
+    for i, c in enumerate(columns):
+        a = np.asarray(c, dtype=np.float64)
+        if a.shape[:1] != (n,):
+            raise ValueError(f"clean_samples: column {i} has {a.shape[:1]} rows, t_s has {n}")
+        finite &= np.all(np.isfinite(a.reshape(n, -1)), axis=1)
+    kept = np.zeros(n, bool)
+    duplicates = out_of_order = 0
+    last = -math.inf
+    for i in np.flatnonzero(finite):
+        if t[i] > last:
+            kept[i] = True
+            last = t[i]
+        elif t[i] == last:
+            duplicates += 1
+        else:
+            out_of_order += 1
+    return CleaningReport(n, int(n - finite.sum()), duplicates, out_of_order, kept)
+
+
+__all__ = ["CleaningReport", "GRAVITY_M_S2", "FusedTrack", "InsEkf", "InsOptions", "UpdateReport", "clean_samples", "enu_from_body",
+           "fuse_imu_gnss", "heading_deg_of"]
