@@ -403,19 +403,25 @@ py::array_t<double> PointsArray(const std::vector<Eigen::Vector3d>& points) {
   return out;
 }
 
+// Rotation i of a (N, 3, 3) array (a (3, 3) array when i < 0); throws
+// std::invalid_argument naming `what` unless it is a finite rotation matrix.
+Eigen::Matrix3d RotationAt(const RowsArray& a, py::ssize_t i, const char* fn, const std::string& what) {
+  Eigen::Matrix3d r;
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 3; ++col) r(row, col) = i < 0 ? a.at(row, col) : a.at(i, row, col);
+  }
+  if (!r.allFinite() || !(r.transpose() * r).isIdentity(1e-6) || r.determinant() < 0) {
+    throw std::invalid_argument(std::string(fn) + ": " + what + " must be a rotation matrix");
+  }
+  return r;
+}
+
 Eigen::Matrix3d RotationFrom(const py::object& obj, const char* fn, const char* name) {
   const auto a = RowsArray::ensure(obj);
   if (!a || a.ndim() != 2 || a.shape(0) != 3 || a.shape(1) != 3) {
     throw std::invalid_argument(std::string(fn) + ": " + name + " must be a (3, 3) float array");
   }
-  Eigen::Matrix3d r;
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) r(i, j) = a.at(i, j);
-  }
-  if (!r.allFinite() || !(r.transpose() * r).isIdentity(1e-6) || r.determinant() < 0) {
-    throw std::invalid_argument(std::string(fn) + ": " + name + " must be a rotation matrix");
-  }
-  return r;
+  return RotationAt(a, -1, fn, name);
 }
 
 Eigen::Vector3d Vector3From(const py::object& obj, const char* fn, const char* name) {
@@ -445,14 +451,7 @@ BundleInput BundleInputFrom(const Camera& camera, const py::object& centers_obj,
   const py::ssize_t num_panos = centers.shape(0);
   input.panoramas.resize(num_panos);
   for (py::ssize_t i = 0; i < num_panos; ++i) {
-    Eigen::Matrix3d r;
-    for (int a = 0; a < 3; ++a) {
-      for (int b = 0; b < 3; ++b) r(a, b) = rotations.at(i, a, b);
-    }
-    if (!r.allFinite() || !(r.transpose() * r).isIdentity(1e-6) || r.determinant() < 0) {
-      throw std::invalid_argument(std::string(fn) + ": enu_from_pano[" + std::to_string(i) +
-                                  "] must be a rotation matrix");
-    }
+    const Eigen::Matrix3d r = RotationAt(rotations, i, fn, "enu_from_pano[" + std::to_string(i) + "]");
     input.panoramas[i].enu_from_pano = Eigen::Quaterniond(r).normalized();
     input.panoramas[i].center_enu = Eigen::Vector3d(centers.at(i, 0), centers.at(i, 1), centers.at(i, 2));
   }
@@ -1151,15 +1150,8 @@ Convention:
           std::vector<gsvloc::PanoPose> poses(centers.shape(0));
           std::vector<Eigen::Vector3d> rays(centers.shape(0));
           for (py::ssize_t i = 0; i < centers.shape(0); ++i) {
-            Eigen::Matrix3d r;
-            for (int a = 0; a < 3; ++a) {
-              for (int b = 0; b < 3; ++b) r(a, b) = rotations.at(i, a, b);
-            }
-            if (!r.allFinite() || !(r.transpose() * r).isIdentity(1e-6) || r.determinant() < 0) {
-              std::ostringstream msg;
-              msg << fn << ": enu_from_pano[" << i << "] must be a rotation matrix";
-              throw std::invalid_argument(msg.str());
-            }
+            const Eigen::Matrix3d r =
+                gsvloc::RotationAt(rotations, i, fn, "enu_from_pano[" + std::to_string(i) + "]");
             poses[i].enu_from_pano = Eigen::Quaterniond(r);
             poses[i].center_enu = Eigen::Vector3d(centers.at(i, 0), centers.at(i, 1), centers.at(i, 2));
             rays[i] = Eigen::Vector3d(bearings.at(i, 0), bearings.at(i, 1), bearings.at(i, 2));
@@ -1438,6 +1430,22 @@ estimate with the median distance from the reference panorama.
 
 Returns:
     gsvloc.BundleInit; failures are a status.
+)doc")
+      .def(
+          "initialize_from_panoramas",
+          [](const gsvloc::BundleInput& b, const py::object& options_obj) {
+            const auto options = gsvloc::OptionsFrom<gsvloc::BundleOptions>(
+                options_obj, "LocalBundle.initialize_from_panoramas", "BundleOptions");
+            py::gil_scoped_release release;
+            return gsvloc::InitializeFromPanoramas(b, options);
+          },
+          py::arg("options") = py::none(), R"doc(
+The fixed-pose strategy's start: tracks seen by two or more panoramas
+triangulated with the panoramas at their metadata, then PnP (RANSAC and
+refinement). ``valid`` marks the PnP inliers.
+
+Returns:
+    gsvloc.BundleInit; "too_few_tracks" or "initialization_failed" on failure.
 )doc")
       .def(
           "solve",

@@ -42,6 +42,20 @@ struct FixedPanoBearingCost {
   const Eigen::Matrix<double, 3, 2> tangent;
 };
 
+// Least-squares midpoint of rays centers[i] + s rays[i] (unit rays):
+// sum (I - r r^T) (X - c) = 0. Not finite when the rays are parallel.
+Eigen::Vector3d LeastSquaresMidpoint(const std::vector<Eigen::Vector3d>& centers,
+                                     const std::vector<Eigen::Vector3d>& rays) {
+  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < rays.size(); ++i) {
+    const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - rays[i] * rays[i].transpose();
+    a += proj;
+    b += proj * centers[i];
+  }
+  return a.ldlt().solve(b);
+}
+
 }  // namespace
 
 Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& bearing) {
@@ -123,15 +137,9 @@ Triangulation TriangulateFromPanoramas(const std::vector<PanoPose>& poses,
     return result;
   }
 
-  // Least-squares midpoint: sum (I - r r^T) (X - c) = 0.
-  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d b = Eigen::Vector3d::Zero();
-  for (int i = 0; i < n; ++i) {
-    const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - rays[i] * rays[i].transpose();
-    a += proj;
-    b += proj * poses[i].center_enu;
-  }
-  Eigen::Vector3d point = a.ldlt().solve(b);
+  std::vector<Eigen::Vector3d> centers(n);
+  for (int i = 0; i < n; ++i) centers[i] = poses[i].center_enu;
+  Eigen::Vector3d point = LeastSquaresMidpoint(centers, rays);
   if (!point.allFinite()) {
     result.status = TriangulationStatus::kLowParallax;
     return result;
@@ -560,33 +568,82 @@ PairEstimate EstimatePair(const BundleInput& input, int pano, const BundleOption
   return out;
 }
 
-// Least-squares midpoint of a track's rays from its panoramas' metadata
-// poses; false unless two rays are 1+ deg apart and the point lies in front
-// of every panorama.
-bool MidpointFromPanoramas(const BundleInput& input, const BundleTrack& track, Eigen::Vector3d* point) {
-  const size_t n = track.panoramas.size();
+// The midpoint of rays from several centres; false unless two of them are
+// 1+ deg apart and the point lies in front of every centre.
+bool PointFromRays(const std::vector<Eigen::Vector3d>& centers, const std::vector<Eigen::Vector3d>& rays,
+                   Eigen::Vector3d* point) {
+  const size_t n = rays.size();
   if (n < 2) return false;
-  std::vector<Eigen::Vector3d> rays(n);
-  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d b = Eigen::Vector3d::Zero();
-  for (size_t k = 0; k < n; ++k) {
-    const PanoPose& pose = input.panoramas[track.panoramas[k]];
-    rays[k] = pose.enu_from_pano * track.bearings[k];
-    const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - rays[k] * rays[k].transpose();
-    a += proj;
-    b += proj * pose.center_enu;
-  }
   double max_cos = 1.0;
   for (size_t i = 0; i < n; ++i) {
     for (size_t j = i + 1; j < n; ++j) max_cos = std::min(max_cos, rays[i].dot(rays[j]));
   }
   if (max_cos > std::cos(1.0 * kDegToRad)) return false;
-  *point = a.ldlt().solve(b);
+  *point = LeastSquaresMidpoint(centers, rays);
   if (!point->allFinite()) return false;
   for (size_t k = 0; k < n; ++k) {
-    if ((*point - input.panoramas[track.panoramas[k]].center_enu).dot(rays[k]) <= 0.0) return false;
+    if ((*point - centers[k]).dot(rays[k]) <= 0.0) return false;
   }
   return true;
+}
+
+// Tracks seen by two or more panoramas, triangulated with the panoramas held
+// at their metadata (angular-error optimal, up to max_iterations Ceres
+// iterations); a point whose rays disagree by more than max_rms_rad (RMS) is
+// left out.
+void TriangulateTracks(const BundleInput& input, double max_rms_rad, int max_iterations,
+                       std::vector<Eigen::Vector3d>* points, std::vector<bool>* ok) {
+  const size_t num_tracks = input.tracks.size();
+  points->assign(num_tracks, Eigen::Vector3d::Zero());
+  ok->assign(num_tracks, false);
+  TriangulationOptions tri_options;
+  tri_options.max_iterations = max_iterations;
+  std::vector<PanoPose> poses;
+  for (size_t t = 0; t < num_tracks; ++t) {
+    const BundleTrack& track = input.tracks[t];
+    if (track.panoramas.size() < 2) continue;
+    poses.clear();
+    for (const int p : track.panoramas) poses.push_back(input.panoramas[p]);
+    const Triangulation tri = TriangulateFromPanoramas(poses, track.bearings, tri_options);
+    if (tri.status == TriangulationStatus::kOk && tri.rms_angle_rad <= max_rms_rad) {
+      (*points)[t] = tri.point_enu;
+      (*ok)[t] = true;
+    }
+  }
+}
+
+// PnP (RANSAC at Tukey's c, then refinement) on the tracks selected by `use`.
+// `inliers`, when not null, receives the track indices of the PnP inliers.
+PnpResult PoseFromPoints(const BundleInput& input, const std::vector<Eigen::Vector3d>& points,
+                         const std::vector<bool>& use, const BundleOptions& options, std::vector<int>* inliers) {
+  std::vector<Eigen::Vector3d> pnp_points;
+  std::vector<Eigen::Vector2d> pnp_pixels;
+  std::vector<int> tracks;
+  for (size_t t = 0; t < points.size(); ++t) {
+    if (!use[t]) continue;
+    pnp_points.push_back(points[t]);
+    pnp_pixels.push_back(input.tracks[t].pixel);
+    tracks.push_back(static_cast<int>(t));
+  }
+  PnpOptions pnp_options;
+  pnp_options.ransac_threshold_px = options.tukey_c * options.pixel_sigma_px;
+  pnp_options.min_inliers = std::max(options.min_inliers, 4);
+  PnpResult pnp = EstimateCameraPose(pnp_points, pnp_pixels, input.camera, pnp_options);
+  if (inliers != nullptr) {
+    inliers->clear();
+    for (const int i : pnp.inliers) inliers->push_back(tracks[i]);
+  }
+  return pnp;
+}
+
+// RMS angular disagreement allowed between a track's panorama rays: Tukey's
+// c in bearing sigmas, plus the panoramas' own rotation uncertainty unless
+// they are held fixed.
+double MaxTriangulationRms(const BundleOptions& options) {
+  if (options.fix_panoramas) return options.tukey_c * options.bearing_sigma_rad;
+  const double pano_rotation_deg =
+      options.pano_heading_sigma_deg > 0.0 ? 2.0 * options.pano_heading_sigma_deg : options.rotation_bound_deg;
+  return options.tukey_c * options.bearing_sigma_rad + pano_rotation_deg * kDegToRad;
 }
 
 void CheckBundleOptions(const BundleOptions& options, const char* fn) {
@@ -724,26 +781,10 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
   // (angular-error optimal, as in the fixed-pose strategy), or,
   // with fewer than 5 of those, the baseline that puts the phone nearest the
   // prior along the recovered direction.
-  std::vector<Eigen::Vector3d> metric(num_tracks);
-  std::vector<bool> has_metric(num_tracks, false);
-  TriangulationOptions tri_options;
-  tri_options.max_iterations = 10;
-  // The panoramas' own rotation errors add to the rays' disagreement.
-  const double pano_rotation_rad =
-      (options.pano_heading_sigma_deg > 0.0 ? 2.0 * options.pano_heading_sigma_deg : options.rotation_bound_deg) *
-      kDegToRad;
-  const double max_rms_rad = options.tukey_c * options.bearing_sigma_rad + pano_rotation_rad;
-  for (int t = 0; t < num_tracks; ++t) {
-    const BundleTrack& track = input.tracks[t];
-    if (track.panoramas.size() < 2) continue;
-    std::vector<PanoPose> poses;
-    for (const int p : track.panoramas) poses.push_back(input.panoramas[p]);
-    const Triangulation tri = TriangulateFromPanoramas(poses, track.bearings, tri_options);
-    if (tri.status == TriangulationStatus::kOk && tri.rms_angle_rad <= max_rms_rad) {
-      metric[t] = tri.point_enu;
-      has_metric[t] = true;
-    }
-  }
+  std::vector<Eigen::Vector3d> metric;
+  std::vector<bool> has_metric;
+  // A start only: a few iterations are enough.
+  TriangulateTracks(input, MaxTriangulationRms(options), 10, &metric, &has_metric);
   std::vector<double> scales(num_panos, 0.0);
   for (int p = 0; p < num_panos; ++p) {
     if (!pairs[p].ok) continue;
@@ -820,21 +861,8 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
   // points gives the phone pose the majority agrees with; every track is then
   // re-triangulated from its panorama rays and the phone's ray.
   // The metric points come first; the pair-scaled ones only when those fail.
-  PnpOptions pnp_options;
-  pnp_options.ransac_threshold_px = options.tukey_c * options.pixel_sigma_px;
-  pnp_options.min_inliers = std::max(options.min_inliers, 4);
-  PnpResult pnp;
-  for (const bool metric_only : {true, false}) {
-    std::vector<Eigen::Vector3d> pnp_points;
-    std::vector<Eigen::Vector2d> pnp_pixels;
-    for (int t = 0; t < num_tracks; ++t) {
-      if (!init.valid[t] || (metric_only && !has_metric[t])) continue;
-      pnp_points.push_back(init.points_enu[t]);
-      pnp_pixels.push_back(input.tracks[t].pixel);
-    }
-    pnp = EstimateCameraPose(pnp_points, pnp_pixels, input.camera, pnp_options);
-    if (pnp.status == PnpStatus::kOk) break;
-  }
+  PnpResult pnp = PoseFromPoints(input, init.points_enu, has_metric, options, nullptr);
+  if (pnp.status != PnpStatus::kOk) pnp = PoseFromPoints(input, init.points_enu, init.valid, options, nullptr);
   if (pnp.status != PnpStatus::kOk && source < 0) {
     init.status = BundleStatus::kInitializationFailed;
     return init;
@@ -843,31 +871,53 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
     init.enu_from_cam = pnp.enu_from_cam;
     init.center_enu = pnp.center_enu;
     const Camera& cam = input.camera;
+    std::vector<Eigen::Vector3d> centers, rays;
     for (int t = 0; t < num_tracks; ++t) {
       const BundleTrack& track = input.tracks[t];
-      const Eigen::Vector3d phone_ray =
-          (init.enu_from_cam * Eigen::Vector3d((track.pixel.x() - cam.cx) / cam.fx, (track.pixel.y() - cam.cy) / cam.fy,
-                                               1.0)).normalized();
-      BundleTrack with_phone;
+      centers.assign(1, init.center_enu);
+      rays.assign(1, (init.enu_from_cam * Eigen::Vector3d((track.pixel.x() - cam.cx) / cam.fx,
+                                                          (track.pixel.y() - cam.cy) / cam.fy, 1.0)).normalized());
       for (size_t k = 0; k < track.panoramas.size(); ++k) {
         if (!init.observation_used[t][k]) continue;
-        with_phone.panoramas.push_back(track.panoramas[k]);
-        with_phone.bearings.push_back(track.bearings[k]);
+        const PanoPose& pose = input.panoramas[track.panoramas[k]];
+        centers.push_back(pose.center_enu);
+        rays.push_back(pose.enu_from_pano * track.bearings[k]);
       }
-      BundleInput phone_and_panos;
-      phone_and_panos.panoramas = input.panoramas;
-      PanoPose phone;
-      phone.center_enu = init.center_enu;
-      phone_and_panos.panoramas.push_back(phone);
-      with_phone.panoramas.push_back(num_panos);
-      with_phone.bearings.push_back(phone_ray);
       Eigen::Vector3d point;
-      if (MidpointFromPanoramas(phone_and_panos, with_phone, &point)) {
+      if (PointFromRays(centers, rays, &point)) {
         init.points_enu[t] = point;
         init.valid[t] = true;
       }
     }
   }
+  init.status = BundleStatus::kOk;
+  return init;
+}
+
+BundleInit InitializeFromPanoramas(const BundleInput& input, const BundleOptions& options) {
+  const char* fn = "initialize_from_panoramas";
+  CheckBundleOptions(options, fn);
+  input.Check(fn);
+  BundleInit init;
+  const int num_tracks = static_cast<int>(input.tracks.size());
+  init.pair_inliers.assign(input.panoramas.size(), 0);
+  std::vector<bool> triangulated;
+  TriangulateTracks(input, MaxTriangulationRms(options), TriangulationOptions().max_iterations, &init.points_enu,
+                    &triangulated);
+  init.valid.assign(num_tracks, false);
+  if (std::count(triangulated.begin(), triangulated.end(), true) < options.min_inliers) {
+    init.status = BundleStatus::kTooFewTracks;
+    return init;
+  }
+  std::vector<int> inliers;
+  const PnpResult pnp = PoseFromPoints(input, init.points_enu, triangulated, options, &inliers);
+  if (pnp.status != PnpStatus::kOk) {
+    init.status = BundleStatus::kInitializationFailed;
+    return init;
+  }
+  for (const int t : inliers) init.valid[t] = true;
+  init.enu_from_cam = pnp.enu_from_cam;
+  init.center_enu = pnp.center_enu;
   init.status = BundleStatus::kOk;
   return init;
 }

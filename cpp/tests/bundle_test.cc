@@ -808,5 +808,36 @@ TEST(LocalBundle, CovarianceIsBitIdentical) {
   }
 }
 
+TEST(LocalBundle, FixedPoseStartFromPanoramaTriangulationAndPnp) {
+  BundleOptions options;
+  options.fix_panoramas = true;
+  const BundleScene scene = MakeBundleScene(80, 0.2, 11);
+  const BundleInit init = InitializeFromPanoramas(scene.input, options);
+  ASSERT_EQ(init.status, BundleStatus::kOk) << ToString(init.status);
+  EXPECT_LT((init.center_enu - scene.center_enu).norm(), 0.2);
+  EXPECT_LT(RotationErrorDeg(init.enu_from_cam, scene.enu_from_cam), 0.5);
+  EXPECT_TRUE(init.observation_used.empty());
+  int inliers = 0, outliers_kept = 0;
+  std::vector<double> point_errors;
+  for (size_t t = 0; t < init.valid.size(); ++t) {
+    if (!init.valid[t]) continue;
+    ++inliers;
+    outliers_kept += scene.outlier[t];
+    point_errors.push_back((init.points_enu[t] - scene.points_enu[t]).norm());
+  }
+  EXPECT_GT(inliers, 50);
+  std::nth_element(point_errors.begin(), point_errors.begin() + point_errors.size() / 2, point_errors.end());
+  EXPECT_LT(point_errors[point_errors.size() / 2], 0.2);
+  EXPECT_EQ(outliers_kept, 0);
+  const BundleResult r = SolveLocalBundle(scene.input, init.enu_from_cam, init.center_enu, init.points_enu,
+                                          init.valid, options);
+  ASSERT_EQ(r.status, BundleStatus::kOk) << ToString(r.status);
+  EXPECT_LT((r.center_enu - scene.center_enu).norm(), 0.2);
+
+  BundleInput few = scene.input;
+  few.tracks.resize(5);
+  EXPECT_EQ(InitializeFromPanoramas(few, options).status, BundleStatus::kTooFewTracks);
+}
+
 }  // namespace
 }  // namespace gsvloc

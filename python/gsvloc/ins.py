@@ -23,8 +23,10 @@ Convention:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
+from statistics import NormalDist
 
 import numpy as np
 
@@ -110,12 +112,12 @@ class InsOptions(Options):
         check_number(self, "gate_probability", low=0.0, high=1.0, low_open=True)
 
 
-# chi-square quantiles for the gate (dof 1..3), computed once per probability.
+@functools.lru_cache(maxsize=None)
 def _chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square quantile of the gate, once per (probability, dof)."""
     if probability >= 1.0:
         return math.inf
     # Wilson-Hilferty approximation, accurate to ~1% for these tails.
-    from statistics import NormalDist
     z = NormalDist().inv_cdf(probability)
     return dof * (1.0 - 2.0 / (9.0 * dof) + z * math.sqrt(2.0 / (9.0 * dof))) ** 3
 
@@ -209,7 +211,7 @@ class InsEkf:
             d_vel = 0.5 * (fa + fb) * dt - self.accel_bias_m_s2 * dt
             r0 = self.rotation
             r1 = _orthonormalize(r0 @ _exp(d_theta))
-            r_mid = _orthonormalize(r0 @ _exp(0.5 * d_theta))
+            r_mid = r0 @ _exp(0.5 * d_theta)  # only used within this step
             v0 = self.velocity_m_s
             v1 = v0 + r_mid @ d_vel + g * dt
             self.position_m = self.position_m + 0.5 * (v0 + v1) * dt

@@ -181,12 +181,12 @@ class LocalizeOptions(Options):
         check_number(self, "seed", low=0, high=2**32 - 1, integer=True)
 
     def kvld_options(self) -> _core.KvldOptions:
-        if isinstance(self.kvld, _core.KvldOptions):
-            options = self.kvld
-        else:
-            options = _core.KvldOptions(**dict(self.kvld or {}))
-        options.num_threads = self.num_threads
-        return options
+        """A new KvldOptions from ``kvld`` (never the caller's object) with this ``num_threads``."""
+        values = self.kvld or {}
+        if isinstance(values, _core.KvldOptions):
+            values = {name: getattr(values, name) for name in dir(values)
+                      if not name.startswith("_") and name != "check"}
+        return _core.KvldOptions(**{**dict(values), "num_threads": self.num_threads})
 
 
 @dataclass(frozen=True)
@@ -266,6 +266,12 @@ class _View:
     image: np.ndarray
     features: _core.Features
     pyramid: _core.KvldPyramid | None = None
+    xy: np.ndarray = field(init=False, repr=False)  # (N, 2) float64 keypoint pixels
+    first_of_location: np.ndarray = field(init=False, repr=False)  # see _first_of_each_location
+
+    def __post_init__(self) -> None:
+        self.xy = self.features.xy.astype(np.float64)
+        self.first_of_location = _first_of_each_location(self.xy)
 
     def kvld_pyramid(self, num_threads: int) -> _core.KvldPyramid:
         if self.pyramid is None:
@@ -579,10 +585,10 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
     for p, (view, kept) in enumerate(per_pano):
         if len(kept):
             kept = kept[frame_first[kept[:, 0]] == kept[:, 0]]
-            kept = kept[np.unique(_first_of_each_location(view.features.xy)[kept[:, 1]], return_index=True)[1]]
+            kept = kept[np.unique(view.first_of_location[kept[:, 1]], return_index=True)[1]]
         if len(kept) < options.min_matches:
             continue
-        xy = view.features.xy[kept[:, 1]].astype(np.float64)
+        xy = view.xy[kept[:, 1]]
         rays = np.c_[(xy[:, 0] - camera.cx) / camera.fx, (xy[:, 1] - camera.cy) / camera.fy, np.ones(len(xy))]
         pano_from_view = _core.enu_from_pano(float(nearby[p][0].heading_deg)).T @ view_cam
         bearings = rays @ pano_from_view.T
@@ -626,20 +632,14 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
         tukey_c=options.tukey_c, num_stages=options.tukey_stages, initial_scale=options.tukey_initial_scale,
         linear_solver=options.linear_solver, min_inliers=options.min_inliers,
         seed=options.seed, fix_panoramas=options.method == "fixed")
-    if options.method == "fixed":
-        start = _fixed_start(pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing, camera,
-                             options)
-        if isinstance(start, str):
-            timings["geometry"] = (time.perf_counter() - t0) * 1e3
-            return failed("degenerate_geometry", start, origin, _uses(uses), len(frame_ids))
-        solved = bundle.solve(*start, options=bundle_options)
-    else:
-        init = bundle.initialize(bundle_options)
-        if init.status != "ok":
-            timings["geometry"] = (time.perf_counter() - t0) * 1e3
-            status = "degenerate_geometry" if init.status == "initialization_failed" else "too_few_tracks"
-            return failed(status, f"bundle initialisation: {init.status}", origin, _uses(uses), len(frame_ids))
-        solved = bundle.solve_from(init, bundle_options)
+    fixed = options.method == "fixed"
+    init = bundle.initialize_from_panoramas(bundle_options) if fixed else bundle.initialize(bundle_options)
+    if init.status != "ok":
+        timings["geometry"] = (time.perf_counter() - t0) * 1e3
+        status = "degenerate_geometry" if init.status == "initialization_failed" else "too_few_tracks"
+        return failed(status, f"{options.method} initialisation: {init.status}", origin, _uses(uses),
+                      len(frame_ids))
+    solved = bundle.solve_from(init, bundle_options)
     timings["geometry"] = (time.perf_counter() - t0) * 1e3
     if solved.status != "ok":
         status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed",
@@ -679,30 +679,3 @@ def _first_of_each_location(xy: np.ndarray) -> np.ndarray:
 
 def _uses(rows: list[list]) -> tuple[PanoramaUse, ...]:
     return tuple(PanoramaUse(*row) for row in rows)
-
-
-def _fixed_start(pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing, camera, options):
-    """Triangulated points (panoramas fixed) and a PnP pose: the start of the fixed-pose BA, or a reason."""
-    num_tracks = len(pixels)
-    points = np.zeros((num_tracks, 3))
-    valid = np.zeros(num_tracks, bool)
-    order = np.argsort(obs_track, kind="stable")
-    bounds = np.searchsorted(obs_track[order], np.arange(num_tracks + 1))
-    for t in range(num_tracks):
-        obs = order[bounds[t]:bounds[t + 1]]
-        tri = _core.triangulate_from_panoramas(pano_centers[obs_pano[obs]], pano_rotations[obs_pano[obs]],
-                                               obs_bearing[obs])
-        if tri.status == "ok" and tri.rms_angle_rad <= options.tukey_c * options.pixel_sigma_px / camera.fx:
-            points[t] = tri.point_enu
-            valid[t] = True
-    if valid.sum() < options.min_inliers:
-        return f"{int(valid.sum())} tracks triangulate from the panoramas (need {options.min_inliers})"
-    idx = np.flatnonzero(valid)
-    pnp = _core.estimate_camera_pose(points[idx], pixels[idx], camera,
-                                     ransac_threshold_px=options.tukey_c * options.pixel_sigma_px,
-                                     min_inliers=options.min_inliers)
-    if pnp.status != "ok":
-        return f"PnP: {pnp.status}"
-    inlier = np.zeros(num_tracks, bool)
-    inlier[idx[pnp.inliers]] = True
-    return pnp.enu_from_cam, pnp.center_enu, points, inlier

@@ -231,6 +231,14 @@ struct BundleInit {
 // panorama rays.
 BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& options);
 
+// The fixed-pose strategy's start: every track seen by two or more
+// panoramas triangulated with the panoramas at their metadata (rays that
+// disagree by more than Tukey's c in bearing sigmas, RMS, are left out), then
+// PnP (RANSAC at c pixel sigmas, refinement). `valid` marks the PnP inliers;
+// observation_used stays empty (all observations). kTooFewTracks with fewer
+// than min_inliers triangulated tracks, kInitializationFailed when PnP fails.
+BundleInit InitializeFromPanoramas(const BundleInput& input, const BundleOptions& options);
+
 struct BundleResult {
   BundleStatus status = BundleStatus::kTooFewTracks;
   Eigen::Matrix3d enu_from_cam = Eigen::Matrix3d::Identity();
