@@ -381,13 +381,19 @@ def autocorrelation(x: np.ndarray, lag: int) -> float:
 def test_gps_correlated_error_statistics(long_trajectory):
     options = GpsOptions(correlation_time_s=10.0, multipath_rate_per_min=0.0, dropout_rate_per_min=0.0,
                          reported_accuracy_scatter=0.0)
-    fixes, truth = simulate_gps(long_trajectory, FRAME, options, np.random.default_rng(21), antenna_height_m=1.5)
+    fixes, truth = simulate_gps(long_trajectory, FRAME, options, np.random.default_rng(21),
+                                 antenna_frd_m=(1.0, 0.0, -1.5))
     assert len(fixes) == len(truth.t_s) and np.all(truth.received)
     assert len(fixes) > 14_000  # ~1500 correlation times
     # The fixes are the truth plus the reported error (geodetic round trip).
     measured = FRAME.to_enu(fixes.lat_deg, fixes.lon_deg, fixes.alt_m) - truth.position_enu
     np.testing.assert_allclose(measured, truth.error_enu, atol=1e-3)
     np.testing.assert_allclose(truth.position_enu[:, 2], 1.5)
+    # The antenna is 1 m ahead of the reference point, along the heading.
+    state = long_trajectory.state_at(truth.t_s)
+    h = np.radians(state.heading_deg)
+    np.testing.assert_allclose(truth.position_enu[:, :2] - state.position_enu[:, :2],
+                               np.column_stack([np.sin(h), np.cos(h)]), atol=1e-9)
     # Stationary sigma: each axis's estimate has a std of about 2 %.
     np.testing.assert_allclose(measured[:, :2].std(axis=0), options.horizontal_sigma_m, rtol=0.1)
     assert measured[:, 2].std() == pytest.approx(options.vertical_sigma_m, rel=0.1)

@@ -60,6 +60,7 @@ from gsvloc.localize import (  # noqa: E402
 from gsvloc.readers import read_arkit_csv, read_arkit_logger, read_comma2k19, read_kitti_poses  # noqa: E402
 from gsvloc.store import ImportReport, PanoramaStore, StoredPanorama, import_source  # noqa: E402
 from gsvloc import ins, vo  # noqa: E402  (gsvloc.vo.relative_motion, gsvloc.ins.InsEkf)
+from gsvloc.sequence import SequenceOptions, SequenceResult, localize_sequence  # noqa: E402
 
 __version__ = _core.__version__
 
@@ -87,6 +88,8 @@ __all__ = [
     "PnpResult",
     "Prior",
     "Scene",
+    "SequenceOptions",
+    "SequenceResult",
     "StoredPanorama",
     "Triangulation",
     "__version__",
@@ -101,6 +104,7 @@ __all__ = [
     "import_source",
     "kvld_filter",
     "localize_frame",
+    "localize_sequence",
     "match_features",
     "pano_pixel_from_enu_direction",
     "read_arkit_csv",

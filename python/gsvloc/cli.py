@@ -101,16 +101,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from gsvloc.sim.simulate import SimulationOptions, simulate
 
-    values = {}
-    if args.options is not None:
-        try:
-            values = json.loads(Path(args.options).read_text())
-        except FileNotFoundError:
-            raise InputError(f"no such file: {args.options}") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{args.options} line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
-        if not isinstance(values, dict):
-            raise InputError(f"{args.options}: expected a JSON object of SimulationOptions fields")
+    values = _read_json_object(args.options, "SimulationOptions") if args.options is not None else {}
     try:
         options = SimulationOptions.from_dict(values)
     except TypeError as exc:
@@ -136,6 +127,72 @@ def cmd_import(args: argparse.Namespace) -> int:
     report = import_source(args.store, args.source, verify_images=not args.no_verify)
     if not args.quiet:
         print(report)
+    return EXIT_OK
+
+
+def _parse_span(text: str) -> tuple[float, float]:
+    try:
+        t0, t1 = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected T0:T1 in seconds, got {text!r}") from None
+    if not (np.isfinite(t0) and np.isfinite(t1)) or t0 > t1:
+        raise argparse.ArgumentTypeError(f"expected finite T0 <= T1, got {text!r}")
+    return t0, t1
+
+
+def _read_json_object(path: Path, what: str) -> dict:
+    try:
+        values = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputError(f"no such file: {path}") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path} line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    if not isinstance(values, dict):
+        raise InputError(f"{path}: expected a JSON object of {what} fields")
+    return values
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from gsvloc.sequence import SequenceOptions, localize_sequence
+
+    values = _read_json_object(args.options, "SequenceOptions") if args.options is not None else {}
+    localize = dict(values.get("localize") or {})
+    for key, value in (("method", args.method), ("min_common_panoramas", args.min_common)):
+        if value is not None:
+            localize[key] = value
+    values["localize"] = localize
+    overrides = {"streetview_every": args.every, "gnss": args.gnss, "gps_outage_s": args.gps_outage,
+                 "max_frames": args.max_frames}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    if args.no_vo:
+        values["use_vo"] = False
+    if args.no_gps:
+        values["use_gps"] = False
+    try:
+        options = SequenceOptions.from_dict(values)
+        options.check()
+    except TypeError as exc:
+        raise InputError(str(exc)) from None
+    store = None
+    if args.store is not None:
+        if not args.store.is_file():
+            raise InputError(f"no such panorama store: {args.store}")
+        store = gsvloc.PanoramaStore(args.store)
+    try:
+        result = localize_sequence(args.dataset, options, out_dir=args.out, panoramas=store, progress=not args.quiet)
+    finally:
+        if store is not None:
+            store.close()
+    if not args.quiet:
+        summary = result.summary
+        print(f"{summary['drive']}: {summary['frames_processed']} frames in {summary['elapsed_s']:.1f} s -> {args.out}/")
+        for source, entry in summary["sources"].items():
+            if not entry["rows"]:
+                continue
+            error = entry.get("error", {})
+            rmse = f", horizontal RMSE {error['rmse_m']:.2f} m over {error['count']}" if error.get("count") else ""
+            statuses = ", ".join(f"{k} {v}" for k, v in sorted(entry["statuses"].items()))
+            print(f"  {source:<10} {statuses}{rmse}")
     return EXIT_OK
 
 
@@ -183,6 +240,27 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("source", type=Path, help="dataset folder, panorama folder, or metadata file")
     imp.add_argument("--no-verify", action="store_true", help="do not decode each image while importing")
     imp.set_defaults(func=cmd_import)
+
+    run = sub.add_parser("run", parents=[common], help="localize a whole drive (VO, street view, INS/EKF)",
+                         description="Localize a whole drive: the INS/EKF with GNSS, VO velocities and street-view "
+                                     "fixes every k-th frame. Writes frames.csv and updates.csv row by row (an "
+                                     "interrupted run keeps them) and summary.json at the end. DATASET is a gsvloc "
+                                     "dataset folder or a comma2k19 segment (IMU, GNSS and speed only).")
+    run.add_argument("dataset", type=Path, help="dataset folder or comma2k19 segment folder")
+    run.add_argument("--out", type=Path, required=True, help="output folder (its outputs are never overwritten)")
+    run.add_argument("--every", type=int, help="street-view localization on every k-th frame (default 5; 0: never)")
+    run.add_argument("--method", choices=["bundle", "fixed"], help="pose strategy (default bundle)")
+    run.add_argument("--min-common", type=int, help="min common panoramas n (default 2)")
+    run.add_argument("--store", type=Path, help="SQLite panorama store to localize against "
+                                                "(default: the dataset's panoramas)")
+    run.add_argument("--gnss", choices=["ublox", "qcom"], help="comma2k19 receiver (default ublox)")
+    run.add_argument("--gps-outage", type=_parse_span, metavar="T0:T1",
+                     help="drop GNSS fixes between T0 and T1 seconds from the start")
+    run.add_argument("--no-vo", action="store_true", help="no VO velocity updates")
+    run.add_argument("--no-gps", action="store_true", help="no GNSS updates after the filter's start")
+    run.add_argument("--max-frames", type=int, help="process at most this many frames")
+    run.add_argument("--options", type=Path, help="JSON file of SequenceOptions fields (nested groups as objects)")
+    run.set_defaults(func=cmd_run)
     return parser
 
 

@@ -99,6 +99,8 @@ class InsOptions(Options):
     speed_sigma_m_s: float = 0.5  # vehicle speed (CAN) sigma (wheel-speed scale errors included)
     max_update_rate_hz: float = 5.0  # speed and constraint updates at most this often: their errors are correlated
     gate_probability: float = 0.999  # chi-square quantile of the gate; 1 disables gating
+    max_rejections: int = 3  # after this many position fixes of one kind rejected in a row, the next one
+    # resets: the position and velocity covariance is inflated by its innovation first (0: never)
     max_dt_s: float = 0.1  # a larger gap between IMU samples is bridged in steps no longer than this
 
     def check(self) -> None:
@@ -110,6 +112,7 @@ class InsOptions(Options):
         check_number(self, "nonholonomic_sigma_m_s", low=0.0)
         check_number(self, "max_update_rate_hz", low=0.0, low_open=True)
         check_number(self, "gate_probability", low=0.0, high=1.0, low_open=True)
+        check_number(self, "max_rejections", low=0, integer=True)
 
 
 @functools.lru_cache(maxsize=None)
@@ -130,6 +133,7 @@ class UpdateReport:
     kind: str
     nis: float
     accepted: bool
+    reset: bool = False  # applied after max_rejections rejections in a row, with the covariance inflated
 
 
 @dataclass
@@ -154,11 +158,18 @@ class InsEkf:
     accel_bias_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
     covariance: np.ndarray = field(default_factory=lambda: np.eye(15))
     reports: list[UpdateReport] = field(default_factory=list)
+    rejections_in_a_row: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def start(cls, t_s: float, position_m, velocity_m_s, heading_deg: float, accel_m_s2=None,
-              options: InsOptions | None = None) -> InsEkf:
+              options: InsOptions | None = None, forward_accel_m_s2: float = 0.0) -> InsEkf:
         """A filter at rest or moving steadily: roll and pitch from the mean specific force (if given).
+
+        While the vehicle speeds up or brakes, the specific force leans by its forward
+        acceleration (about 9 deg at 1.5 m/s^2): give that acceleration (e.g. from the
+        change of the GNSS or CAN speed over the samples) as ``forward_accel_m_s2``. It is
+        taken off the forward axis before levelling, and half of it is added to the
+        roll/pitch sigma, as the uncertainty of that correction.
 
         Args:
             t_s: the start time.
@@ -170,14 +181,16 @@ class InsEkf:
         options = options or InsOptions()
         options.check()
         pitch = roll = 0.0
+        tilt_sigma = math.radians(options.init_attitude_sigma_deg)
         if accel_m_s2 is not None:
             f = np.mean(np.asarray(accel_m_s2, np.float64).reshape(-1, 3), axis=0)
+            f[0] -= forward_accel_m_s2
+            tilt_sigma = math.hypot(tilt_sigma, 0.5 * abs(forward_accel_m_s2) / GRAVITY_M_S2)
             # At steady motion f = -g in body axes: FRD (0, 0, -g) when level.
             pitch = math.degrees(math.atan2(f[0], math.hypot(f[1], f[2])))
             roll = math.degrees(math.atan2(-f[1], -f[2]))
         p = np.zeros((15, 15))
-        att = math.radians(options.init_attitude_sigma_deg) ** 2
-        p[0:3, 0:3] = np.diag([att, att, math.radians(options.init_heading_sigma_deg) ** 2])
+        p[0:3, 0:3] = np.diag([tilt_sigma ** 2, tilt_sigma ** 2, math.radians(options.init_heading_sigma_deg) ** 2])
         p[3:6, 3:6] = np.eye(3) * options.init_position_sigma_m ** 2
         p[6:9, 6:9] = np.eye(3) * options.init_velocity_sigma_m_s ** 2
         p[9:12, 9:12] = np.eye(3) * options.init_gyro_bias_sigma_rad_s ** 2
@@ -269,7 +282,19 @@ class InsEkf:
                              f"(got {z.shape} and {c.shape})")
         h = np.zeros((n, 15))
         h[:, 3:3 + n] = np.eye(n)
-        return self._update(kind, z - self.position_m[:n], h, c)
+        y = z - self.position_m[:n]
+        limit = self.options.max_rejections
+        if limit and self.rejections_in_a_row.get(kind, 0) >= limit:
+            # The fixes keep disagreeing with the state: the state is what is wrong. Make room for
+            # this fix (and the velocity that led astray), then update as usual.
+            self.covariance[3:3 + n, 3:3 + n] += np.outer(y, y) + c
+            self.covariance[6:9, 6:9] += np.eye(3) * (float(y @ y) / 4.0 + 1.0)
+            report = self._update(kind, y, h, c)
+            report.reset = True
+        else:
+            report = self._update(kind, y, h, c)
+        self.rejections_in_a_row[kind] = 0 if report.accepted else self.rejections_in_a_row.get(kind, 0) + 1
+        return report
 
     def update_gps(self, position_m, horizontal_accuracy_m: float) -> UpdateReport:
         """A GNSS fix: ENU position with its 1-sigma horizontal accuracy (vertical: a multiple of it)."""
@@ -352,14 +377,52 @@ class FusedTrack:
         return [r for r in self.reports if not r.accepted and (kind is None or r.kind == kind)]
 
 
-def fuse_imu_gnss(imu, gps, frame, *, course=None, speed=None, options: InsOptions | None = None,
-                  gps_outage_s: tuple[float, float] | None = None, gps_latency_s: float = 0.0) -> FusedTrack:
-    """Run the INS/EKF over an IMU log with GNSS fixes (and optionally vehicle speed).
+def course_from_fixes(gps, frame, *, min_baseline_m: float = 10.0, max_span_s: float = 10.0):
+    """A GNSS course over ground from the fixes themselves, for logs without one.
 
-    The filter starts at the first GNSS fix: position from the fix, heading and
-    velocity from the GNSS course at that time (when given and faster than 2 m/s),
-    roll and pitch from the mean specific force of the first second. IMU samples that
-    are not finite or not after the previous one are skipped.
+    Each fix gets the bearing and speed of the displacement from the latest earlier fix
+    at least ``min_baseline_m`` away (and at most ``max_span_s`` earlier); fixes without
+    one get speed 0 (and bearing 0), which the filter treats as "course unknown".
+    Differencing cancels most of a receiver's slowly varying error.
+
+    Returns:
+        A :class:`gsvloc.readers.GnssCourse` row-aligned with ``gps``.
+    """
+    from gsvloc.readers import GnssCourse
+
+    enu = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m)[:, :2]
+    t = np.asarray(gps.t_s, float)
+    speed, bearing = np.zeros(len(t)), np.zeros(len(t))
+    j = 0
+    for i in range(len(t)):
+        # the latest earlier fix far enough away: scan back from i
+        k = i - 1
+        while k >= j and np.hypot(*(enu[i] - enu[k])) < min_baseline_m:
+            k -= 1
+        while j < i and t[i] - t[j] > max_span_s:
+            j += 1
+        if k >= j and t[i] - t[k] <= max_span_s:
+            d = enu[i] - enu[k]
+            speed[i] = float(np.hypot(*d)) / (t[i] - t[k])
+            bearing[i] = math.degrees(math.atan2(d[0], d[1])) % 360.0
+    return GnssCourse(t.copy(), speed, bearing)
+
+
+MIN_START_SPEED_M_S = 2.0  # a course below this speed gives no heading to start from
+
+
+class InsRunner:
+    """The filter over an IMU log with GNSS (and speed), advanced in time by the caller.
+
+    :func:`fuse_imu_gnss` runs it over a whole log; :func:`gsvloc.localize_sequence`
+    stops it at every camera frame to add street-view and VO updates.
+
+    The filter starts at the first GNSS fix whose course is faster than 2 m/s: position
+    from the fix, heading and velocity from the course, roll and pitch from the mean
+    specific force of the next second. Without a course, it is derived from the fixes
+    (:func:`course_from_fixes`). IMU samples that are not finite or not after the
+    previous one are skipped. ``advance(t)`` predicts to exactly ``t`` (with the IMU
+    interpolated there) and applies the GNSS and speed data up to ``t``.
 
     Args:
         imu: :class:`gsvloc.types.ImuSamples` (device FRD axes).
@@ -371,65 +434,151 @@ def fuse_imu_gnss(imu, gps, frame, *, course=None, speed=None, options: InsOptio
         gps_outage_s: ``(t0, t1)``: GNSS fixes in this time span are dropped.
         gps_latency_s: a fix logged at ``t`` is the position at ``t - gps_latency_s``; it is
             carried forward with the filter's velocity before the update (0: none).
-
-    Returns:
-        A :class:`FusedTrack` from the first fix to the end of the IMU log.
+        record: keep the state after every IMU sample (for :class:`FusedTrack`).
     """
-    options = options or InsOptions()
-    options.check()
-    fix_enu = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m)
-    keep = np.ones(len(gps.t_s), bool)
-    if gps_outage_s is not None:
-        keep &= ~((gps.t_s >= gps_outage_s[0]) & (gps.t_s <= gps_outage_s[1]))
-    t_imu = np.asarray(imu.t_s, float)
-    good = np.all(np.isfinite(imu.accel_m_s2), axis=1) & np.all(np.isfinite(imu.gyro_rad_s), axis=1) & \
-        np.isfinite(t_imu)
-    first = int(np.searchsorted(t_imu, gps.t_s[0]))
-    if first >= len(t_imu) - 1:
-        raise ValueError("fuse_imu_gnss: no IMU samples after the first GNSS fix")
-    t0 = float(t_imu[first])
-    heading, velocity = 0.0, np.zeros(3)
-    if course is not None and len(course.t_s):
-        j = int(np.clip(np.searchsorted(course.t_s, t0), 0, len(course.t_s) - 1))
-        if course.speed_m_s[j] > 2.0:
-            heading = float(course.bearing_deg[j])
-            b = math.radians(heading)
-            velocity = course.speed_m_s[j] * np.array([math.sin(b), math.cos(b), 0.0])
-    level = good & (t_imu >= t0) & (t_imu <= t0 + 1.0)
-    ekf = InsEkf.start(t0, fix_enu[0], velocity, heading, imu.accel_m_s2[level] if level.any() else None, options)
-    gps_i = int(np.searchsorted(gps.t_s, t0, side="right"))
-    speed_i = 0 if speed is None else int(np.searchsorted(speed.t_s, t0, side="right"))
-    ts, pos, vel, head, sig = [t0], [ekf.position_m.copy()], [ekf.velocity_m_s.copy()], \
-        [heading_deg_of(ekf.rotation)], [np.sqrt(np.diag(ekf.covariance)[3:6])]
-    prev = first
-    last_constraint = -math.inf
-    for k in range(first + 1, len(t_imu)):
-        if not good[k] or t_imu[k] <= ekf.t_s:
-            continue
-        ekf.predict(t_imu[k], imu.gyro_rad_s[prev], imu.gyro_rad_s[k], imu.accel_m_s2[prev], imu.accel_m_s2[k])
-        prev = k
-        while gps_i < len(gps.t_s) and gps.t_s[gps_i] <= t_imu[k]:
-            if keep[gps_i]:
-                ekf.update_gps(fix_enu[gps_i] + ekf.velocity_m_s * gps_latency_s, gps.horizontal_accuracy_m[gps_i])
-            gps_i += 1
-        due = ekf.t_s >= last_constraint + 1.0 / options.max_update_rate_hz
-        if speed is not None:
+
+    def __init__(self, imu, gps, frame, *, course=None, speed=None, options: InsOptions | None = None,
+                 gps_outage_s: tuple[float, float] | None = None, gps_latency_s: float = 0.0,
+                 record: bool = False) -> None:
+        options = options or InsOptions()
+        options.check()
+        if len(gps.t_s) == 0:
+            raise ValueError("InsRunner: no GNSS fix to start from")
+        if not math.isfinite(gps_latency_s) or not 0.0 <= gps_latency_s < 5.0:
+            raise ValueError(f"InsRunner: gps_latency_s must be in [0, 5) s (got {gps_latency_s!r})")
+        self.options = options
+        self.gps, self.speed, self.gps_latency_s = gps, speed, float(gps_latency_s)
+        self.fix_enu = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m).reshape(-1, 3)
+        self.gps_keep = np.ones(len(gps.t_s), bool)
+        if gps_outage_s is not None:
+            t0, t1 = (float(v) for v in gps_outage_s)
+            if not (math.isfinite(t0) and math.isfinite(t1) and t0 <= t1):
+                raise ValueError(f"InsRunner: gps_outage_s must be (t0, t1) with t0 <= t1 (got {gps_outage_s!r})")
+            self.gps_keep &= ~((gps.t_s >= t0) & (gps.t_s <= t1))
+        if course is None or len(course.t_s) == 0:
+            course = course_from_fixes(gps, frame)
+        self.imu_t = np.asarray(imu.t_s, float)
+        self.gyro, self.accel = np.asarray(imu.gyro_rad_s, float), np.asarray(imu.accel_m_s2, float)
+        self.good = np.all(np.isfinite(self.accel), axis=1) & np.all(np.isfinite(self.gyro), axis=1) & \
+            np.isfinite(self.imu_t)
+        # The first usable fix: kept, with a course fast enough for a heading, and IMU data after it.
+        start = None
+        for i in np.flatnonzero(self.gps_keep):
+            j = int(np.clip(np.searchsorted(course.t_s, gps.t_s[i]), 0, len(course.t_s) - 1))
+            if course.speed_m_s[j] > MIN_START_SPEED_M_S and abs(course.t_s[j] - gps.t_s[i]) <= 1.0:
+                start = (i, j)
+                break
+        if start is None:
+            raise ValueError("InsRunner: no GNSS fix with a course faster than 2 m/s to start the filter from")
+        i, j = start
+        first = int(np.searchsorted(self.imu_t, gps.t_s[i]))
+        while first < len(self.imu_t) and not self.good[first]:
+            first += 1
+        if first >= len(self.imu_t) - 1:
+            raise ValueError("InsRunner: no IMU samples after the first usable GNSS fix")
+        t0 = float(self.imu_t[first])
+        heading = float(course.bearing_deg[j])
+        b = math.radians(heading)
+        velocity = course.speed_m_s[j] * np.array([math.sin(b), math.cos(b), 0.0])
+        level = self.good & (self.imu_t >= t0) & (self.imu_t <= t0 + 1.0)
+        # The forward acceleration over the levelling second, from the speed log or else the course.
+        speed_log = speed if speed is not None and len(speed.t_s) > 1 else course
+        v0, v1 = np.interp([t0, t0 + 1.0], speed_log.t_s, speed_log.speed_m_s)
+        position = self.fix_enu[i] + velocity * (t0 - gps.t_s[i] + self.gps_latency_s)
+        self.ekf = InsEkf.start(t0, position, velocity, heading, self.accel[level] if level.any() else None, options,
+                                forward_accel_m_s2=float(v1 - v0))
+        self.t_start = t0
+        self.gps_i = i + 1
+        self.speed_i = 0 if speed is None else int(np.searchsorted(speed.t_s, t0, side="right"))
+        self.next_imu = first + 1
+        self.prev_sample = (self.gyro[first], self.accel[first])
+        self.last_constraint = -math.inf
+        self.record = record
+        self.track: list[tuple] = []
+        if record:
+            self._record()
+
+    def _record(self) -> None:
+        e = self.ekf
+        self.track.append((e.t_s, e.position_m.copy(), e.velocity_m_s.copy(), heading_deg_of(e.rotation),
+                           np.sqrt(np.diag(e.covariance)[3:6])))
+
+    @property
+    def t_end(self) -> float:
+        """The time of the last IMU sample."""
+        return float(self.imu_t[-1])
+
+    def _measurements(self, t_s: float) -> None:
+        """GNSS, speed and constraint updates with times up to ``t_s`` (the filter is at ``t_s``)."""
+        ekf, gps, options = self.ekf, self.gps, self.options
+        while self.gps_i < len(gps.t_s) and gps.t_s[self.gps_i] <= t_s:
+            if self.gps_keep[self.gps_i]:
+                ekf.update_gps(self.fix_enu[self.gps_i] + ekf.velocity_m_s * self.gps_latency_s,
+                               gps.horizontal_accuracy_m[self.gps_i])
+            self.gps_i += 1
+        due = ekf.t_s >= self.last_constraint + 1.0 / options.max_update_rate_hz
+        if self.speed is not None:
             latest = math.nan
-            while speed_i < len(speed.t_s) and speed.t_s[speed_i] <= t_imu[k]:
-                latest = float(speed.speed_m_s[speed_i])
-                speed_i += 1
+            while self.speed_i < len(self.speed.t_s) and self.speed.t_s[self.speed_i] <= t_s:
+                latest = float(self.speed.speed_m_s[self.speed_i])
+                self.speed_i += 1
             if due and math.isfinite(latest):
                 ekf.update_speed(latest)
-                last_constraint = ekf.t_s
+                self.last_constraint = ekf.t_s
         elif options.nonholonomic_sigma_m_s > 0 and due:
             ekf.update_nonholonomic()
-            last_constraint = ekf.t_s
-        ts.append(ekf.t_s)
-        pos.append(ekf.position_m.copy())
-        vel.append(ekf.velocity_m_s.copy())
-        head.append(heading_deg_of(ekf.rotation))
-        sig.append(np.sqrt(np.diag(ekf.covariance)[3:6]))
-    return FusedTrack(np.array(ts), np.array(pos), np.array(vel), np.array(head), np.array(sig), ekf.reports)
+            self.last_constraint = ekf.t_s
+
+    def advance(self, t_s: float) -> None:
+        """Predict to ``t_s`` (not before the state's time) and apply the measurements up to it."""
+        t_s = float(t_s)
+        ekf = self.ekf
+        if not math.isfinite(t_s) or t_s < ekf.t_s:
+            raise ValueError(f"InsRunner.advance: t_s must not go back (from {ekf.t_s} to {t_s})")
+        while self.next_imu < len(self.imu_t) and self.imu_t[self.next_imu] <= t_s:
+            k = self.next_imu
+            self.next_imu += 1
+            if not self.good[k] or self.imu_t[k] <= ekf.t_s:
+                continue
+            gyro_a, accel_a = self.prev_sample
+            ekf.predict(self.imu_t[k], gyro_a, self.gyro[k], accel_a, self.accel[k])
+            self.prev_sample = (self.gyro[k], self.accel[k])
+            self._measurements(ekf.t_s)
+            if self.record:
+                self._record()
+        if t_s > ekf.t_s and self.next_imu < len(self.imu_t):
+            # Between two samples: predict to t_s with the sample interpolated there.
+            k = self.next_imu
+            while k < len(self.imu_t) and not self.good[k]:
+                k += 1
+            if k < len(self.imu_t):
+                gyro_a, accel_a = self.prev_sample
+                u = (t_s - ekf.t_s) / (self.imu_t[k] - ekf.t_s)
+                sample = (gyro_a + u * (self.gyro[k] - gyro_a), accel_a + u * (self.accel[k] - accel_a))
+                ekf.predict(t_s, gyro_a, sample[0], accel_a, sample[1])
+                self.prev_sample = sample
+                self._measurements(ekf.t_s)
+
+    def fused_track(self) -> FusedTrack:
+        """The recorded states (``record=True``) as a :class:`FusedTrack`."""
+        t, p, v, h, s = zip(*self.track) if self.track else ((),) * 5
+        return FusedTrack(np.array(t), np.array(p).reshape(-1, 3), np.array(v).reshape(-1, 3), np.array(h),
+                          np.array(s).reshape(-1, 3), self.ekf.reports)
+
+
+def fuse_imu_gnss(imu, gps, frame, *, course=None, speed=None, options: InsOptions | None = None,
+                  gps_outage_s: tuple[float, float] | None = None, gps_latency_s: float = 0.0) -> FusedTrack:
+    """Run the INS/EKF over an IMU log with GNSS fixes (and optionally vehicle speed).
+
+    See :class:`InsRunner` for the start, the arguments and what is skipped.
+
+    Returns:
+        A :class:`FusedTrack` at IMU rate from the filter's start to the end of the IMU log.
+    """
+    runner = InsRunner(imu, gps, frame, course=course, speed=speed, options=options, gps_outage_s=gps_outage_s,
+                       gps_latency_s=gps_latency_s, record=True)
+    runner.advance(runner.t_end)
+    return runner.fused_track()
 
 
 @dataclass(frozen=True)
@@ -486,5 +635,5 @@ def clean_samples(t_s, *columns) -> CleaningReport:
     return CleaningReport(n, int(n - finite.sum()), duplicates, out_of_order, kept)
 
 
-__all__ = ["CleaningReport", "GRAVITY_M_S2", "FusedTrack", "InsEkf", "InsOptions", "UpdateReport", "clean_samples", "enu_from_body",
-           "fuse_imu_gnss", "heading_deg_of"]
+__all__ = ["CleaningReport", "GRAVITY_M_S2", "FusedTrack", "InsEkf", "InsOptions", "InsRunner", "UpdateReport",
+           "clean_samples", "course_from_fixes", "enu_from_body", "fuse_imu_gnss", "heading_deg_of"]

@@ -724,6 +724,8 @@ class Comma2k19Segment:
     speed: SpeedSamples
     reference: Comma2k19Reference
     frame: LocalFrame
+    gnss_ublox_latency_s: float = 0.0  # a fix logged at t is the position at t - latency
+    gnss_qcom_latency_s: float = 0.0
 
 
 def _load_array(segment: Path, name: str, shape_tail: tuple[int, ...]) -> np.ndarray:
@@ -778,7 +780,8 @@ def _read_gnss(segment: Path, receiver: str, horizontal_accuracy_m: float) -> tu
 
 
 def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: float = 1.5,
-                   qcom_horizontal_accuracy_m: float = 4.0) -> Comma2k19Segment:
+                   qcom_horizontal_accuracy_m: float = 4.0, ublox_latency_s: float = 0.08,
+                   qcom_latency_s: float = 0.0) -> Comma2k19Segment:
     """Read one comma2k19 segment (``processed_log/`` and ``global_pose/``) into gsvloc's types.
 
     - ``imu``: ``IMU/accelerometer`` (specific force) and ``IMU/gyro`` (the
@@ -797,6 +800,11 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
       ``*_horizontal_accuracy_m``, whose defaults are the horizontal RMSE
       measured against the reference on the shared segment, rounded up
       (u-blox 1.47 m, qcom 3.98 m).
+    - ``gnss_*_latency_s``: how late each receiver's fixes are logged, a property
+      of the logger like the accuracies above. The u-blox fixes match the
+      reference best 0.08 s before their ``t`` (horizontal RMSE 0.46 m instead of
+      1.47 m on the shared segment); the qcom fixes show no clear shift (3.91 m
+      at -0.04 s against 3.98 m at 0), so their default is 0.
     - ``gnss_*_course``: speed and bearing of the same rows.
     - ``speed``: ``CAN/speed`` in m/s.
     - ``reference``: ``global_pose/`` (frame_times, frame_positions (ECEF),
@@ -806,6 +814,8 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
         segment_dir: the segment folder (holding ``processed_log`` and ``global_pose``).
         ublox_horizontal_accuracy_m, qcom_horizontal_accuracy_m: the 1-sigma
             horizontal accuracy to put on every fix of each receiver (metres, > 0).
+        ublox_latency_s, qcom_latency_s: each receiver's logging latency (seconds,
+            >= 0), passed on as ``gnss_*_latency_s`` (``fuse_imu_gnss(gps_latency_s=)``).
 
     Convention:
         Every ``t_s`` is device boot seconds, shared by all logs. IMU axes x
@@ -817,6 +827,9 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
             problem: a missing or unreadable array, a wrong shape, a value that
             is not finite, non-increasing times, lat/lon out of range.
     """
+    for name, value in (("ublox_latency_s", ublox_latency_s), ("qcom_latency_s", qcom_latency_s)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value < 5.0):
+            raise ValueError(f"read_comma2k19: {name} must be a number in [0, 5) s (got {value!r})")
     segment = Path(segment_dir)
     accel_t, accel = _load_series(segment, "processed_log/IMU/accelerometer", 3)
     gyro_t, gyro = _load_series(segment, "processed_log/IMU/gyro", 3)
@@ -844,4 +857,5 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
     lat, lon, alt = (np.asarray(a, dtype=np.float64) for a in pymap3d.ecef2geodetic(*ecef.T, deg=True))
     reference = Comma2k19Reference(t_s, ecef, lat, lon, alt, quat / norm[:, None], velocity)
     return Comma2k19Segment(segment, imu, ublox, qcom, ublox_course, qcom_course, SpeedSamples(speed_t, speed[:, 0]),
-                            reference, LocalFrame(float(lat[0]), float(lon[0]), float(alt[0])))
+                            reference, LocalFrame(float(lat[0]), float(lon[0]), float(alt[0])),
+                            float(ublox_latency_s), float(qcom_latency_s))

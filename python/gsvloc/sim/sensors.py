@@ -272,7 +272,7 @@ def _poisson_starts(rng: np.random.Generator, rate_per_min: float, duration_s: f
 
 
 def simulate_gps(trajectory: Trajectory, frame: LocalFrame, options: GpsOptions, rng: np.random.Generator,
-                 antenna_height_m: float = 1.2) -> tuple[GpsFixes, GpsTruth]:
+                 antenna_frd_m=(0.0, 0.0, -1.2)) -> tuple[GpsFixes, GpsTruth]:
     """Simulate the phone's GNSS fixes over the whole drive.
 
     Args:
@@ -280,14 +280,15 @@ def simulate_gps(trajectory: Trajectory, frame: LocalFrame, options: GpsOptions,
         frame: the local ENU frame the trajectory is in; fixes are converted to WGS-84 with it.
         options: the error model.
         rng: random generator.
-        antenna_height_m: height of the phone's antenna above the ground (m), right above the
-            vehicle's reference point.
+        antenna_frd_m: the antenna's offset from the vehicle's reference point on the ground,
+            in the body's forward-right-down axes (m). A phone's antenna is the phone's position,
+            e.g. the dashboard camera's.
 
     Returns:
         The received fixes (a dropout is missing rows) and the truth for every epoch.
 
     Raises:
-        ValueError: an option or antenna_height_m is invalid.
+        ValueError: an option or antenna_frd_m is invalid.
         TypeError: rng is not a numpy.random.Generator.
 
     Convention:
@@ -296,11 +297,13 @@ def simulate_gps(trajectory: Trajectory, frame: LocalFrame, options: GpsOptions,
     """
     options.check()
     check_generator("simulate_gps", rng)
-    if not np.isfinite(antenna_height_m):
-        raise ValueError(f"simulate_gps: antenna_height_m must be finite (got {antenna_height_m!r})")
+    lever = np.asarray(antenna_frd_m, dtype=np.float64)
+    if lever.shape != (3,) or not np.all(np.isfinite(lever)):
+        raise ValueError(f"simulate_gps: antenna_frd_m must be 3 finite numbers (got {antenna_frd_m!r})")
     t = _sample_times(trajectory.duration_s, options.rate_hz)
     n, dt = len(t), 1.0 / options.rate_hz
-    truth_enu = trajectory.state_at(t).position_enu + np.array([0.0, 0.0, antenna_height_m])
+    state = trajectory.state_at(t)
+    truth_enu = state.position_enu + state.enu_from_body() @ lever
     correlated = np.concatenate([
         _gauss_markov(rng, n, options.horizontal_sigma_m, dt, options.correlation_time_s, 2),
         _gauss_markov(rng, n, options.vertical_sigma_m, dt, options.correlation_time_s, 1)], axis=1)

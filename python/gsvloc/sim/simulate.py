@@ -286,7 +286,7 @@ def simulate(out_dir: str | Path, options: SimulationOptions = SimulationOptions
     t0 = time.perf_counter()
     imu, _ = simulate_imu(trajectory, options.imu, streams["imu"])
     writer.write_imu(imu)
-    gps, _ = simulate_gps(trajectory, frame, options.gps, streams["gps"])
+    gps, _ = simulate_gps(trajectory, frame, options.gps, streams["gps"], antenna_frd_m=cam_offset)  # the phone's
     writer.write_gps(gps)
     arkit, _ = simulate_arkit(t_frames, cam_enu, enu_from_cam, options.arkit, streams["arkit"])
     writer.write_arkit(arkit)
