@@ -40,6 +40,18 @@ def test_imu_speed_and_phone_gnss_beat_phone_gnss_alone(segment):
     assert fused < 0.8 * alone, (fused, alone)
 
 
+def test_imu_and_ublox_are_not_worse_than_ublox_alone(segment):
+    gps = segment.gnss_ublox
+    alone = gnss_rmse(segment, gps)
+    assert alone == pytest.approx(1.47, abs=0.02)  # the issue's figure, fixes at their logged times
+    for speed in (None, segment.speed):
+        track = ins.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_ublox_course, speed=speed,
+                                  gps_latency_s=segment.gnss_ublox_latency_s)
+        fused = horizontal_rmse(segment, track.t_s, track.position_m)
+        assert fused <= alone, (fused, alone)
+        assert not track.rejected("gps")
+
+
 def test_gnss_outage_error_stays_bounded(segment):
     gps = segment.gnss_ublox
     t0 = float(gps.t_s[0]) + 25.0
@@ -106,6 +118,15 @@ def test_gating_rejects_an_outlier_fix_and_reports_it():
     assert ekf.update_gps(np.array([0.5, 0.0, 0.0]), 1.0).accepted
 
 
+def test_paper_state_is_the_ned_quaternion_position_and_velocity():
+    ekf = ins.InsEkf.start(0.0, np.array([3.0, 4.0, 1.0]), np.array([1.0, 2.0, 0.0]), 90.0)
+    q0, q1, q2, q3, pn, pe, vn, ve = ekf.paper_state()
+    assert (pn, pe, vn, ve) == (4.0, 3.0, 2.0, 1.0)
+    # Heading 90 (east) in NED: a rotation of 90 deg about down.
+    np.testing.assert_allclose([q0, q1, q2, q3], [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)], atol=1e-12)
+    assert np.linalg.norm(ekf.quat_wxyz) == pytest.approx(1.0)
+
+
 def test_heading_update_pulls_the_heading():
     ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 10.0)
     ekf.update_heading(14.0, 1.0)
@@ -149,3 +170,67 @@ def test_raw_logs_with_nan_duplicate_and_out_of_order_rows_are_cleaned(segment):
     assert np.max(np.abs(clean.position_at(reference.t_s[500:-500]) - reference.position_m[500:-500])) < 0.05
     with pytest.raises(ValueError, match="column 0"):
         ins.clean_samples(t, accel[:-1])
+
+
+def _log_so3(r: np.ndarray) -> np.ndarray:
+    angle = math.acos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))
+    if angle < 1e-12:
+        return np.zeros(3)
+    return angle / (2.0 * math.sin(angle)) * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+
+
+def test_filter_is_consistent_on_simulated_drives():
+    """NEES over Monte Carlo runs of simulated drives, with the filter's noise model equal to the simulator's."""
+    from scipy.stats import chi2
+
+    from gsvloc.sim import sensors, trajectory
+
+    frame = gsvloc.LocalFrame(25.0, 121.5, 10.0)
+    imu_options = sensors.ImuOptions()
+    gps_options = sensors.GpsOptions(horizontal_sigma_m=2.0, vertical_sigma_m=6.0, correlation_time_s=1e-3,
+                                     multipath_rate_per_min=0.0, dropout_rate_per_min=0.0, reported_accuracy_m=2.0,
+                                     reported_accuracy_scatter=0.0)
+    options = ins.InsOptions(
+        gyro_noise_rad_s_sqrt_hz=imu_options.gyro_noise_rad_s_sqrt_hz,
+        accel_noise_m_s2_sqrt_hz=imu_options.accel_noise_m_s2_sqrt_hz,
+        gyro_bias_walk_rad_s2_sqrt_hz=imu_options.gyro_bias_walk_rad_s2_sqrt_hz,
+        accel_bias_walk_m_s3_sqrt_hz=imu_options.accel_bias_walk_m_s3_sqrt_hz,
+        init_gyro_bias_sigma_rad_s=imu_options.gyro_bias_sigma_rad_s,
+        init_accel_bias_sigma_m_s2=imu_options.accel_bias_sigma_m_s2,
+        vertical_sigma_factor=3.0, nonholonomic_sigma_m_s=0.0, gate_probability=1.0, max_rejections=0)
+    runs = 10
+    nees = []  # per run: (epochs, [attitude, position, velocity, navigation]) at each GNSS update
+    for seed in range(runs):
+        rng = np.random.default_rng(seed)
+        route_options = trajectory.RouteOptions(length_m=400.0, num_stops=0)
+        drive = trajectory.drive(trajectory.make_route(route_options, rng), route_options, rng)
+        imu, imu_truth = sensors.simulate_imu(drive, imu_options, rng)
+        gps, _ = sensors.simulate_gps(drive, frame, gps_options, rng, antenna_frd_m=(0.0, 0.0, 0.0))
+        truth = drive.state_at(imu.t_s)
+        rotation = trajectory.enu_from_body(truth.heading_deg)
+        p0 = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=options).covariance
+        dx = rng.multivariate_normal(np.zeros(15), p0)  # the start's error, drawn from its covariance
+        ekf = ins.InsEkf(options, float(imu.t_s[0]), ins._exp(-dx[0:3]) @ rotation[0], truth.position_enu[0] - dx[3:6],
+                         truth.velocity_enu[0] - dx[6:9], imu_truth.gyro_bias_rad_s[0] - dx[9:12],
+                         imu_truth.accel_bias_m_s2[0] - dx[12:15], covariance=p0.copy())
+        fixes = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m)
+        g, run = 1, []
+        for k in range(1, len(imu.t_s)):
+            ekf.predict(imu.t_s[k], imu.gyro_rad_s[k - 1], imu.gyro_rad_s[k], imu.accel_m_s2[k - 1], imu.accel_m_s2[k])
+            if g < len(gps.t_s) and gps.t_s[g] <= imu.t_s[k] + 1e-9:
+                ekf.update_gps(fixes[g], gps.horizontal_accuracy_m[g])
+                g += 1
+                e = np.concatenate([_log_so3(rotation[k] @ ekf.rotation.T), truth.position_enu[k] - ekf.position_m,
+                                    truth.velocity_enu[k] - ekf.velocity_m_s])
+                c = ekf.covariance[:9, :9]
+                run.append([e[b:b + 3] @ np.linalg.solve(c[b:b + 3, b:b + 3], e[b:b + 3]) for b in (0, 3, 6)]
+                           + [e @ np.linalg.solve(c, e)])
+        nees.append(np.array(run))
+    epochs = min(len(r) for r in nees)
+    average = np.stack([r[:epochs] for r in nees]).mean(axis=0)  # (epochs, 4), averaged over the runs
+    for column, dof in enumerate((3, 3, 3, 9)):
+        low, high = chi2.ppf([0.005, 0.995], runs * dof) / runs
+        inside = np.mean((average[:, column] >= low) & (average[:, column] <= high))
+        assert inside >= 0.9, (column, inside, average[:, column])
+        # Over all epochs the mean NEES is its dimension, within 15 %.
+        assert abs(average[:, column].mean() / dof - 1.0) < 0.15, (column, average[:, column].mean())

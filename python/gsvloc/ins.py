@@ -198,6 +198,28 @@ class InsEkf:
         return cls(options, float(t_s), enu_from_body(heading_deg, pitch, roll), np.asarray(position_m, float).copy(),
                    np.asarray(velocity_m_s, float).copy(), covariance=p)
 
+    @property
+    def quat_wxyz(self) -> np.ndarray:
+        """The attitude ``enu_from_body`` as a unit quaternion (w, x, y, z), w >= 0.
+
+        The attitude is kept as a rotation matrix, re-orthonormalised after every step
+        and update (the matrix form of renormalising the quaternion).
+        """
+        from gsvloc.readers import quat_wxyz_from_rotation
+
+        q = quat_wxyz_from_rotation(self.rotation)
+        return q if q[0] >= 0 else -q
+
+    def paper_state(self) -> np.ndarray:
+        """The paper's state [q0 q1 q2 q3 pN pE vN vE]: the quaternion of ``ned_from_body``, NED position, velocity."""
+        from gsvloc.readers import quat_wxyz_from_rotation
+
+        ned_from_enu = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        q = quat_wxyz_from_rotation(ned_from_enu @ self.rotation)
+        q = q if q[0] >= 0 else -q
+        p, v = self.position_m, self.velocity_m_s
+        return np.array([*q, p[1], p[0], v[1], v[0]])
+
     # ------------------------------------------------------------------ prediction
 
     def predict(self, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> None:

@@ -1,0 +1,169 @@
+"""Whole drives: gsvloc.localize_sequence and `gsvloc run` on a simulated drive and on the real comma2k19 segment."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import types
+
+import numpy as np
+import pytest
+
+import gsvloc
+from gsvloc import cli, sequence
+from gsvloc.sequence import FRAME_COLUMNS, FUSED_STATUSES, SequenceOptions, localize_sequence
+from gsvloc.sim.simulate import SimulationOptions, simulate
+from gsvloc.sim.trajectory import RouteOptions
+
+from conftest import SHARED_DATA, shared_file
+
+SEGMENT = SHARED_DATA / "comma2k19" / "segment"
+# A 250 m drive with two turns, 10 Hz frames for VO and Street View-like panoramas.
+DRIVE = SimulationOptions(seed=3, route=RouteOptions(length_m=250.0, num_turns=2, min_straight_m=30.0, num_stops=0),
+                          pano_width=4096, frame_rate_hz=10.0)
+
+
+@pytest.fixture(scope="module")
+def drive_path(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sequence") / "drive"
+    simulate(out, DRIVE, progress=False, photo_dir=SHARED_DATA)
+    return out
+
+
+@pytest.fixture(scope="module")
+def drive_run(drive_path, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sequence_run")
+    return localize_sequence(drive_path, out_dir=out)
+
+
+@pytest.fixture(scope="module")
+def segment():
+    shared_file(SEGMENT / "global_pose" / "frame_times")
+    return gsvloc.read_comma2k19(SEGMENT)
+
+
+def read_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_fused_beats_gps_alone_and_street_view_alone(drive_run):
+    fused, gps, streetview = (drive_run.rmse_m(s) for s in ("fused", "gps", "streetview"))
+    print(f"horizontal RMSE: fused {fused:.2f} m, GPS alone {gps:.2f} m, street view alone {streetview:.2f} m")
+    assert fused < gps and fused < streetview, (fused, gps, streetview)
+    assert fused < 1.5
+    sources = drive_run.summary["sources"]
+    assert sources["streetview"]["statuses"].get("ok", 0) >= 20
+    assert sources["vo"]["statuses"].get("ok", 0) >= 100
+    updates = drive_run.summary["updates"]
+    assert updates["vo"]["accepted"] > 100 and updates["streetview"]["accepted"] >= 20
+
+
+def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path):
+    dataset = gsvloc.Dataset.open(drive_path)
+    fused = drive_run.of("fused")
+    assert [r.frame for r in fused] == list(range(dataset.num_frames))
+    assert {r.status for r in fused} <= set(FUSED_STATUSES)
+    for r in fused:
+        assert math.isfinite(r.lat_deg) == (r.status in ("ok", "coasting"))
+    # Street view on every 5th frame, VO on every frame.
+    assert [r.frame for r in drive_run.of("streetview")] == list(range(0, dataset.num_frames, 5))[
+        -len(drive_run.of("streetview")):]
+    rows = read_rows(drive_run.out_dir / "frames.csv")
+    assert list(rows[0]) == FRAME_COLUMNS
+    assert len(rows) == len(drive_run.rows)
+    for written, row in zip(rows, drive_run.rows):
+        assert (int(written["frame"]), written["source"], written["status"]) == (row.frame, row.source, row.status)
+        if math.isfinite(row.lat_deg):
+            assert float(written["lat_deg"]) == row.lat_deg
+    summary = json.loads((drive_run.out_dir / "summary.json").read_text())
+    assert not summary["interrupted"] and summary["frames_processed"] == dataset.num_frames
+    assert summary["options"]["streetview_every"] == 5
+    updates = read_rows(drive_run.out_dir / "updates.csv")
+    assert len(updates) == len(drive_run.updates)
+
+
+def test_an_interrupted_run_keeps_what_it_wrote(drive_path, tmp_path, monkeypatch):
+    original = sequence._Sequence.frame
+
+    def frame(self, i):
+        if i == 40:
+            raise KeyboardInterrupt
+        original(self, i)
+
+    monkeypatch.setattr(sequence._Sequence, "frame", frame)
+    with pytest.raises(KeyboardInterrupt):
+        localize_sequence(drive_path, {"streetview_every": 0, "use_vo": False}, out_dir=tmp_path)
+    rows = read_rows(tmp_path / "frames.csv")
+    assert [int(r["frame"]) for r in rows if r["source"] == "fused"] == list(range(40))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["interrupted"] and summary["frames_processed"] == 40
+    # A second run never overwrites the first one's outputs.
+    monkeypatch.setattr(sequence._Sequence, "frame", original)
+    with pytest.raises(FileExistsError, match="never overwrites"):
+        localize_sequence(drive_path, out_dir=tmp_path)
+    assert len(read_rows(tmp_path / "frames.csv")) == len(rows)
+
+
+def test_comma2k19_runs_with_imu_and_gnss_only_through_the_cli(segment, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["run", str(SEGMENT), "--out", str(out), "--gps-outage", "25:35", "-q"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    rows = read_rows(out / "frames.csv")
+    fused = [r for r in rows if r["source"] == "fused"]
+    assert len(fused) == len(segment.reference.t_s)  # a row per reference (video) frame
+    gps = [r for r in rows if r["source"] == "gps"]
+    t0 = float(segment.imu.t_s[0])
+    dropped = [float(r["t_s"]) - t0 for r in gps if r["status"] == "dropped"]
+    assert dropped and min(dropped) >= 25.0 and max(dropped) <= 35.0
+    assert len(dropped) == np.count_nonzero((segment.gnss_ublox.t_s - t0 >= 25) & (segment.gnss_ublox.t_s - t0 <= 35))
+    # The filter bridges the outage: better than the u-blox fixes alone over the run, bounded inside it.
+    fused_rmse = summary["sources"]["fused"]["error"]["rmse_m"]
+    assert fused_rmse < summary["sources"]["gps"]["error"]["rmse_m"]
+    inside = [float(r["error_m"]) for r in fused if 25.0 <= float(r["t_s"]) - t0 <= 35.0]
+    assert max(inside) < 10.0
+    coasting = {r["status"] for r in fused if 27.0 <= float(r["t_s"]) - t0 <= 35.0}
+    assert coasting == {"coasting"}
+    assert summary["cleaning"]["imu"]["input"] == len(segment.imu.t_s)
+
+
+def test_injected_outlier_fixes_are_gated_out(segment):
+    gps = segment.gnss_ublox
+    lat = gps.lat_deg.copy()
+    bad = np.arange(200, 206)
+    lat[bad] += 40.0 / 111_000.0  # 40 m north, for 0.6 s
+    corrupted = dataclasses.replace(segment, gnss_ublox=gsvloc.types.GpsFixes(
+        gps.t_s, lat, gps.lon_deg, gps.alt_m, gps.horizontal_accuracy_m))
+    clean = localize_sequence(segment, {"ins": {"max_rejections": 10}})
+    result = localize_sequence(corrupted, {"ins": {"max_rejections": 10}})
+    rejected = [u for u in result.updates if u.kind == "gps" and not u.accepted]
+    assert len(rejected) == len(bad)
+    for u, t in zip(rejected, gps.t_s[bad]):
+        assert 0.0 <= u.t_s - t < 0.02  # applied (and refused) at the first IMU sample after the fix
+    assert result.rmse_m("fused") < clean.rmse_m("fused") + 0.05
+
+
+def test_raw_logs_with_bad_samples_are_cleaned_and_reported(segment):
+    imu = segment.imu
+    t = np.insert(imu.t_s, 101, imu.t_s[100])  # a duplicated packet
+    accel = np.insert(imu.accel_m_s2, 101, imu.accel_m_s2[100], axis=0)
+    gyro = np.insert(imu.gyro_rad_s, 101, imu.gyro_rad_s[100], axis=0)
+    raw = types.SimpleNamespace(t_s=t, accel_m_s2=accel, gyro_rad_s=gyro)  # a raw log, not validated
+    drive = sequence.open_drive(dataclasses.replace(segment, imu=raw))
+    assert drive.cleaning["imu"].num_duplicates == 1 and len(drive.imu.t_s) == len(imu.t_s)
+
+
+def test_bad_input_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(gsvloc.io.InputError, match="neither a gsvloc dataset"):
+        localize_sequence(tmp_path)
+    assert cli.main(["run", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    assert "neither a gsvloc dataset" in capsys.readouterr().err
+    assert cli.main(["run", str(tmp_path / "missing"), "--out", str(tmp_path / "out")]) == 2
+    with pytest.raises(SystemExit):
+        cli.main(["run", str(tmp_path), "--out", str(tmp_path / "out"), "--gps-outage", "30:20"])
+    with pytest.raises(TypeError, match="closest field is 'streetview_every'"):
+        SequenceOptions(streetview_evry=3)
+    with pytest.raises(ValueError, match="gps_outage_s"):
+        SequenceOptions(gps_outage_s=(5.0, 1.0)).check()
