@@ -80,6 +80,12 @@ def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path
             assert float(written["lat_deg"]) == row.lat_deg
     summary = json.loads((drive_run.out_dir / "summary.json").read_text())
     assert not summary["interrupted"] and summary["frames_processed"] == dataset.num_frames
+    for name in summary["files"].values():
+        assert (drive_run.out_dir / name).is_file(), name
+    t, position, _ = gsvloc.report.read_tum(drive_run.out_dir / "trajectory_fused.tum")
+    assert len(t) == sum(math.isfinite(r.lat_deg) for r in fused)
+    # The paper's metric, from the polyline: the summary's RMSE is that of the rows.
+    assert summary["sources"]["fused"]["error"]["rmse_m"] == pytest.approx(drive_run.rmse_m("fused"))
     assert summary["options"]["streetview_every"] == 5
     updates = read_rows(drive_run.out_dir / "updates.csv")
     assert len(updates) == len(drive_run.updates)
@@ -120,8 +126,10 @@ def test_comma2k19_runs_with_imu_and_gnss_only_through_the_cli(segment, tmp_path
     assert dropped and min(dropped) >= 25.0 and max(dropped) <= 35.0
     assert len(dropped) == np.count_nonzero((segment.gnss_ublox.t_s - t0 >= 25) & (segment.gnss_ublox.t_s - t0 <= 35))
     # The filter bridges the outage: better than the u-blox fixes alone over the run, bounded inside it.
-    fused_rmse = summary["sources"]["fused"]["error"]["rmse_m"]
-    assert fused_rmse < summary["sources"]["gps"]["error"]["rmse_m"]
+    # Time-aligned APE, which counts the along-track error that the distance to the polyline does not.
+    fused_ape = summary["sources"]["fused"]["ape"]
+    assert "nearest-timestamp association" in fused_ape["description"]
+    assert fused_ape["rmse_m"] < summary["sources"]["gps"]["ape"]["rmse_m"]
     inside = [float(r["error_m"]) for r in fused if 25.0 <= float(r["t_s"]) - t0 <= 35.0]
     assert max(inside) < 10.0
     coasting = {r["status"] for r in fused if 27.0 <= float(r["t_s"]) - t0 <= 35.0}

@@ -47,10 +47,13 @@ import gsvloc
 from gsvloc import ins
 from gsvloc._options import Options, check_number, fail
 from gsvloc.dataset import Dataset
+from gsvloc.evaluate import ape, distance_to_polyline, error_stats
 from gsvloc.geo import LocalFrame
 from gsvloc.io import InputError, write_json_atomic
+from gsvloc.plots import plot_errors, plot_trajectory
+from gsvloc.report import Track, write_geojson, write_gpx, write_kml, write_tum
 from gsvloc.localize import LocalizeOptions, Panorama, Prior, localize_frame, virtual_cam_angles
-from gsvloc.readers import Comma2k19Segment, read_comma2k19
+from gsvloc.readers import Comma2k19Segment, quat_wxyz_from_rotation, read_comma2k19
 from gsvloc.types import GpsFixes, ImuSamples
 from gsvloc.vo import VisualOdometry, VoOptions, translation_norm_between
 
@@ -61,6 +64,7 @@ UPDATE_COLUMNS = ["t_s", "kind", "nis", "accepted"]
 # was accepted within COASTING_AFTER_S.
 COASTING_AFTER_S = 2.0
 FUSED_STATUSES = ("ok", "coasting", "not_initialized", "no_imu")
+APE_MAX_DT_S = 0.01  # nearest-timestamp association of the APE, as evo's default
 
 
 def _default_localize() -> LocalizeOptions:
@@ -154,6 +158,8 @@ class Drive:
         truth_t, truth_enu: ground truth of the camera centre at those times, or None.
         panoramas: what :func:`gsvloc.localize_frame` searches (a store or a list), or None.
         cleaning: what :func:`gsvloc.ins.clean_samples` dropped from each log.
+        polyline_enu: (M, 2) the ground-truth route (the dataset's polyline, or the
+            reference positions), or None.
     """
 
     name: str
@@ -173,6 +179,7 @@ class Drive:
     truth_enu: np.ndarray | None
     panoramas: Any
     cleaning: dict[str, ins.CleaningReport] = field(default_factory=dict)
+    polyline_enu: np.ndarray | None = None  # (M, 2) the ground-truth route, east/north metres
 
     @property
     def num_frames(self) -> int:
@@ -253,8 +260,13 @@ def _drive_of_dataset(ds: Dataset, panoramas) -> Drive:
     if panoramas is None and ds.panoramas:
         panoramas = [Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
                               image_path=ds.panorama_path(r.pano_id)) for r in ds.panoramas]
+    polyline = None
+    if ds.polyline is not None and len(ds.polyline):
+        polyline = ds.enu_origin.to_enu(ds.polyline[:, 0], ds.polyline[:, 1], 0.0).reshape(-1, 3)[:, :2]
+    elif truth_enu is not None:
+        polyline = truth_enu[:, :2]
     return Drive(
-        name=str(ds.meta.get("name", ds.path.name)), frame=ds.enu_origin, imu=imu, gps=gps, course=None, speed=None,
+        polyline_enu=polyline, name=str(ds.meta.get("name", ds.path.name)), frame=ds.enu_origin, imu=imu, gps=gps, course=None, speed=None,
         gps_latency_s=0.0, frame_t=np.array([f.t_s for f in ds.frames], float),
         image=ds.frame_image if ds.frames else None, camera=ds.camera, cam_from_device=np.asarray(rotation, float),
         cam_in_device=-np.asarray(rotation, float).T @ np.asarray(translation, float), arkit=ds.arkit,
@@ -272,7 +284,7 @@ def _drive_of_comma2k19(seg: Comma2k19Segment, receiver: str, panoramas) -> Driv
         speed=seg.speed, gps_latency_s=float(getattr(seg, f"gnss_{receiver}_latency_s")), frame_t=ref.t_s.copy(),
         image=None, camera=None, cam_from_device=cam_from_device, cam_in_device=np.zeros(3), arkit=None,
         truth_t=ref.t_s, truth_enu=ref.position_enu(seg.frame), panoramas=panoramas,
-        cleaning={"imu": imu_report, "gps": gps_report})
+        cleaning={"imu": imu_report, "gps": gps_report}, polyline_enu=ref.position_enu(seg.frame)[:, :2])
 
 
 @dataclass(frozen=True)
@@ -354,14 +366,6 @@ class SequenceResult:
         return counts
 
 
-def _stats(errors: list[float]) -> dict:
-    e = np.array([v for v in errors if math.isfinite(v)])
-    if not len(e):
-        return {"count": 0}
-    return {"count": int(len(e)), "rmse_m": float(np.sqrt(np.mean(e ** 2))), "mean_m": float(np.mean(e)),
-            "median_m": float(np.median(e)), "max_m": float(np.max(e))}
-
-
 class _Sequence:
     """The state of one run of :func:`localize_sequence`."""
 
@@ -401,6 +405,8 @@ class _Sequence:
             self.vo = VisualOdometry(drive.camera, scale=drive.arkit, options=options.vo)
         self.last_vo_t: float | None = None
         self.last_position_update = -math.inf
+        # (t_s, camera centre ENU, quat_wxyz of enu_from_cam) per source, for the TUM files.
+        self.poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {"fused": [], "streetview": []}
 
     # -------------------------------------------------------------- output
 
@@ -421,6 +427,9 @@ class _Sequence:
         self.num_updates_written = len(reports)
 
     def error_m(self, t_s: float, enu: np.ndarray) -> float:
+        """The paper's metric: the distance to the ground-truth polyline (else to the truth at ``t_s``)."""
+        if self.drive.polyline_enu is not None:
+            return float(distance_to_polyline(enu[None, :2], self.drive.polyline_enu)[0][0])
         truth = self.drive.truth_at(t_s)
         return float(np.hypot(*(enu[:2] - truth[:2]))) if np.all(np.isfinite(truth[:2])) else math.nan
 
@@ -489,6 +498,7 @@ class _Sequence:
         sigma = float(np.sqrt(0.5 * (ekf.covariance[3, 3] + ekf.covariance[4, 4])))
         status = "ok" if t - self.last_position_update <= COASTING_AFTER_S else "coasting"
         self.emit(self.geodetic_row(i, t, "fused", status, cam, virtual_cam_angles(enu_from_cam)[0], sigma))
+        self.poses["fused"].append((t, cam.copy(), quat_wxyz_from_rotation(enu_from_cam)))
 
     def _vo_step(self, i: int, t: float, image: np.ndarray, update: bool) -> None:
         step = self.vo.add(image, t)
@@ -560,6 +570,7 @@ class _Sequence:
             ekf.update_heading(ins.heading_deg_of(enu_from_body), options.streetview_heading_sigma_deg,
                                "streetview_heading")
         sv_sigma = float(np.sqrt(0.5 * (cov[0, 0] + cov[1, 1])))
+        self.poses["streetview"].append((t, cam_sv.copy(), quat_wxyz_from_rotation(result.enu_from_cam)))
         self.emit(self.geodetic_row(i, t, "streetview", "ok" if report.accepted else "rejected", cam_sv,
                                     result.heading_deg, sv_sigma, result.num_inliers,
                                     "" if report.accepted else f"gated out (nis {report.nis:.3g})"))
@@ -575,9 +586,16 @@ class _Sequence:
             for r in rows:
                 counts[r.status] = counts.get(r.status, 0) + 1
             entry = {"rows": len(rows), "statuses": counts}
-            used = [r.error_m for r in rows if r.status in ("ok", "coasting")]
-            if drive.truth_t is not None:
-                entry["error"] = _stats(used)
+            used = [r for r in rows if r.status in ("ok", "coasting") and math.isfinite(r.lat_deg)]
+            if drive.polyline_enu is not None and source != "vo":
+                entry["error"] = error_stats([r.error_m for r in used]).to_dict()
+            if drive.truth_t is not None and used:
+                t = np.array([r.t_s for r in used])
+                enu = drive.frame.to_enu([r.lat_deg for r in used], [r.lon_deg for r in used],
+                                         [r.alt_m for r in used]).reshape(-1, 3)
+                result = ape(t, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment="none",
+                             max_dt_s=APE_MAX_DT_S)
+                entry["ape"] = {"description": result.describe(), **result.stats.to_dict()}
             sources[source] = entry
         kinds: dict[str, dict[str, int]] = {}
         for r in (self.runner.ekf.reports if self.runner is not None else []):
@@ -591,7 +609,8 @@ class _Sequence:
             "elapsed_s": elapsed_s,
             "filter_start_t_s": None if self.runner is None else self.runner.t_start,
             "filter_start_error": self.start_error,
-            "error_metric": "horizontal distance to the ground truth interpolated at each row's time, metres",
+            "error_metric": ("the paper's: horizontal distance from each estimate to the nearest segment of the "
+                             "ground-truth polyline, metres (error.*); ape.*: time-aligned horizontal APE"),
             "sources": sources,
             "updates": kinds,
             "cleaning": {name: {"input": r.num_input, "non_finite": r.num_non_finite, "duplicates": r.num_duplicates,
@@ -599,6 +618,44 @@ class _Sequence:
             "options": _jsonable(self.options.to_dict()),
             "versions": {"gsvloc": gsvloc.__version__, "numpy": np.__version__, "opencv_python": cv2.__version__},
         }
+
+    def write_outputs(self, out: Path) -> dict[str, str]:
+        """Trajectories (TUM), tracks (GeoJSON, GPX, KML) and plots of what was computed; returns the files."""
+        drive, files = self.drive, {}
+        for source, poses in self.poses.items():
+            if poses:
+                t, p, q = (np.array(v) for v in zip(*poses))
+                files[f"{source}_tum"] = write_tum(out / f"trajectory_{source}.tum", t, p, q).name
+        gps_rows = [r for r in self.rows if r.source == "gps" and r.status == "ok"]
+        if gps_rows:
+            t = np.array([r.t_s for r in gps_rows])
+            p = drive.frame.to_enu([r.lat_deg for r in gps_rows], [r.lon_deg for r in gps_rows],
+                                   [r.alt_m for r in gps_rows]).reshape(-1, 3)
+            files["gps_tum"] = write_tum(out / "trajectory_gps.tum", t, p).name
+        tracks, enu_tracks, errors = {}, {}, {}
+        if drive.polyline_enu is not None:
+            lat, lon, _ = drive.frame.to_geodetic(np.column_stack([drive.polyline_enu, np.zeros(len(drive.polyline_enu))]))
+            tracks["ground_truth"] = Track(np.atleast_1d(lat), np.atleast_1d(lon))
+        for source in ("gps", "streetview", "fused"):
+            rows = [r for r in self.rows if r.source == source and math.isfinite(r.lat_deg)
+                    and r.status in ("ok", "coasting")]
+            if not rows:
+                continue
+            lat, lon, alt, t = (np.array([getattr(r, k) for r in rows]) for k in ("lat_deg", "lon_deg", "alt_m", "t_s"))
+            tracks[source] = Track(lat, lon, alt, t)
+            enu_tracks[source] = drive.frame.to_enu(lat, lon, alt).reshape(-1, 3)[:, :2]
+            errors[source] = (t - float(drive.imu.t_s[0]), np.array([r.error_m for r in rows]))
+        if tracks:
+            files["geojson"] = write_geojson(out / "tracks.geojson", tracks).name
+            files["gpx"] = write_gpx(out / "tracks.gpx", tracks).name
+            files["kml"] = write_kml(out / "tracks.kml", tracks, name=drive.name).name
+        if enu_tracks:
+            files["trajectory_plot"] = plot_trajectory(out / "trajectory.png", enu_tracks, drive.polyline_enu,
+                                                       title=drive.name).name
+            if drive.polyline_enu is not None:
+                files["error_plot"] = plot_errors(out / "errors.png", errors, xlabel="time from the start (s)",
+                                                  title=f"{drive.name}: distance to the ground-truth polyline").name
+        return files
 
     def close(self) -> None:
         for f in (self.frames_csv, self.updates_csv):
@@ -664,6 +721,7 @@ def localize_sequence(dataset, options: SequenceOptions | Mapping[str, Any] | No
         summary = run.summary(time.perf_counter() - start, interrupted)
         run.close()
         if out is not None:
+            summary["files"] = {"frames": "frames.csv", "updates": "updates.csv", **run.write_outputs(out)}
             write_json_atomic(out / "summary.json", summary)
     return SequenceResult(run.rows, list(run.runner.ekf.reports) if run.runner is not None else [], summary, out)
 

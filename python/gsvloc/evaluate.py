@@ -1,0 +1,466 @@
+"""Evaluation: horizontal error against a ground-truth polyline, error statistics, and APE.
+
+Two metrics are provided:
+
+- :func:`polyline_errors`, the paper's metric: the horizontal distance from each
+  estimated position to the driven route, a dense WGS-84 polyline. It needs no
+  time stamps, so it judges where a fix lies, not when.
+- :func:`ape`, absolute position error against a timed reference trajectory,
+  computed as the translation part of evo's ``evo_ape``: nearest-timestamp
+  association, then an optional alignment (none, SE(3), Sim(3), origin).
+
+Convention:
+    Distances, positions and translations are metres. Local metric work is in
+    ENU (x east, y north, z up) about a stated :class:`gsvloc.geo.LocalFrame`;
+    geodetic input is (lat_deg, lon_deg) on WGS-84. Times are seconds
+    (``t_s``) on one clock shared by the estimate and the reference. Arrays
+    are float64; indices are int64.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gsvloc.geo import LocalFrame
+
+ALIGNMENTS = ("none", "se3", "sim3", "origin")
+
+# Point-segment pairs evaluated at once by distance_to_polyline. A chunk holds about six
+# float64 arrays of this many elements (~25 MB), whatever N and M are.
+_CHUNK_PAIRS = 1 << 19
+
+_ALIGNMENT_NAMES = {
+    "none": "none",
+    "se3": "se3 (Umeyama)",
+    "sim3": "sim3 (Umeyama with scale)",
+    "origin": "origin (translation of the first matched pair)",
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Distance to a polyline
+
+
+def _finite_2d(owner: str, name: str, value, columns: tuple[int, ...], rows: str) -> np.ndarray:
+    """``value`` as a float64 (rows, C) array with C in ``columns`` and finite entries, or ValueError."""
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] not in columns:
+        want = " or ".join(f"({rows}, {c})" for c in columns)
+        raise ValueError(f"{owner}: {name} must have shape {want} (got {array.shape})")
+    bad = np.flatnonzero(~np.isfinite(array).all(axis=1))
+    if bad.size:
+        raise ValueError(f"{owner}: {name} must be finite (row {bad[0]} is {array[bad[0]].tolist()})")
+    return array
+
+
+def distance_to_polyline(points, polyline, *, chunk_size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from each point to a piecewise-linear polyline.
+
+    Each point is projected onto every segment, the projection clamped to the
+    segment's ends, and the nearest of those projections is kept. A point beyond
+    the route's ends is therefore measured to the end vertex.
+
+    Args:
+        points: (N, 2) positions (east, north), metres; N may be 0.
+        polyline: (M, 2) vertices (east, north), metres, M >= 1, in route
+            order. M == 1 is a single point. Repeated vertices are allowed
+            (a zero-length segment is its vertex).
+        chunk_size: points per chunk; by default chosen so that a chunk holds
+            about 2**19 point-segment pairs, which bounds memory for N and M of
+            1e4 and more. Results do not depend on it.
+
+    Returns:
+        ``(distances_m, segment_index)``: (N,) float64 distances and (N,) int64
+        indices ``i`` of the nearest segment, from ``polyline[i]`` to
+        ``polyline[i + 1]`` (always 0 when M == 1). Where several segments are
+        equally near (a point on a shared vertex), the lowest index wins.
+
+    Raises:
+        ValueError: for a wrong shape, M == 0, non-finite values or a chunk_size < 1.
+
+    Convention:
+        Local ENU metres; only the two horizontal axes are used.
+    """
+    owner = "distance_to_polyline"
+    points = _finite_2d(owner, "points", points, (2,), "N")
+    polyline = _finite_2d(owner, "polyline", polyline, (2,), "M")
+    if len(polyline) == 0:
+        raise ValueError(f"{owner}: polyline must have at least one vertex (got shape {polyline.shape})")
+    if chunk_size is not None and (not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1):
+        raise ValueError(f"{owner}: chunk_size must be a positive integer (got {chunk_size!r})")
+
+    start = polyline[:-1] if len(polyline) > 1 else polyline
+    delta = np.diff(polyline, axis=0) if len(polyline) > 1 else np.zeros((1, 2))
+    length2 = np.einsum("ij,ij->i", delta, delta)
+    inv_length2 = np.divide(1.0, length2, out=np.zeros_like(length2), where=length2 > 0)
+    n_segments = len(start)
+    step = int(chunk_size) if chunk_size is not None else max(1, _CHUNK_PAIRS // n_segments)
+
+    distances = np.empty(len(points))
+    index = np.empty(len(points), dtype=np.int64)
+    ax, ay = start[:, 0], start[:, 1]
+    dx, dy = delta[:, 0], delta[:, 1]
+    end = polyline[1:] if len(polyline) > 1 else polyline
+    bx, by = end[:, 0], end[:, 1]
+    for lo in range(0, len(points), step):
+        chunk = points[lo:lo + step]
+        wx = chunk[:, :1] - ax  # (c, S): from each segment's start to each point
+        wy = chunk[:, 1:] - ay
+        t = np.clip((wx * dx + wy * dy) * inv_length2, 0.0, 1.0)
+        wx -= t * dx  # now from each clamped projection to the point
+        wy -= t * dy
+        # Past a segment's end, measure from the end vertex itself: the same numbers as from
+        # the next segment's start, so a tie at a shared vertex is exact and goes to the lower index.
+        at_end = t >= 1.0
+        np.subtract(chunk[:, :1], bx, out=wx, where=at_end)
+        np.subtract(chunk[:, 1:], by, out=wy, where=at_end)
+        d2 = wx * wx + wy * wy
+        best = np.argmin(d2, axis=1)
+        rows = np.arange(len(chunk))
+        distances[lo:lo + step] = np.sqrt(d2[rows, best])
+        index[lo:lo + step] = best
+    return distances, index
+
+
+def polyline_errors(lat_deg, lon_deg, polyline_lat_lon_deg, frame: LocalFrame | None = None) -> np.ndarray:
+    """Horizontal distance from WGS-84 estimates to a WGS-84 ground-truth polyline (the paper's metric).
+
+    Estimates and vertices are mapped into one local ENU frame and
+    :func:`distance_to_polyline` is applied to their east/north coordinates;
+    height plays no part. Over a route of a few kilometres the tangent plane's
+    distortion is far below a centimetre.
+
+    Args:
+        lat_deg: (N,) estimated latitudes, degrees. A NaN (a frame that was not
+            localized) gives a NaN error rather than an exception.
+        lon_deg: (N,) estimated longitudes, degrees; NaN as for ``lat_deg``.
+        polyline_lat_lon_deg: (M, 2) route vertices (lat_deg, lon_deg), M >= 1, finite.
+        frame: the ENU frame of the computation; by default a
+            :class:`~gsvloc.geo.LocalFrame` at the polyline's first vertex (height 0).
+
+    Returns:
+        (N,) float64 horizontal errors, metres; NaN where either coordinate of the
+        estimate is NaN or infinite.
+
+    Raises:
+        ValueError: for wrong shapes, a non-finite or out-of-range vertex, or a
+            finite estimate with latitude outside [-90, 90] or longitude outside [-180, 180].
+
+    Convention:
+        Geodetic order (lat, lon) on WGS-84; errors in metres, horizontal only.
+    """
+    owner = "polyline_errors"
+    lat = np.asarray(lat_deg, dtype=np.float64)
+    lon = np.asarray(lon_deg, dtype=np.float64)
+    if lat.ndim != 1 or lon.shape != lat.shape:
+        raise ValueError(f"{owner}: lat_deg and lon_deg must both have shape (N,) "
+                         f"(got {lat.shape} and {lon.shape})")
+    vertices = _finite_2d(owner, "polyline_lat_lon_deg", polyline_lat_lon_deg, (2,), "M")
+    if len(vertices) == 0:
+        raise ValueError(f"{owner}: polyline_lat_lon_deg must have at least one vertex (got shape (0, 2))")
+    _check_lat_lon(owner, "polyline_lat_lon_deg", vertices[:, 0], vertices[:, 1])
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    _check_lat_lon(owner, "lat_deg/lon_deg", lat[ok], lon[ok], np.flatnonzero(ok))
+    if frame is None:
+        frame = LocalFrame(float(vertices[0, 0]), float(vertices[0, 1]))
+    route_en = frame.to_enu(vertices[:, 0], vertices[:, 1])[:, :2]
+    errors = np.full(lat.shape, np.nan)
+    if ok.any():
+        errors[ok] = distance_to_polyline(frame.to_enu(lat[ok], lon[ok])[:, :2], route_en)[0]
+    return errors
+
+
+def _check_lat_lon(owner: str, name: str, lat: np.ndarray, lon: np.ndarray, rows: np.ndarray | None = None) -> None:
+    bad = np.flatnonzero((np.abs(lat) > 90.0) | (np.abs(lon) > 180.0))
+    if bad.size:
+        i = int(bad[0])
+        row = i if rows is None else int(rows[i])
+        raise ValueError(f"{owner}: {name} row {row} is ({lat[i]}, {lon[i]}); "
+                         "expected latitude in [-90, 90] and longitude in [-180, 180]")
+
+
+# ---------------------------------------------------------------------------------------------
+# Statistics
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """Summary statistics of a set of errors.
+
+    Attributes:
+        count: number of errors used (NaN entries excluded).
+        rmse_m: root mean square, ``sqrt(mean(err ** 2))``.
+        mean_m: arithmetic mean.
+        median_m: median.
+        std_m: population standard deviation (ddof = 0, as evo reports it).
+        max_m: maximum.
+
+    Every field but ``count`` is NaN when ``count`` is 0.
+    """
+
+    count: int
+    rmse_m: float
+    mean_m: float
+    median_m: float
+    std_m: float
+    max_m: float
+
+    def to_dict(self) -> dict:
+        """The fields as a dict of Python numbers; NaN becomes None, so json.dumps writes valid JSON (null)."""
+        out: dict = {"count": int(self.count)}
+        for name in ("rmse_m", "mean_m", "median_m", "std_m", "max_m"):
+            value = float(getattr(self, name))
+            out[name] = None if math.isnan(value) else value
+        return out
+
+
+def error_stats(errors) -> ErrorStats:
+    """Statistics of ``errors``, ignoring NaN entries.
+
+    RMSE is ``sqrt(mean(err ** 2))``. The paper's printed formula leaves out the
+    square (it reads ``sqrt(mean(err))``); that is not a root mean square, nor in
+    metres, so the standard definition is used here.
+
+    Args:
+        errors: array-like of errors in metres, any shape (flattened). NaN
+            entries (frames without an estimate) are skipped; infinities are kept
+            and propagate.
+
+    Returns:
+        An :class:`ErrorStats`; with no non-NaN entry, count 0 and NaN fields.
+    """
+    e = np.asarray(errors, dtype=np.float64).ravel()
+    e = e[~np.isnan(e)]
+    if e.size == 0:
+        nan = math.nan
+        return ErrorStats(0, nan, nan, nan, nan, nan)
+    return ErrorStats(
+        count=int(e.size),
+        rmse_m=float(np.sqrt(np.mean(e * e))),
+        mean_m=float(np.mean(e)),
+        median_m=float(np.median(e)),
+        std_m=float(np.std(e)),
+        max_m=float(np.max(e)),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Absolute position error (evo_ape, translation part)
+
+
+@dataclass(frozen=True, eq=False)
+class ApeResult:
+    """The outcome of :func:`ape`.
+
+    Attributes:
+        stats: statistics of ``errors_m``.
+        errors_m: (K,) distance of each matched estimate, after alignment, to its reference sample.
+        est_index: (K,) int64 index of each matched estimate into the inputs ``t_est``/``p_est``.
+        ref_index: (K,) int64 index of its reference sample into ``t_ref``/``p_ref``.
+        alignment: "none", "se3", "sim3" or "origin".
+        max_dt_s: the association tolerance used, seconds.
+        rotation: (D, D) rotation of the alignment (identity unless se3/sim3).
+        translation_m: (D,) translation of the alignment, metres.
+        scale: scale of the alignment (1 unless sim3).
+        aligned_position_m: (K, D) matched estimates after alignment.
+
+    Convention:
+        The alignment maps the estimate's frame into the reference's:
+        ``p_ref ~= scale * rotation @ p_est + translation_m`` (a ``ref_from_est``
+        similarity). D is 2 or 3, that of the inputs.
+    """
+
+    stats: ErrorStats
+    errors_m: np.ndarray
+    est_index: np.ndarray
+    ref_index: np.ndarray
+    alignment: str
+    max_dt_s: float
+    rotation: np.ndarray
+    translation_m: np.ndarray
+    scale: float
+    aligned_position_m: np.ndarray
+
+    def describe(self) -> str:
+        """One line saying what was computed, for a report or a plot title."""
+        return (f"APE (translation part, metres), nearest-timestamp association within {self.max_dt_s:g} s, "
+                f"alignment: {_ALIGNMENT_NAMES[self.alignment]}")
+
+
+def _times(owner: str, name: str, value) -> np.ndarray:
+    t = np.asarray(value, dtype=np.float64)
+    if t.ndim != 1:
+        raise ValueError(f"{owner}: {name} must have shape (N,) (got {t.shape})")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise ValueError(f"{owner}: {name}[{bad[0]}] is not finite ({t[bad[0]]})")
+    step = np.flatnonzero(np.diff(t) <= 0)
+    if step.size:
+        i = int(step[0]) + 1
+        raise ValueError(f"{owner}: {name} must increase strictly ({name}[{i}] = {t[i]} after {t[i - 1]})")
+    return t
+
+
+def _positions(owner: str, name: str, value, n: int, t_name: str, dim: int | None) -> np.ndarray:
+    p = np.asarray(value, dtype=np.float64)
+    if p.ndim != 2 or p.shape[0] != n or p.shape[1] not in (2, 3) or (dim is not None and p.shape[1] != dim):
+        want = f"({n}, {dim})" if dim is not None else f"({n}, 2) or ({n}, 3)"
+        raise ValueError(f"{owner}: {name} must have shape {want}, one row per {t_name} (got {p.shape})")
+    return p
+
+
+def _nearest_in_time(t_query: np.ndarray, t_target: np.ndarray, max_dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (query, target) of each query time and its nearest target time, where within max_dt_s.
+
+    Both arrays increase strictly. An exact tie goes to the earlier target, as
+    np.argmin over the differences does in evo.
+    """
+    if len(t_query) == 0 or len(t_target) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    right = np.searchsorted(t_target, t_query)
+    left = np.clip(right - 1, 0, len(t_target) - 1)
+    right = np.clip(right, 0, len(t_target) - 1)
+    dt_left = np.abs(t_target[left] - t_query)
+    dt_right = np.abs(t_target[right] - t_query)
+    nearest = np.where(dt_right < dt_left, right, left)
+    ok = np.minimum(dt_left, dt_right) <= max_dt_s
+    return np.flatnonzero(ok).astype(np.int64), nearest[ok].astype(np.int64)
+
+
+def umeyama(source, target, with_scale: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares similarity taking ``source`` points onto ``target`` points (Umeyama, PAMI 1991).
+
+    Minimises ``sum_i |target_i - (scale * rotation @ source_i + translation)|^2``
+    over proper rotations (det = +1; a reflection is never returned), a
+    translation and, when ``with_scale``, a scale.
+
+    Args:
+        source: (K, D) points, D = 2 or 3, K >= 1.
+        target: (K, D) corresponding points.
+        with_scale: also fit a scale; otherwise scale is 1.
+
+    Returns:
+        ``(rotation (D, D), translation (D,), scale)``, a ``target_from_source`` similarity.
+
+    Raises:
+        ValueError: for mismatched shapes, or ``with_scale`` with all source points equal.
+    """
+    src = np.asarray(source, dtype=np.float64)
+    dst = np.asarray(target, dtype=np.float64)
+    if src.ndim != 2 or src.shape[1] not in (2, 3) or dst.shape != src.shape or len(src) == 0:
+        raise ValueError(f"umeyama: source and target must both have shape (K, 2) or (K, 3), K >= 1 "
+                         f"(got {src.shape} and {dst.shape})")
+    mean_src = src.mean(axis=0)
+    mean_dst = dst.mean(axis=0)
+    src_c = src - mean_src
+    dst_c = dst - mean_dst
+    covariance = dst_c.T @ src_c / len(src)
+    u, singular, vt = np.linalg.svd(covariance)
+    sign = np.ones(src.shape[1])
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[-1] = -1.0  # the best orthogonal matrix is a reflection: take the best rotation instead
+    rotation = (u * sign) @ vt
+    scale = 1.0
+    if with_scale:
+        variance = float(np.mean(np.einsum("ij,ij->i", src_c, src_c)))
+        if not variance > 0.0:
+            raise ValueError("umeyama: with_scale needs source points that are not all equal")
+        scale = float(np.dot(singular, sign) / variance)
+    translation = mean_dst - scale * rotation @ mean_src
+    return rotation, translation, scale
+
+
+def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float = 0.01) -> ApeResult:
+    """Absolute position error of an estimated trajectory, as evo's ``evo_ape`` computes its translation part.
+
+    1. Association, as evo's ``sync.associate_trajectories``: each sample of the
+       shorter trajectory (the estimate when both have the same length) is paired
+       with the sample of the other nearest in time, and kept if they differ by at
+       most ``max_dt_s`` (evo's default ``--t_max_diff`` is 0.01 s). There is no
+       interpolation. Estimates with a non-finite position are dropped first.
+    2. Alignment of the matched estimates onto the matched reference samples:
+
+       - ``"none"``: none (evo_ape's default);
+       - ``"se3"``: Umeyama rigid alignment (``evo_ape --align``);
+       - ``"sim3"``: Umeyama with scale (``evo_ape --align --correct_scale``);
+       - ``"origin"``: a translation making the first matched pair coincide
+         (``--align_origin``; evo also rotates by the first poses' orientations,
+         which positions alone do not carry).
+    3. Errors: the Euclidean distance of each aligned estimate to its reference
+       sample, in 3-D for (N, 3) inputs and 2-D for (N, 2) inputs.
+
+    Args:
+        t_est: (N,) estimate times, seconds, finite and strictly increasing.
+        p_est: (N, D) estimated positions, metres, D = 2 or 3; NaN rows are dropped.
+        t_ref: (M,) reference times, seconds, finite and strictly increasing.
+        p_ref: (M, D) reference positions, metres, finite.
+        alignment: "none", "se3", "sim3" or "origin".
+        max_dt_s: largest time difference of an associated pair, seconds, >= 0.
+
+    Returns:
+        An :class:`ApeResult`.
+
+    Raises:
+        ValueError: for wrong shapes, non-finite or non-increasing times, a
+            non-finite reference, an unknown alignment, a bad ``max_dt_s``, no
+            associated pair, or "sim3" with all matched estimates at one point.
+
+    Convention:
+        Metres and seconds; both trajectories in one metric frame (e.g. ENU)
+        unless an alignment is asked for. The result's alignment is ``ref_from_est``.
+    """
+    owner = "ape"
+    if alignment not in ALIGNMENTS:
+        raise ValueError(f"{owner}: alignment must be one of {', '.join(ALIGNMENTS)} (got {alignment!r})")
+    max_dt = float(max_dt_s)
+    if not (math.isfinite(max_dt) and max_dt >= 0.0):
+        raise ValueError(f"{owner}: max_dt_s must be finite and >= 0 (got {max_dt_s!r})")
+    t_est = _times(owner, "t_est", t_est)
+    t_ref = _times(owner, "t_ref", t_ref)
+    p_est = _positions(owner, "p_est", p_est, len(t_est), "t_est", None)
+    p_ref = _positions(owner, "p_ref", p_ref, len(t_ref), "t_ref", p_est.shape[1])
+    bad = np.flatnonzero(~np.isfinite(p_ref).all(axis=1))
+    if bad.size:
+        raise ValueError(f"{owner}: p_ref must be finite (row {bad[0]} is {p_ref[bad[0]].tolist()})")
+
+    valid = np.flatnonzero(np.isfinite(p_est).all(axis=1))
+    t_valid = t_est[valid]
+    if len(t_valid) > len(t_ref):
+        ref_index, k = _nearest_in_time(t_ref, t_valid, max_dt)
+    else:
+        k, ref_index = _nearest_in_time(t_valid, t_ref, max_dt)
+    est_index = valid[k]
+    if len(est_index) == 0:
+        raise ValueError(f"{owner}: no estimate (of {len(valid)} with a finite position) lies within "
+                         f"max_dt_s={max_dt:g} s of a reference sample; do t_est and t_ref share one clock?")
+
+    est = p_est[est_index]
+    ref = p_ref[ref_index]
+    dim = est.shape[1]
+    rotation, translation, scale = np.eye(dim), np.zeros(dim), 1.0
+    if alignment in ("se3", "sim3"):
+        try:
+            rotation, translation, scale = umeyama(est, ref, with_scale=alignment == "sim3")
+        except ValueError:
+            raise ValueError(f"{owner}: alignment 'sim3' needs matched estimates that are not all at one point "
+                             f"({len(est)} matched)") from None
+    elif alignment == "origin":
+        translation = ref[0] - est[0]
+    aligned = scale * est @ rotation.T + translation
+    errors = np.linalg.norm(aligned - ref, axis=1)
+    return ApeResult(
+        stats=error_stats(errors),
+        errors_m=errors,
+        est_index=est_index,
+        ref_index=ref_index,
+        alignment=alignment,
+        max_dt_s=max_dt,
+        rotation=rotation,
+        translation_m=translation,
+        scale=float(scale),
+        aligned_position_m=aligned,
+    )

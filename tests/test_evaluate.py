@@ -1,0 +1,362 @@
+"""Evaluation metrics: distance to a polyline, the paper's geodetic error, error statistics and APE.
+
+Expected values are worked out by hand in the comments.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gsvloc.evaluate import ErrorStats, ape, distance_to_polyline, error_stats, polyline_errors, umeyama
+from gsvloc.geo import LocalFrame
+
+ELL = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]  # east 10 m, then north 10 m
+
+
+def _one(point, polyline):
+    d, i = distance_to_polyline([point], polyline)
+    return float(d[0]), int(i[0])
+
+
+# ---------------------------------------------------------------------------------------------
+# distance_to_polyline
+
+
+def test_point_beyond_a_segment_end_is_measured_to_the_end_vertex():
+    # (13, 4) lies past (10, 0) along the segment: the distance is |(3, 4)| = 5.
+    assert _one([13.0, 4.0], [[0.0, 0.0], [10.0, 0.0]]) == (pytest.approx(5.0), 0)
+
+
+def test_point_on_a_vertex_is_at_zero_and_the_lower_segment_wins_the_tie():
+    assert _one([10.0, 0.0], ELL) == (0.0, 0)
+    assert _one([10.0, 10.0], ELL) == (0.0, 1)
+    assert _one([0.0, 0.0], ELL) == (0.0, 0)
+
+
+def test_point_before_the_first_segment_is_measured_to_the_first_vertex():
+    # (-3, -4) projects before (0, 0): distance |(-3, -4)| = 5.
+    assert _one([-3.0, -4.0], ELL) == (pytest.approx(5.0), 0)
+
+
+def test_one_segment_polyline_gives_the_perpendicular_distance():
+    # The segment (0, 0)-(8, 6) has direction (0.8, 0.6) and normal (-0.6, 0.8); the point
+    # (4, 3) + 5 * (-0.6, 0.8) = (1, 7) is 5 m off the segment's middle.
+    assert _one([1.0, 7.0], [[0.0, 0.0], [8.0, 6.0]]) == (pytest.approx(5.0), 0)
+    assert _one([4.0, 2.0], [[0.0, 0.0], [10.0, 0.0]]) == (pytest.approx(2.0), 0)
+
+
+def test_single_point_polyline_is_a_point():
+    d, i = distance_to_polyline([[4.0, 5.0], [1.0, 1.0], [-2.0, 1.0]], [[1.0, 1.0]])
+    assert d.tolist() == pytest.approx([5.0, 0.0, 3.0])
+    assert i.tolist() == [0, 0, 0]
+
+
+def test_repeated_vertices_are_allowed():
+    d, i = distance_to_polyline([[5.0, 3.0], [12.0, 5.0]], [[0.0, 0.0], [0.0, 0.0], [10.0, 0.0], [10.0, 0.0]])
+    assert d.tolist() == pytest.approx([3.0, math.hypot(2.0, 5.0)])
+    assert i.tolist() == [1, 1]  # segment 0 and 2 have zero length; the ties go to segment 1
+
+
+def test_nearest_segment_need_not_touch_the_nearest_vertex():
+    # The point (0, 0) is 2 m from the vertex (0, -2), whose two segments also come within
+    # 2 m; the long first segment from (-50, 1) to (50, 1) passes 1 m away, with both its
+    # vertices ~50 m off. A nearest-vertex shortcut would answer 2.
+    polyline = [[-50.0, 1.0], [50.0, 1.0], [50.0, -2.0], [0.0, -2.0], [0.0, -50.0]]
+    assert _one([0.0, 0.0], polyline) == (pytest.approx(1.0), 0)
+
+
+def _brute_force(points, polyline):
+    """Point by point, segment by segment, with scalar arithmetic."""
+    distances, index = [], []
+    for px, py in points:
+        best = (math.inf, -1)
+        for s in range(max(1, len(polyline) - 1)):
+            ax, ay = polyline[s]
+            bx, by = polyline[s + 1] if len(polyline) > 1 else polyline[s]
+            dx, dy = bx - ax, by - ay
+            length2 = dx * dx + dy * dy
+            t = 0.0 if length2 == 0 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy) / length2))
+            ex, ey = (px - bx, py - by) if t == 1.0 else (px - (ax + t * dx), py - (ay + t * dy))
+            d2 = ex * ex + ey * ey
+            if d2 < best[0]:  # strict: a tie keeps the lower segment
+                best = (d2, s)
+        distances.append(math.sqrt(best[0]))
+        index.append(best[1])
+    return np.array(distances), np.array(index)
+
+
+def test_chunked_result_equals_a_brute_force_loop():
+    rng = np.random.default_rng(7)
+    polyline = np.cumsum(rng.normal(0.0, 5.0, size=(60, 2)), axis=0)
+    points = rng.uniform(polyline.min(0) - 20, polyline.max(0) + 20, size=(700, 2))
+    want_d, want_i = _brute_force(points.tolist(), polyline.tolist())
+    for chunk_size in (None, 1, 7, 700, 10_000):
+        d, i = distance_to_polyline(points, polyline, chunk_size=chunk_size)
+        np.testing.assert_allclose(d, want_d, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(i, want_i)
+
+
+def test_default_chunking_of_a_large_input_equals_a_segment_by_segment_minimum():
+    # N = 20000 points against M = 400 vertices is 8e6 pairs: several default chunks.
+    rng = np.random.default_rng(11)
+    polyline = np.cumsum(rng.normal(0.0, 3.0, size=(400, 2)), axis=0)
+    points = rng.uniform(polyline.min(0), polyline.max(0), size=(20_000, 2))
+    d, i = distance_to_polyline(points, polyline)
+    want = np.full(len(points), np.inf)
+    for a, b in zip(polyline[:-1], polyline[1:]):
+        t = np.clip((points - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        want = np.minimum(want, np.linalg.norm(points - (a + t[:, None] * (b - a)), axis=1))
+    np.testing.assert_allclose(d, want, rtol=0, atol=1e-9)
+    assert i.dtype == np.int64 and i.min() >= 0 and i.max() <= 398
+
+
+def test_no_points_gives_empty_results():
+    d, i = distance_to_polyline(np.zeros((0, 2)), ELL)
+    assert d.shape == (0,) and i.shape == (0,)
+
+
+@pytest.mark.parametrize(("points", "polyline", "message"), [
+    (np.zeros(2), ELL, r"points must have shape \(N, 2\) \(got \(2,\)\)"),
+    (np.zeros((3, 3)), ELL, r"points must have shape \(N, 2\)"),
+    (np.zeros((3, 2)), np.zeros((0, 2)), r"polyline must have at least one vertex \(got shape \(0, 2\)\)"),
+    (np.zeros((3, 2)), np.zeros((4, 3)), r"polyline must have shape \(M, 2\)"),
+    ([[0.0, 0.0], [np.nan, 1.0]], ELL, r"points must be finite \(row 1"),
+    ([[0.0, 0.0]], [[0.0, 0.0], [np.inf, 0.0]], r"polyline must be finite \(row 1"),
+])
+def test_bad_input_raises_a_clear_error(points, polyline, message):
+    with pytest.raises(ValueError, match="distance_to_polyline: " + message):
+        distance_to_polyline(points, polyline)
+
+
+def test_bad_chunk_size_raises():
+    with pytest.raises(ValueError, match="chunk_size"):
+        distance_to_polyline([[0.0, 0.0]], ELL, chunk_size=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# polyline_errors
+
+
+MERIDIAN = np.column_stack([np.linspace(48.0, 48.01, 11), np.full(11, 11.0)])  # ~1.1 km due north
+
+
+def test_geodetic_error_of_a_known_displacement():
+    # A point 10 m east of the meridian route, made in the ENU frame of a route point.
+    lat, lon, _ = LocalFrame(48.005, 11.0).to_geodetic([[10.0, 0.0, 0.0], [0.0, 0.0, 0.0], [-3.0, 0.0, 0.0]])
+    errors = polyline_errors(lat, lon, MERIDIAN)
+    assert errors.tolist() == pytest.approx([10.0, 0.0, 3.0], abs=1e-3)
+    given = polyline_errors(lat, lon, MERIDIAN, frame=LocalFrame(48.004, 11.001))
+    assert given.tolist() == pytest.approx([10.0, 0.0, 3.0], abs=1e-3)
+
+
+def test_geodetic_error_beyond_the_route_end():
+    # 30 m north of the last vertex and 40 m east: 50 m to the end vertex.
+    lat, lon, _ = LocalFrame(48.01, 11.0).to_geodetic([[40.0, 30.0]])
+    assert polyline_errors(lat, lon, MERIDIAN)[0] == pytest.approx(50.0, abs=1e-3)
+
+
+def test_nan_estimates_give_nan_errors():
+    lat, lon, _ = LocalFrame(48.005, 11.0).to_geodetic([[10.0, 0.0]])
+    errors = polyline_errors([np.nan, lat[0], lat[0]], [11.0, lon[0], np.nan], MERIDIAN)
+    assert np.isnan(errors[0]) and np.isnan(errors[2])
+    assert errors[1] == pytest.approx(10.0, abs=1e-3)
+    assert np.isnan(polyline_errors([np.nan], [np.nan], MERIDIAN)).all()
+
+
+def test_polyline_errors_rejects_bad_input():
+    with pytest.raises(ValueError, match=r"polyline_errors: lat_deg and lon_deg must both have shape \(N,\)"):
+        polyline_errors([48.0, 48.0], [11.0], MERIDIAN)
+    with pytest.raises(ValueError, match=r"polyline_errors: polyline_lat_lon_deg must be finite"):
+        polyline_errors([48.0], [11.0], [[48.0, 11.0], [np.nan, 11.0]])
+    with pytest.raises(ValueError, match=r"polyline_errors: lat_deg/lon_deg row 1 is \(95.0, 11.0\)"):
+        polyline_errors([48.0, 95.0], [11.0, 11.0], MERIDIAN)
+
+
+# ---------------------------------------------------------------------------------------------
+# error_stats
+
+
+def test_error_stats_of_three_and_four():
+    # rmse = sqrt((9 + 16) / 2) = sqrt(12.5); mean = median = 3.5; std = 0.5 (ddof 0).
+    for errors in ([3.0, 4.0], [np.nan, 3.0, np.nan, 4.0]):
+        stats = error_stats(errors)
+        assert stats == ErrorStats(count=2, rmse_m=pytest.approx(math.sqrt(12.5)), mean_m=pytest.approx(3.5),
+                                   median_m=pytest.approx(3.5), std_m=pytest.approx(0.5), max_m=4.0)
+
+
+def test_error_stats_uses_the_square_in_rmse():
+    # sqrt(mean(err^2)) of [1, 9] is sqrt(41) ~ 6.4; the paper's printed sqrt(mean(err)) would give sqrt(5).
+    assert error_stats([1.0, 9.0]).rmse_m == pytest.approx(math.sqrt(41.0))
+
+
+def test_error_stats_of_nothing_is_nan():
+    for errors in ([], [np.nan, np.nan]):
+        stats = error_stats(errors)
+        assert stats.count == 0
+        assert all(math.isnan(v) for v in (stats.rmse_m, stats.mean_m, stats.median_m, stats.std_m, stats.max_m))
+        assert stats.to_dict() == {"count": 0, "rmse_m": None, "mean_m": None, "median_m": None, "std_m": None,
+                                   "max_m": None}
+
+
+def test_error_stats_to_dict_holds_python_numbers():
+    d = error_stats(np.array([3.0, 4.0], dtype=np.float32)).to_dict()
+    assert d == {"count": 2, "rmse_m": pytest.approx(math.sqrt(12.5)), "mean_m": 3.5, "median_m": 3.5,
+                 "std_m": 0.5, "max_m": 4.0}
+    assert all(type(v) in (int, float) for v in d.values())
+
+
+# ---------------------------------------------------------------------------------------------
+# umeyama and ape
+
+
+def _rotation(axis, angle_rad):
+    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle_rad) * k + (1 - math.cos(angle_rad)) * k @ k
+
+
+@pytest.fixture()
+def reference():
+    rng = np.random.default_rng(3)
+    t_ref = np.arange(200) * 0.1
+    p_ref = np.cumsum(rng.normal(0.0, 1.0, size=(200, 3)), axis=0)
+    return t_ref, p_ref
+
+
+@pytest.mark.parametrize("alignment", ["none", "se3", "sim3", "origin"])
+def test_ape_of_identical_trajectories_is_zero(reference, alignment):
+    t, p = reference
+    result = ape(t, p, t, p, alignment=alignment)
+    assert result.stats.count == 200
+    assert result.stats.max_m == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_array_equal(result.est_index, np.arange(200))
+    np.testing.assert_array_equal(result.ref_index, np.arange(200))
+
+
+def test_ape_se3_removes_a_rigid_motion(reference):
+    t, p_ref = reference
+    rotation = _rotation([1.0, 2.0, 3.0], 0.7)
+    p_est = p_ref @ rotation.T + [100.0, -50.0, 3.0]
+    assert ape(t, p_est, t, p_ref).stats.mean_m > 50.0
+    result = ape(t, p_est, t, p_ref, alignment="se3")
+    assert result.stats.max_m == pytest.approx(0.0, abs=1e-8)
+    np.testing.assert_allclose(result.rotation, rotation.T, atol=1e-10)  # ref_from_est undoes it
+    np.testing.assert_allclose(result.aligned_position_m, p_ref, atol=1e-8)
+    assert result.scale == 1.0
+
+
+def test_ape_sim3_alone_removes_a_scale(reference):
+    t, p_ref = reference
+    p_est = 0.5 * p_ref @ _rotation([0.0, 0.0, 1.0], 1.0).T + [5.0, 5.0, 0.0]
+    assert ape(t, p_est, t, p_ref, alignment="se3").stats.rmse_m > 1.0
+    result = ape(t, p_est, t, p_ref, alignment="sim3")
+    assert result.stats.max_m == pytest.approx(0.0, abs=1e-8)
+    assert result.scale == pytest.approx(2.0)
+
+
+def test_ape_origin_translates_the_first_matched_pair(reference):
+    t, p_ref = reference
+    shift = np.array([1.0, -2.0, 3.0])
+    result = ape(t[5:], p_ref[5:] + shift, t, p_ref, alignment="origin")
+    assert result.stats.max_m == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(result.translation_m, -shift)
+    assert result.ref_index[0] == 5
+
+
+def test_se3_never_returns_a_reflection(reference):
+    _, p_ref = reference
+    mirrored = p_ref * [-1.0, 1.0, 1.0]
+    rotation, _, _ = umeyama(mirrored, p_ref)
+    assert np.linalg.det(rotation) == pytest.approx(1.0)
+    np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
+
+
+def test_umeyama_hand_example_in_2d():
+    # A unit square turned 90 degrees counter-clockwise and moved by (1, 2).
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    turned = square @ np.array([[0.0, -1.0], [1.0, 0.0]]).T + [1.0, 2.0]
+    rotation, translation, scale = umeyama(square, turned, with_scale=True)
+    np.testing.assert_allclose(rotation, [[0.0, -1.0], [1.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(translation, [1.0, 2.0], atol=1e-12)
+    assert scale == pytest.approx(1.0)
+
+
+def test_ape_in_2d_uses_planar_distances():
+    t = np.array([0.0, 1.0, 2.0])
+    p_ref = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    result = ape(t, p_ref + [3.0, 4.0], t, p_ref)
+    assert result.errors_m.tolist() == pytest.approx([5.0, 5.0, 5.0])
+    assert result.rotation.shape == (2, 2) and result.translation_m.shape == (2,)
+
+
+def test_association_keeps_only_pairs_within_max_dt():
+    t_ref = np.arange(11.0)  # 0, 1, ..., 10 s
+    p_ref = np.column_stack([t_ref, np.zeros(11), np.zeros(11)])
+    t_est = np.array([0.005, 1.5, 3.0, 7.02, 9.99])
+    p_est = np.column_stack([t_est, np.ones(5), np.zeros(5)])
+    result = ape(t_est, p_est, t_ref, p_ref)
+    # 1.5 is 0.5 s from a sample and 7.02 is 0.02 s off; 0.005, 3.0 and 9.99 are within 0.01 s.
+    assert result.est_index.tolist() == [0, 2, 4]
+    assert result.ref_index.tolist() == [0, 3, 10]
+    assert result.errors_m.tolist() == pytest.approx([math.hypot(0.005, 1.0), 1.0, math.hypot(0.01, 1.0)])
+    wide = ape(t_est, p_est, t_ref, p_ref, max_dt_s=0.5)
+    assert wide.est_index.tolist() == [0, 1, 2, 3, 4]
+    assert wide.ref_index.tolist() == [0, 1, 3, 7, 10]  # 1.5 is halfway: the earlier sample, as evo's argmin
+
+
+def test_association_iterates_the_shorter_trajectory_as_evo():
+    # With more estimates than reference samples, each reference sample takes its nearest estimate.
+    t_est = np.arange(0.0, 2.001, 0.004)
+    p_est = np.zeros((len(t_est), 3))
+    t_ref = np.array([0.5, 1.0011])
+    result = ape(t_est, p_est, t_ref, np.zeros((2, 3)))
+    assert result.ref_index.tolist() == [0, 1]
+    assert t_est[result.est_index].tolist() == pytest.approx([0.5, 1.0])
+
+
+def test_nan_estimates_are_dropped_before_association(reference):
+    t, p = reference
+    p_est = p.copy()
+    p_est[[3, 10]] = np.nan
+    result = ape(t, p_est, t, p, alignment="se3")
+    assert result.stats.count == 198
+    assert 3 not in result.est_index and 10 not in result.est_index
+    assert result.stats.max_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_describe_names_the_alignment(reference):
+    t, p = reference
+    assert ape(t, p, t, p, alignment="se3").describe() == (
+        "APE (translation part, metres), nearest-timestamp association within 0.01 s, alignment: se3 (Umeyama)")
+    assert "sim3 (Umeyama with scale)" in ape(t, p, t, p, alignment="sim3", max_dt_s=0.05).describe()
+    assert "within 0.05 s" in ape(t, p, t, p, max_dt_s=0.05).describe()
+    assert ape(t, p, t, p).describe().endswith("alignment: none")
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"p_est": np.zeros((4, 3))}, r"p_est must have shape \(5, 2\) or \(5, 3\)"),
+    ({"p_est": np.zeros((5, 4))}, r"p_est must have shape \(5, 2\) or \(5, 3\)"),
+    ({"p_ref": np.zeros((5, 2))}, r"p_ref must have shape \(5, 3\)"),
+    ({"t_est": np.zeros((5, 1))}, r"t_est must have shape \(N,\)"),
+    ({"t_est": [0.0, 1.0, 1.0, 2.0, 3.0]}, r"t_est must increase strictly \(t_est\[2\] = 1.0 after 1.0\)"),
+    ({"t_ref": [0.0, 1.0, np.nan, 3.0, 4.0]}, r"t_ref\[2\] is not finite"),
+    ({"p_ref": np.full((5, 3), np.nan)}, r"p_ref must be finite \(row 0"),
+    ({"alignment": "SE3"}, r"alignment must be one of none, se3, sim3, origin \(got 'SE3'\)"),
+    ({"max_dt_s": -1.0}, r"max_dt_s must be finite and >= 0"),
+    ({"t_ref": np.arange(5.0) + 100.0}, r"no estimate \(of 5 with a finite position\) lies within"),
+])
+def test_ape_rejects_bad_input(kwargs, message):
+    args = {"t_est": np.arange(5.0), "p_est": np.zeros((5, 3)), "t_ref": np.arange(5.0), "p_ref": np.zeros((5, 3))}
+    args.update(kwargs)
+    alignment = args.pop("alignment", "none")
+    max_dt_s = args.pop("max_dt_s", 0.01)
+    with pytest.raises(ValueError, match="ape: " + message):
+        ape(**args, alignment=alignment, max_dt_s=max_dt_s)
+
+
+def test_ape_sim3_of_a_single_point_raises():
+    with pytest.raises(ValueError, match="ape: alignment 'sim3' needs matched estimates that are not all at one"):
+        ape([0.0], [[1.0, 2.0, 3.0]], [0.0], [[0.0, 0.0, 0.0]], alignment="sim3")
