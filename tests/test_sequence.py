@@ -135,6 +135,18 @@ def test_comma2k19_runs_with_imu_and_gnss_only_through_the_cli(segment, tmp_path
     coasting = {r["status"] for r in fused if 27.0 <= float(r["t_s"]) - t0 <= 35.0}
     assert coasting == {"coasting"}
     assert summary["cleaning"]["imu"]["input"] == len(segment.imu.t_s)
+    # `gsvloc evaluate` recomputes both metrics from frames.csv alone.
+    assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "-q"]) == 0
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    for source in ("fused", "gps"):
+        assert evaluation["sources"][source]["polyline"]["rmse_m"] == pytest.approx(
+            summary["sources"][source]["error"]["rmse_m"], rel=1e-6)
+        assert evaluation["sources"][source]["ape"]["rmse_m"] == pytest.approx(
+            summary["sources"][source]["ape"]["rmse_m"], rel=1e-6)
+    assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "--align", "se3", "--out",
+                     str(tmp_path / "se3.json"), "-q"]) == 0
+    aligned = json.loads((tmp_path / "se3.json").read_text())["sources"]["fused"]["ape"]
+    assert "se3" in aligned["description"] and aligned["rmse_m"] <= fused_ape["rmse_m"]
 
 
 def test_injected_outlier_fixes_are_gated_out(segment):

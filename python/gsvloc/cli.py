@@ -196,6 +196,64 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import csv
+
+    from gsvloc.evaluate import ape, error_stats, polyline_errors
+    from gsvloc.sequence import APE_MAX_DT_S, open_drive
+
+    frames = args.run / "frames.csv" if args.run.is_dir() else args.run
+    if not frames.is_file():
+        raise InputError(f"no such file: {frames} (give a run folder or its frames.csv)")
+    drive = open_drive(args.truth)
+    if drive.polyline_enu is None:
+        raise InputError(f"{args.truth}: no ground truth to evaluate against")
+    with open(frames, newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        missing = {"t_s", "source", "status", "lat_deg", "lon_deg", "alt_m"} - set(reader.fieldnames or [])
+        if missing:
+            raise InputError(f"{frames}: missing column(s) {', '.join(sorted(missing))}")
+        rows = []
+        for line, row in enumerate(reader, start=2):
+            try:
+                rows.append((row["source"], row["status"], float(row["t_s"]), float(row["lat_deg"] or "nan"),
+                             float(row["lon_deg"] or "nan"), float(row["alt_m"] or "nan")))
+            except ValueError as exc:
+                raise InputError(f"{frames} line {line}: {exc}") from None
+    polyline = np.column_stack(drive.frame.to_geodetic(
+        np.column_stack([drive.polyline_enu, np.zeros(len(drive.polyline_enu))]))[:2])
+    result = {"run": str(frames), "truth": str(args.truth),
+              "metric": "distance from each estimate to the nearest segment of the ground-truth polyline, metres",
+              "sources": {}}
+    for source in sorted({r[0] for r in rows}):
+        kept = [r for r in rows if r[0] == source and r[1] in ("ok", "coasting") and np.isfinite(r[3])]
+        if not kept:
+            continue
+        t, lat, lon, alt = (np.array(v) for v in list(zip(*kept))[2:])
+        entry = {"polyline": error_stats(polyline_errors(lat, lon, polyline, drive.frame)).to_dict()}
+        if drive.truth_t is not None:
+            enu = drive.frame.to_enu(lat, lon, np.nan_to_num(alt)).reshape(-1, 3)
+            try:
+                a = ape(t, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment=args.align,
+                        max_dt_s=APE_MAX_DT_S)
+                entry["ape"] = {"description": a.describe(), **a.stats.to_dict()}
+            except ValueError as exc:
+                entry["ape"] = {"error": str(exc)}
+        result["sources"][source] = entry
+    out = args.out or (frames.parent / "evaluation.json")
+    write_json_atomic(out, result)
+    if not args.quiet:
+        for source, entry in result["sources"].items():
+            p = entry["polyline"]
+            line = f"{source:<10} {p['count']:5d} estimates: RMSE {p['rmse_m']:.2f} m, mean {p['mean_m']:.2f}, " \
+                   f"median {p['median_m']:.2f}, std {p['std_m']:.2f}, max {p['max_m']:.2f}"
+            if "rmse_m" in entry.get("ape", {}):
+                line += f"; APE ({args.align}) RMSE {entry['ape']['rmse_m']:.2f} m"
+            print(line)
+        print(f"-> {out}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gsvloc", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"gsvloc {gsvloc.__version__}")
@@ -261,6 +319,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-frames", type=int, help="process at most this many frames")
     run.add_argument("--options", type=Path, help="JSON file of SequenceOptions fields (nested groups as objects)")
     run.set_defaults(func=cmd_run)
+
+    ev = sub.add_parser("evaluate", parents=[common], help="evaluate a run against a drive's ground truth",
+                        description="The paper's metric (distance from each estimate to the nearest segment of the "
+                                    "ground-truth polyline: RMSE, mean, median, std, max) and time-aligned APE as evo "
+                                    "computes it, per source of a run's frames.csv. Writes evaluation.json.")
+    ev.add_argument("run", type=Path, help="a run folder (of gsvloc run) or its frames.csv")
+    ev.add_argument("--truth", type=Path, required=True, help="the dataset or comma2k19 segment with the ground truth")
+    ev.add_argument("--align", choices=["none", "se3", "sim3", "origin"], default="none",
+                    help="APE alignment (default none; se3/sim3: Umeyama, as evo's --align / --correct_scale)")
+    ev.add_argument("--out", type=Path, help="the JSON to write (default: evaluation.json beside frames.csv)")
+    ev.set_defaults(func=cmd_evaluate)
     return parser
 
 
