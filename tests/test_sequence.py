@@ -187,3 +187,17 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys):
         SequenceOptions(streetview_evry=3)
     with pytest.raises(ValueError, match="gps_outage_s"):
         SequenceOptions(gps_outage_s=(5.0, 1.0)).check()
+
+
+def test_a_run_against_the_sqlite_store(drive_path, tmp_path):
+    store_path = tmp_path / "panoramas.sqlite"
+    assert cli.main(["import", str(store_path), str(drive_path), "-q"]) == 0
+    out = tmp_path / "run"
+    assert cli.main(["run", str(drive_path), "--store", str(store_path), "--out", str(out), "--max-frames", "120",
+                     "-q"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_processed"] == 120
+    streetview = summary["sources"]["streetview"]
+    assert streetview["statuses"].get("ok", 0) >= 5 and streetview["error"]["rmse_m"] < 1.0
+    assert cli.main(["run", str(drive_path), "--store", str(tmp_path / "missing.sqlite"), "--out",
+                     str(tmp_path / "other")]) == 2
