@@ -3,7 +3,7 @@
 #
 #   scripts/dev.sh          set up: system packages (when missing), .venv, editable build, C++ tests
 #   scripts/dev.sh test     set up, then run every test: ctest (GoogleTest) and pytest
-#   scripts/dev.sh demo     set up, then run the demo (writes into out/)
+#   scripts/dev.sh demo     set up, then run the end-to-end demo (writes into gsvloc-demo/)
 #   scripts/dev.sh bench    set up, then run the benchmarks and print their tables
 #
 # Works on a bare Debian 12 machine with python3 and git (as root, or with sudo).
@@ -93,7 +93,8 @@ run_tests() {
 }
 
 run_demo() {
-  "$VENV/bin/gsvloc" demo --pano "$SHARED/data/equirect/taipei_street_6656x3328.jpg" --out "$ROOT/out" "$@"
+  # Simulate a 1 km drive, import its panoramas, localize it, evaluate it: the report goes to gsvloc-demo/.
+  "$VENV/bin/gsvloc" demo --out "$ROOT/gsvloc-demo" --photos "$SHARED/data" "$@"
 }
 
 run_bench() {

@@ -210,3 +210,25 @@ def test_views_follow_the_panorama_heading_metadata(drive):
     np.testing.assert_allclose(again.center_enu, first.center_enu, atol=1e-9)
     views = {key for key in gsvloc.localize._VIEWS._entries}
     assert len(views) >= 2 * len([u for u in first.panoramas])
+
+
+def test_scipy_solver_reaches_the_ceres_pose(drive, exact_results):
+    """Table II's SciPy column: the same problem and start solved by least_squares lands where Ceres does."""
+    panoramas = panoramas_of(drive, truth=True)
+    ceres = dict(exact_results["fixed"])
+    rng = np.random.default_rng(0)
+    compared = 0
+    for i in FRAMES:
+        prior = gps_prior(drive, i, rng)  # the same draws as run(), frame by frame
+        if i not in FRAMES[:6]:
+            continue
+        result = gsvloc.localize_frame(drive.frame_image(i), panoramas, drive.camera, prior,
+                                       {"method": "fixed", "solver": "scipy"})
+        assert result.ok == ceres[i].ok, (i, result.status, ceres[i].status)
+        if result.ok:
+            compared += 1
+            assert np.linalg.norm(result.center_enu - ceres[i].center_enu) < 0.02
+            assert np.all(np.isnan(result.position_covariance))
+    assert compared >= 3
+    with pytest.raises(ValueError, match="solver"):
+        gsvloc.LocalizeOptions(solver="lbfgs").check()

@@ -55,9 +55,9 @@ def test_package_ships_type_information():
     assert stubbed == public  # the stub neither misses nor invents a name
 
 
-def test_demo_renders_views(tmp_path):
+def test_views_renders_views(tmp_path):
     out = tmp_path / "views"
-    code = cli.main(["demo", "--quiet", "--pano", str(shared_file(TAIPEI_PANO)), "--out", str(out), "--size", "160x90"])
+    code = cli.main(["views", "--quiet", "--pano", str(shared_file(TAIPEI_PANO)), "--out", str(out), "--size", "160x90"])
     assert code == 0
     meta = json.loads((out / "views.json").read_text())
     assert len(meta["views"]) == len(cli.DEMO_VIEWS)
@@ -82,8 +82,11 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 def test_cli_help_and_version():
     proc = run_cli("--help")
     assert proc.returncode == 0 and "demo" in proc.stdout
-    proc = run_cli("demo", "--help")
+    proc = run_cli("views", "--help")
     assert proc.returncode == 0 and "--pano" in proc.stdout
+    for command in ("demo", "simulate", "import", "run", "evaluate", "table", "bench"):
+        proc = run_cli(command, "--help")
+        assert proc.returncode == 0 and "--quiet" in proc.stdout and "--verbose" in proc.stdout, command
     proc = run_cli("--version")
     assert proc.returncode == 0 and gsvloc.__version__ in proc.stdout
 
@@ -91,10 +94,10 @@ def test_cli_help_and_version():
 @pytest.mark.parametrize(
     "args, fragment",
     [
-        (["demo", "--pano", "/nonexistent/pano.jpg"], "no such file"),
-        (["demo", "--pano", __file__], "cannot decode"),
-        (["demo", "--pano", str(TAIPEI_PANO), "--hfov-deg", "200"], "hfov_deg must be finite and in (0, 180)"),
-        (["demo", "--pano", str(TAIPEI_PANO), "--size", "12x"], "expected WIDTHxHEIGHT"),
+        (["views", "--pano", "/nonexistent/pano.jpg"], "no such file"),
+        (["views", "--pano", __file__], "cannot decode"),
+        (["views", "--pano", str(TAIPEI_PANO), "--hfov-deg", "200"], "hfov_deg must be finite and in (0, 180)"),
+        (["views", "--pano", str(TAIPEI_PANO), "--size", "12x"], "expected WIDTHxHEIGHT"),
     ],
 )
 def test_cli_user_errors_are_clean(tmp_path, args, fragment):

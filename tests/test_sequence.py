@@ -201,3 +201,38 @@ def test_a_run_against_the_sqlite_store(drive_path, tmp_path):
     assert streetview["statuses"].get("ok", 0) >= 5 and streetview["error"]["rmse_m"] < 1.0
     assert cli.main(["run", str(drive_path), "--store", str(tmp_path / "missing.sqlite"), "--out",
                      str(tmp_path / "other")]) == 2
+
+
+def test_table_ii_on_the_drive(drive_path, tmp_path, capsys):
+    out = tmp_path / "table"
+    assert cli.main(["table", str(drive_path), "--every", "60", "--max-n", "2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for strategy in ("Ceres full BA", "Ceres fixed-pose", "SciPy fixed-pose"):
+        assert strategy in printed
+    rows = read_rows(out / "table.csv")
+    assert [(r["strategy"], int(r["n"])) for r in rows] == [(s, n) for s in ("Ceres full BA", "Ceres fixed-pose",
+                                                                               "SciPy fixed-pose") for n in (1, 2)]
+    cells = {(r["strategy"], int(r["n"])): r for r in rows}
+    assert all(int(r["frames"]) == 8 for r in rows)  # frames 0, 60, ..., 420 of 459
+    # The fixed-pose strategy needs two rays: its n = 1 is its n = 2.
+    assert cells[("Ceres fixed-pose", 1)]["rmse_m"] == cells[("Ceres fixed-pose", 2)]["rmse_m"]
+    # SciPy solves the same problems from the same starts: the same fixes, nearly the same errors.
+    ceres, scipy_ = cells[("Ceres fixed-pose", 2)], cells[("SciPy fixed-pose", 2)]
+    assert ceres["ok"] == scipy_["ok"]
+    if int(ceres["ok"]):
+        assert float(scipy_["rmse_m"]) == pytest.approx(float(ceres["rmse_m"]), abs=0.05)
+    assert int(cells[("Ceres full BA", 1)]["ok"]) >= 3
+    assert json.loads((out / "table.json").read_text())["ns"] == [1, 2]
+    markdown = (out / "table.md").read_text().splitlines()
+    assert "| strategy | n = 1 | n = 2 |" in markdown
+    assert sum(line.startswith(("| Ceres", "| SciPy")) for line in markdown) == 3
+
+
+def test_bench_times_each_stage(drive_path, tmp_path):
+    out = tmp_path / "bench.json"
+    assert cli.main(["bench", str(drive_path), "--frames", "3", "--out", str(out), "-q"]) == 0
+    report = json.loads(out.read_text())
+    for key in ("fixed_cold", "fixed_warm", "bundle_cold", "bundle_warm"):
+        assert report["localize"][key]["median_ms"]["total"] > 0
+    assert report["vo_step_ms"] > 0 and report["ins_predict_us"] > 0
+    assert report["run"]["frames"] == 4 and report["run"]["real_time_factor"] > 0

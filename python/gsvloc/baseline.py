@@ -577,6 +577,68 @@ def solve_local_bundle_scipy(problem: BundleProblem, enu_from_cam, center_enu, p
                              time_s=elapsed)
 
 
+@dataclass(frozen=True, eq=False)
+class ScipyPose:
+    """A SciPy solve summarised with the fields of gsvloc._core.BundleResult that localize_frame reads.
+
+    ``center_covariance`` is NaN (least_squares gives none); ``inlier`` marks the used
+    tracks whose phone residual is within ``tukey_c`` sigmas; ``pano_inliers`` counts the
+    inlier tracks each panorama observes.
+    """
+
+    status: str
+    center_enu: np.ndarray
+    enu_from_cam: np.ndarray
+    center_covariance: np.ndarray
+    inlier: np.ndarray
+    pano_inliers: np.ndarray
+    num_inliers: int
+    rms_reprojection_px: float
+    time_s: float
+
+
+def solve_pose_scipy(problem: BundleProblem, init, options=None) -> ScipyPose:
+    """The local bundle from a LocalBundle initialisation, solved by least_squares, as a pose.
+
+    This is the SciPy column of the paper's Table II: the same problem and the same start
+    as ``LocalBundle.solve_from(init, options)``, another solver.
+
+    Args:
+        problem: the bundle (BundleProblem).
+        init: a gsvloc._core.BundleInit (``initialize()`` or ``initialize_from_panoramas()``).
+        options: gsvloc._core.BundleOptions, a dict of its fields, or None.
+
+    Returns:
+        A :class:`ScipyPose` whose status is "ok", "too_few_inliers" or "solver_failed".
+    """
+    options = _options(options, "solve_pose_scipy")
+    nan3 = np.full((3, 3), np.nan)
+    try:
+        solved = solve_local_bundle_scipy(problem, init.enu_from_cam, init.center_enu, init.points_enu, init.valid,
+                                          options)
+    except ValueError:
+        return ScipyPose("too_few_inliers", np.full(3, np.nan), nan3, nan3, np.zeros(problem.num_tracks, bool),
+                         np.zeros(problem.num_panoramas, np.int32), 0, math.nan, 0.0)
+    if solved.status < 0 or not np.all(np.isfinite(solved.center_enu)):
+        return ScipyPose("solver_failed", solved.center_enu, solved.enu_from_cam, nan3,
+                         np.zeros(problem.num_tracks, bool), np.zeros(problem.num_panoramas, np.int32), 0, math.nan,
+                         solved.time_s)
+    cam = problem.camera
+    cam_from_enu = solved.enu_from_cam.T
+    p = (solved.points_enu - solved.center_enu) @ cam_from_enu.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.column_stack([cam.fx * p[:, 0] / p[:, 2] + cam.cx, cam.fy * p[:, 1] / p[:, 2] + cam.cy])
+    err = np.linalg.norm(uv - problem.pixels, axis=1)
+    inlier = solved.used & (p[:, 2] > 0) & (err <= options.tukey_c * options.pixel_sigma_px)
+    pano_inliers = np.bincount(problem.obs_pano[inlier[problem.obs_track]],
+                               minlength=problem.num_panoramas).astype(np.int32)
+    count = int(inlier.sum())
+    rms = float(np.sqrt(np.mean(err[inlier] ** 2))) if count else math.nan
+    status = "ok" if count >= options.min_inliers else "too_few_inliers"
+    return ScipyPose(status, solved.center_enu, solved.enu_from_cam, nan3, inlier, pano_inliers, count, rms,
+                     solved.time_s)
+
+
 # ---------------------------------------------------------------------------
 # The synthetic street that the test and the benchmark compare on
 # ---------------------------------------------------------------------------

@@ -64,7 +64,7 @@ def _contact_sheet(images: list[np.ndarray], labels: list[str], columns: int = 4
     return np.vstack(rows)
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
+def cmd_views(args: argparse.Namespace) -> int:
     pano = read_image(args.pano)
     width, height = args.size
     camera = gsvloc.Camera.from_fov(args.hfov_deg, width, height)
@@ -254,6 +254,64 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from gsvloc.demo import demo_simulation, run_demo
+    from gsvloc.sequence import SequenceOptions
+
+    simulation = demo_simulation(args.seed, args.length_m, args.pano_size)
+    simulation.check()
+    report = run_demo(args.out, simulation=simulation, sequence=SequenceOptions(streetview_every=args.every),
+                      photo_dir=args.photos, progress=not args.quiet, log=None if args.quiet else log.info)
+    if not args.quiet:
+        t = report.timings_s
+        print(f"demo: {report.result.summary['frames_processed']} frames; simulate {t['simulate_s']:.0f} s, "
+              f"import {t['import_s']:.0f} s, localize {t['localize_s']:.0f} s; report in {report.run_dir}/")
+        print("horizontal RMSE (distance to the ground-truth polyline; time-aligned APE):")
+        names = {"gps": "GPS alone", "streetview": "street view alone", "fused": "fused"}
+        for source, h in report.headline().items():
+            if h["rmse_m"] is None:
+                print(f"  {names[source]:<18} no estimate")
+                continue
+            print(f"  {names[source]:<18} {h['rmse_m']:6.2f} m   (APE {h['ape_rmse_m']:.2f} m, {h['count']} estimates)")
+    return EXIT_OK
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from gsvloc.table import reproduce_table, write_table
+
+    ns = tuple(range(1, args.max_n + 1))
+    store = None
+    if args.store is not None:
+        if not args.store.is_file():
+            raise InputError(f"no such panorama store: {args.store}")
+        store = gsvloc.PanoramaStore(args.store)
+    try:
+        result = reproduce_table(args.dataset, every=args.every, ns=ns, panoramas=store,
+                                 max_frames=args.max_frames or 0, progress=not args.quiet)
+    finally:
+        if store is not None:
+            store.close()
+    out = args.out or Path("table")
+    files = write_table(result, out)
+    if not args.quiet:
+        print(result.markdown())
+        print("-> " + ", ".join(str(p) for p in files.values()))
+    return EXIT_OK
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from gsvloc.benchmark import run_benchmark
+
+    report = run_benchmark(args.dataset, num_frames=args.frames, progress=not args.quiet)
+    out = args.out or Path("bench.json")
+    write_json_atomic(out, report)
+    if not args.quiet:
+        for line in report["lines"]:
+            print(line)
+        print(f"-> {out}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gsvloc", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"gsvloc {gsvloc.__version__}")
@@ -263,17 +321,32 @@ def build_parser() -> argparse.ArgumentParser:
     verbosity.add_argument("-v", "--verbose", action="store_true", help="print progress details")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    demo = sub.add_parser("demo", parents=[common], help="render virtual-camera views of a panorama",
-                          description="Render a set of rectilinear views (8 headings, pitched, rolled and "
-                                      "across the seam) of an equirectangular panorama, with a contact sheet "
-                                      "and views.json.")
+    demo = sub.add_parser("demo", parents=[common], help="the whole system: simulate, import, localize, evaluate",
+                          description="Simulate a city drive, import its panoramas into the SQLite store, localize "
+                                      "the whole drive (VO, street view every k-th frame, INS/EKF with GNSS), "
+                                      "evaluate it against the ground truth and write the report into the output "
+                                      "folder. Prints the RMSE of GPS alone, street view alone and fused.")
+    demo.add_argument("--out", type=Path, default=Path("gsvloc-demo"), help="demo folder (default: gsvloc-demo)")
+    demo.add_argument("--seed", type=int, default=0, help="the drive's random seed (default 0)")
+    demo.add_argument("--length-m", type=float, default=1000.0, help="route length in metres (default 1000)")
+    demo.add_argument("--pano-size", type=int, default=4096, help="panorama width in pixels (default 4096)")
+    demo.add_argument("--every", type=int, default=5, help="street view on every k-th frame (default 5)")
+    demo.add_argument("--photos", type=Path, help="folder of the real photographs used for textures "
+                                                   "(default: $GSVLOC_PHOTO_DIR or ../shared/data)")
+    demo.set_defaults(func=cmd_demo)
+
+    views = sub.add_parser("views", parents=[common], help="render virtual-camera views of a panorama",
+                           description="Render a set of rectilinear views (8 headings, pitched, rolled and "
+                                       "across the seam) of an equirectangular panorama, with a contact sheet "
+                                       "and views.json.")
+    demo = views
     demo.add_argument("--pano", required=True, type=Path, help="equirectangular panorama image (2:1)")
     demo.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
     demo.add_argument("--size", type=_parse_size, default=(1280, 720), help="view size WIDTHxHEIGHT (default 1280x720)")
     demo.add_argument("--hfov-deg", type=float, default=90.0, help="horizontal field of view, deg (default 90)")
     demo.add_argument("--pano-heading-deg", type=float, default=0.0,
                       help="heading of the panorama's centre column, deg (default 0)")
-    demo.set_defaults(func=cmd_demo)
+    demo.set_defaults(func=cmd_views)
 
     sim = sub.add_parser("simulate", parents=[common], help="simulate a phone drive with Street View panoramas",
                          description="Simulate a city drive: a procedural street scene rendered by ray casting "
@@ -330,6 +403,29 @@ def build_parser() -> argparse.ArgumentParser:
                     help="APE alignment (default none; se3/sim3: Umeyama, as evo's --align / --correct_scale)")
     ev.add_argument("--out", type=Path, help="the JSON to write (default: evaluation.json beside frames.csv)")
     ev.set_defaults(func=cmd_evaluate)
+
+    table = sub.add_parser("table", parents=[common], help="the paper's Table II on a dataset",
+                           description="RMSE and std of the street-view fixes (distance to the ground-truth "
+                                       "polyline) over min common panoramas n = 1..4 for Ceres full BA, Ceres "
+                                       "fixed-pose and SciPy fixed-pose, with a GNSS prior per frame. Prints the "
+                                       "table and writes table.md, table.csv and table.json.")
+    table.add_argument("dataset", type=Path, help="a dataset with frames, panoramas, GNSS and ground truth")
+    table.add_argument("--every", type=int, default=10, help="use every k-th frame (default 10)")
+    table.add_argument("--max-n", type=int, default=4, help="n = 1..MAX_N (default 4)")
+    table.add_argument("--max-frames", type=int, help="use at most this many frames")
+    table.add_argument("--store", type=Path, help="SQLite panorama store (default: the dataset's panoramas)")
+    table.add_argument("--out", type=Path, help="output folder (default: table)")
+    table.set_defaults(func=cmd_table)
+
+    bench = sub.add_parser("bench", parents=[common], help="time each stage on a dataset",
+                           description="Median time of each stage on a dataset: localize_frame by stage (fixed and "
+                                       "bundle, cold and warm view caches), a VO step, an INS prediction and "
+                                       "update, and the real-time factor of a whole run. The C++ microbenchmarks "
+                                       "are in build/bench (scripts/dev.sh bench).")
+    bench.add_argument("dataset", type=Path, help="a dataset with frames and panoramas")
+    bench.add_argument("--frames", type=int, default=20, help="frames to time (default 20)")
+    bench.add_argument("--out", type=Path, help="JSON to write (default: bench.json)")
+    bench.set_defaults(func=cmd_bench)
     return parser
 
 

@@ -142,6 +142,7 @@ class LocalizeOptions(Options):
     tukey_stages: int = 1  # graduated robustness: solves with c shrinking from c * tukey_initial_scale to c
     tukey_initial_scale: float = 3.0  # the first stage's c, in units of tukey_c
     linear_solver: str = "dense_schur"  # Ceres linear solver
+    solver: str = "ceres"  # "ceres", or "scipy": least_squares on the same problem (comparison only; no covariance)
     min_inliers: int = 8  # inlier tracks a pose needs
     max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
     num_threads: int = 0  # feature and K-VLD threads; 0: OpenMP's default
@@ -151,6 +152,8 @@ class LocalizeOptions(Options):
     def check(self) -> None:
         if self.method not in ("bundle", "fixed"):
             fail(self, "method", "must be 'bundle' or 'fixed'")
+        if self.solver not in ("ceres", "scipy"):
+            fail(self, "solver", "must be 'ceres' or 'scipy'")
         check_number(self, "min_common_panoramas", low=1, integer=True)
         check_number(self, "num_panoramas", low=1, high=64, integer=True)
         if self.min_common_panoramas > self.num_panoramas:
@@ -639,7 +642,14 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
         status = "degenerate_geometry" if init.status == "initialization_failed" else "too_few_tracks"
         return failed(status, f"{options.method} initialisation: {init.status}", origin, _uses(uses),
                       len(frame_ids))
-    solved = bundle.solve_from(init, bundle_options)
+    if options.solver == "scipy":
+        from gsvloc.baseline import BundleProblem, solve_pose_scipy
+
+        problem = BundleProblem(camera, pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing,
+                                prior_center, prior_sigma)
+        solved = solve_pose_scipy(problem, init, bundle_options)
+    else:
+        solved = bundle.solve_from(init, bundle_options)
     timings["geometry"] = (time.perf_counter() - t0) * 1e3
     if solved.status != "ok":
         status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed",

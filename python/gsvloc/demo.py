@@ -1,0 +1,136 @@
+"""The whole system in one call: simulate a drive, import its panoramas, localize it, evaluate, report.
+
+``gsvloc demo`` runs :func:`run_demo`. Into one folder (default ``./gsvloc-demo``):
+
+1. ``drive/``: a simulated drive (:func:`gsvloc.sim.simulate.simulate`);
+2. ``panoramas.sqlite``: its panoramas in the SQLite store;
+3. ``run/`` (``run-2/``, ... when one exists): :func:`gsvloc.localize_sequence`
+   against the store, with its report (``frames.csv``, ``summary.json``, TUM,
+   GeoJSON, GPX, KML, ``trajectory.png``, ``errors.png``);
+4. the headline: RMSE of GPS alone, street view alone and fused, by the paper's
+   metric (distance to the ground-truth polyline) and as time-aligned APE.
+
+An existing ``drive/`` made with the same options and an existing store are
+reused, so a second demo only localizes again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from gsvloc.dataset import Dataset
+from gsvloc.io import InputError
+from gsvloc.sequence import SequenceOptions, SequenceResult, localize_sequence
+from gsvloc.sim.simulate import SimulationOptions, simulate
+from gsvloc.store import PanoramaStore, import_source
+
+DEMO_SOURCES = ("gps", "streetview", "fused")
+
+
+def demo_simulation(seed: int = 0, length_m: float = 1000.0, pano_width: int = 4096) -> SimulationOptions:
+    """The demo's drive: the simulator's default city drive with Street View-like 4096 px panoramas."""
+    base = SimulationOptions()
+    return dataclasses.replace(base, seed=seed, pano_width=pano_width,
+                               route=dataclasses.replace(base.route, length_m=float(length_m)))
+
+
+@dataclass(frozen=True)
+class DemoReport:
+    """What :func:`run_demo` did: the folders, the run's result and its headline numbers."""
+
+    out_dir: Path
+    dataset_dir: Path
+    store_path: Path
+    run_dir: Path
+    result: SequenceResult
+    timings_s: dict[str, float]
+
+    def headline(self) -> dict[str, dict[str, float | int | None]]:
+        """Per source (gps, streetview, fused): count, RMSE to the polyline and time-aligned APE RMSE."""
+        out = {}
+        for source in DEMO_SOURCES:
+            entry = self.result.summary["sources"][source]
+            error, ape = entry.get("error", {}), entry.get("ape", {})
+            out[source] = {"count": error.get("count", 0), "rmse_m": error.get("rmse_m"),
+                           "ape_rmse_m": ape.get("rmse_m")}
+        return out
+
+
+def _same_drive(path: Path, options: SimulationOptions) -> bool:
+    try:
+        meta = Dataset.open(path).meta
+    except InputError:
+        return False
+    return meta.get("generator", {}).get("options") == json.loads(json.dumps(options.to_dict()))
+
+
+def _free_run_dir(out: Path) -> Path:
+    candidate, k = out / "run", 2
+    while candidate.exists():
+        candidate, k = out / f"run-{k}", k + 1
+    return candidate
+
+
+def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: SimulationOptions | None = None,
+             sequence: SequenceOptions | None = None, photo_dir: str | os.PathLike | None = None,
+             progress: bool = True, log: Callable[[str], None] | None = None) -> DemoReport:
+    """Simulate, import, localize, evaluate and report (see the module docstring).
+
+    Args:
+        out_dir: the demo folder (created).
+        simulation: the drive (default :func:`demo_simulation`).
+        sequence: options of :func:`gsvloc.localize_sequence` (default: its defaults).
+        photo_dir: the real photographs for the simulator's textures (default: its own search).
+        progress: progress bars.
+        log: called with one line per stage, or None.
+
+    Raises:
+        FileExistsError: ``drive/`` exists but holds another drive.
+        ValueError: bad options, or no photographs for the textures.
+    """
+    say = log or (lambda line: None)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    simulation = simulation or demo_simulation()
+    timings: dict[str, float] = {}
+
+    dataset_dir = out / "drive"
+    t0 = time.perf_counter()
+    if dataset_dir.exists() and any(dataset_dir.iterdir()):
+        if not _same_drive(dataset_dir, simulation):
+            raise FileExistsError(f"run_demo: {dataset_dir} holds another drive; remove it or choose another folder")
+        say(f"1/4 reusing the simulated drive in {dataset_dir}")
+    else:
+        say(f"1/4 simulating a {simulation.route.length_m:.0f} m drive into {dataset_dir}")
+        simulate(dataset_dir, simulation, progress=progress, photo_dir=photo_dir)
+    timings["simulate_s"] = time.perf_counter() - t0
+
+    store_path = out / "panoramas.sqlite"
+    t0 = time.perf_counter()
+    dataset = Dataset.open(dataset_dir)
+    with PanoramaStore(store_path) as store:
+        have = len(store)
+    if have == len(dataset.panoramas):
+        say(f"2/4 reusing the panorama store {store_path} ({have} panoramas)")
+    else:
+        say(f"2/4 importing {len(dataset.panoramas)} panoramas into {store_path}")
+        say(f"    {import_source(store_path, dataset_dir)}")
+    timings["import_s"] = time.perf_counter() - t0
+
+    run_dir = _free_run_dir(out)
+    say(f"3/4 localizing the drive ({dataset.num_frames} frames) into {run_dir}")
+    t0 = time.perf_counter()
+    with PanoramaStore(store_path) as store:
+        result = localize_sequence(dataset, sequence, out_dir=run_dir, panoramas=store, progress=progress)
+    timings["localize_s"] = time.perf_counter() - t0
+    say(f"4/4 evaluated against the ground truth; report in {run_dir}")
+    return DemoReport(out, dataset_dir, store_path, run_dir, result, timings)
+
+
+__all__ = ["DEMO_SOURCES", "DemoReport", "demo_simulation", "run_demo"]
