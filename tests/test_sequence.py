@@ -80,6 +80,7 @@ def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path
             assert float(written["lat_deg"]) == row.lat_deg
     summary = json.loads((drive_run.out_dir / "summary.json").read_text())
     assert not summary["interrupted"] and summary["frames_processed"] == dataset.num_frames
+    assert summary["versions"]["gsvloc"] == gsvloc.__version__ and "ceres" in json.dumps(summary["versions"]).lower()
     for name in summary["files"].values():
         assert (drive_run.out_dir / name).is_file(), name
     t, position, _ = gsvloc.report.read_tum(drive_run.out_dir / "trajectory_fused.tum")
@@ -106,6 +107,9 @@ def test_an_interrupted_run_keeps_what_it_wrote(drive_path, tmp_path, monkeypatc
     assert [int(r["frame"]) for r in rows if r["source"] == "fused"] == list(range(40))
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["interrupted"] and summary["frames_processed"] == 40
+    assert not list(tmp_path.glob(".*.tmp"))  # every atomic write completed or left nothing
+    t, _, _ = gsvloc.report.read_tum(tmp_path / "trajectory_fused.tum")
+    assert len(t) == sum(r["status"] in ("ok", "coasting") for r in rows if r["source"] == "fused")
     # A second run never overwrites the first one's outputs.
     monkeypatch.setattr(sequence._Sequence, "frame", original)
     with pytest.raises(FileExistsError, match="never overwrites"):

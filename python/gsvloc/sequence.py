@@ -616,7 +616,8 @@ class _Sequence:
             "cleaning": {name: {"input": r.num_input, "non_finite": r.num_non_finite, "duplicates": r.num_duplicates,
                                 "out_of_order": r.num_out_of_order} for name, r in drive.cleaning.items()},
             "options": _jsonable(self.options.to_dict()),
-            "versions": {"gsvloc": gsvloc.__version__, "numpy": np.__version__, "opencv_python": cv2.__version__},
+            "versions": {"gsvloc": gsvloc.__version__, "numpy": np.__version__, "opencv_python": cv2.__version__,
+                         "native": _jsonable(gsvloc.build_info())},
         }
 
     def write_outputs(self, out: Path) -> dict[str, str]:
