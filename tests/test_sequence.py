@@ -66,6 +66,9 @@ def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path
     fused = drive_run.of("fused")
     assert [r.frame for r in fused] == list(range(dataset.num_frames))
     assert {r.status for r in fused} <= set(FUSED_STATUSES)
+    # A street-view fix with its heading searched starts the filter on the first frame, while the car stands.
+    assert drive_run.summary["filter_started_from"] == "streetview"
+    assert {r.status for r in fused} <= {"ok", "coasting"}
     for r in fused:
         assert math.isfinite(r.lat_deg) == (r.status in ("ok", "coasting"))
     # Street view on every 5th frame, VO on every frame.
@@ -96,7 +99,7 @@ def test_an_interrupted_run_keeps_what_it_wrote(drive_path, tmp_path, monkeypatc
     original = sequence._Sequence.frame
 
     def frame(self, i):
-        if i == 40:
+        if i == 120:
             raise KeyboardInterrupt
         original(self, i)
 
@@ -104,9 +107,9 @@ def test_an_interrupted_run_keeps_what_it_wrote(drive_path, tmp_path, monkeypatc
     with pytest.raises(KeyboardInterrupt):
         localize_sequence(drive_path, {"streetview_every": 0, "use_vo": False}, out_dir=tmp_path)
     rows = read_rows(tmp_path / "frames.csv")
-    assert [int(r["frame"]) for r in rows if r["source"] == "fused"] == list(range(40))
+    assert [int(r["frame"]) for r in rows if r["source"] == "fused"] == list(range(120))
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["interrupted"] and summary["frames_processed"] == 40
+    assert summary["interrupted"] and summary["frames_processed"] == 120
     assert not list(tmp_path.glob(".*.tmp"))  # every atomic write completed or left nothing
     t, _, _ = gsvloc.report.read_tum(tmp_path / "trajectory_fused.tum")
     assert len(t) == sum(r["status"] in ("ok", "coasting") for r in rows if r["source"] == "fused")

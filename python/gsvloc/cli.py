@@ -1,5 +1,6 @@
-"""The ``gsvloc`` command line.
+"""gsvloc: localize a car from one smartphone against Street View panoramas.
 
+Subcommands: demo, simulate, import, run, evaluate, table, bench, views.
 Exit codes: 0 success, 1 internal failure, 2 user error (bad arguments, a
 missing or malformed input file).
 """
@@ -313,7 +314,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gsvloc", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="gsvloc", description=__doc__.splitlines()[0],
+                                     epilog="Exit codes: 0 success, 1 internal failure, 2 user error, 130 interrupted.")
     parser.add_argument("--version", action="version", version=f"gsvloc {gsvloc.__version__}")
     common = argparse.ArgumentParser(add_help=False)
     verbosity = common.add_mutually_exclusive_group()

@@ -457,11 +457,15 @@ class InsRunner:
         gps_latency_s: a fix logged at ``t`` is the position at ``t - gps_latency_s``; it is
             carried forward with the filter's velocity before the update (0: none).
         record: keep the state after every IMU sample (for :class:`FusedTrack`).
+        heading_at: ``(t_s, heading_deg)``: a heading known at ``t_s`` (e.g. from a
+            street-view fix while the vehicle stands). The filter then starts at the last
+            fix at or before ``t_s`` with that heading, and at rest unless the course there
+            is faster than 2 m/s.
     """
 
     def __init__(self, imu, gps, frame, *, course=None, speed=None, options: InsOptions | None = None,
                  gps_outage_s: tuple[float, float] | None = None, gps_latency_s: float = 0.0,
-                 record: bool = False) -> None:
+                 record: bool = False, heading_at: tuple[float, float] | None = None) -> None:
         options = options or InsOptions()
         options.check()
         if len(gps.t_s) == 0:
@@ -483,25 +487,40 @@ class InsRunner:
         self.gyro, self.accel = np.asarray(imu.gyro_rad_s, float), np.asarray(imu.accel_m_s2, float)
         self.good = np.all(np.isfinite(self.accel), axis=1) & np.all(np.isfinite(self.gyro), axis=1) & \
             np.isfinite(self.imu_t)
-        # The first usable fix: kept, with a course fast enough for a heading, and IMU data after it.
-        start = None
-        for i in np.flatnonzero(self.gps_keep):
+        kept = np.flatnonzero(self.gps_keep)
+
+        def course_at(i: int) -> int | None:
+            """The course row of fix i when it is fast enough to give a heading."""
             j = int(np.clip(np.searchsorted(course.t_s, gps.t_s[i]), 0, len(course.t_s) - 1))
-            if course.speed_m_s[j] > MIN_START_SPEED_M_S and abs(course.t_s[j] - gps.t_s[i]) <= 1.0:
-                start = (i, j)
-                break
-        if start is None:
-            raise ValueError("InsRunner: no GNSS fix with a course faster than 2 m/s to start the filter from")
-        i, j = start
+            ok = course.speed_m_s[j] > MIN_START_SPEED_M_S and abs(course.t_s[j] - gps.t_s[i]) <= 1.0
+            return j if ok else None
+
+        if heading_at is not None:
+            # The last kept fix at or before the heading's time (else the first after it).
+            t_heading, heading = float(heading_at[0]), float(heading_at[1])
+            if not (math.isfinite(t_heading) and math.isfinite(heading)):
+                raise ValueError(f"InsRunner: heading_at must be (t_s, heading_deg), finite (got {heading_at!r})")
+            if not len(kept):
+                raise ValueError("InsRunner: no GNSS fix to start the filter from")
+            before = kept[gps.t_s[kept] <= t_heading]
+            i = int(before[-1] if len(before) else kept[0])
+            j = course_at(i)
+            speed0 = float(course.speed_m_s[j]) if j is not None else 0.0  # slower than 2 m/s: at rest
+        else:
+            # The first usable fix: kept, with a course fast enough for a heading.
+            start = next(((int(i), j) for i in kept if (j := course_at(int(i))) is not None), None)
+            if start is None:
+                raise ValueError("InsRunner: no GNSS fix with a course faster than 2 m/s to start the filter from")
+            i, j = start
+            heading, speed0 = float(course.bearing_deg[j]), float(course.speed_m_s[j])
         first = int(np.searchsorted(self.imu_t, gps.t_s[i]))
         while first < len(self.imu_t) and not self.good[first]:
             first += 1
         if first >= len(self.imu_t) - 1:
             raise ValueError("InsRunner: no IMU samples after the first usable GNSS fix")
         t0 = float(self.imu_t[first])
-        heading = float(course.bearing_deg[j])
         b = math.radians(heading)
-        velocity = course.speed_m_s[j] * np.array([math.sin(b), math.cos(b), 0.0])
+        velocity = speed0 * np.array([math.sin(b), math.cos(b), 0.0])
         level = self.good & (self.imu_t >= t0) & (self.imu_t <= t0 + 1.0)
         # The forward acceleration over the levelling second, from the speed log or else the course.
         speed_log = speed if speed is not None and len(speed.t_s) > 1 else course

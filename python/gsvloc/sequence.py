@@ -94,6 +94,8 @@ class SequenceOptions(Options):
     streetview_min_sigma_m: float = 0.3  # floor on a street-view fix's 1-sigma per axis
     streetview_heading_sigma_deg: float = 1.0  # 1-sigma of a street-view fix's heading; 0: no heading update
     prior_min_sigma_m: float = 2.0  # the prior given to localize_frame is at least this uncertain
+    start_from_streetview: bool = True  # before the course gives a heading, start from a street-view heading search
+    start_min_inliers: int = 20  # inliers that fix needs
     prior_min_heading_sigma_deg: float = 2.0
     localize: LocalizeOptions = field(default_factory=_default_localize)
     ins: ins.InsOptions = field(default_factory=ins.InsOptions)
@@ -113,7 +115,8 @@ class SequenceOptions(Options):
 
     def check(self) -> None:
         check_number(self, "streetview_every", low=0, integer=True)
-        for name in ("use_vo", "use_gps", "use_speed"):
+        check_number(self, "start_min_inliers", low=0, integer=True)
+        for name in ("use_vo", "use_gps", "use_speed", "start_from_streetview"):
             if not isinstance(getattr(self, name), bool):
                 fail(self, name, "must be a bool")
         if self.gnss not in ("ublox", "qcom"):
@@ -388,16 +391,18 @@ class _Sequence:
             outage = (t0 + options.gps_outage_s[0], t0 + options.gps_outage_s[1])
         self.outage = outage
         gps = drive.gps
+        self.gps_usable = np.ones(len(gps.t_s), bool)
+        if outage is not None:
+            self.gps_usable &= ~((gps.t_s >= outage[0]) & (gps.t_s <= outage[1]))
         self.runner = None
         self.start_error = ""
+        self.started_from = "course"
         try:
-            self.runner = ins.InsRunner(drive.imu, gps, drive.frame, course=drive.course,
-                                        speed=drive.speed if options.use_speed else None, options=options.ins,
-                                        gps_outage_s=outage, gps_latency_s=drive.gps_latency_s)
+            self.runner = self._runner()
         except ValueError as exc:
             self.start_error = str(exc)
-        if self.runner is not None and not options.use_gps:
-            self.runner.gps_keep[:] = False  # started from a fix, then no GNSS updates
+        self.can_start_from_streetview = (options.start_from_streetview and drive.panoramas is not None
+                                          and drive.camera is not None and drive.image is not None)
         self.gps_enu = drive.frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m).reshape(-1, 3)
         self.gps_written = 0
         self.vo = None
@@ -407,6 +412,15 @@ class _Sequence:
         self.last_position_update = -math.inf
         # (t_s, camera centre ENU, quat_wxyz of enu_from_cam) per source, for the TUM files.
         self.poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {"fused": [], "streetview": []}
+
+    def _runner(self, heading_at=None) -> ins.InsRunner:
+        drive, options = self.drive, self.options
+        runner = ins.InsRunner(drive.imu, drive.gps, drive.frame, course=drive.course,
+                               speed=drive.speed if options.use_speed else None, options=options.ins,
+                               gps_outage_s=self.outage, gps_latency_s=drive.gps_latency_s, heading_at=heading_at)
+        if not options.use_gps:
+            runner.gps_keep[:] = False  # started from a fix, then no GNSS updates
+        return runner
 
     # -------------------------------------------------------------- output
 
@@ -466,6 +480,15 @@ class _Sequence:
                 image = drive.image(i)
             except (InputError, OSError, ValueError) as exc:
                 image_error = str(exc)
+        k = options.streetview_every
+        if (runner is None or t < runner.t_start) and self.can_start_from_streetview and k > 0 and i % k == 0 \
+                and image is not None and self._start_from_streetview(i, t, image):
+            runner = self.runner
+            self.emit_gps_until(i, t)
+            if self.vo is not None:
+                self._vo_step(i, t, image, update=False)
+            self.fused_row(i, t)
+            return
         if runner is None or t < runner.t_start:
             status = "not_initialized"
             message = self.start_error or "before the first GNSS fix with a course"
@@ -486,14 +509,17 @@ class _Sequence:
                 self._vo_step(i, t, image, update=True)
             else:
                 self.emit(SequenceRow(i, t, "vo", "bad_image", message=image_error))
-        k = options.streetview_every
         if k > 0 and i % k == 0 and drive.panoramas is not None and drive.camera is not None:
             if image is not None:
                 self._streetview(i, t, image)
             elif drive.image is not None:
                 self.emit(SequenceRow(i, t, "streetview", "bad_image", message=image_error))
         self.flush_updates()
-        ekf = runner.ekf
+        self.fused_row(i, t)
+
+    def fused_row(self, i: int, t: float) -> None:
+        """The filter's state at frame i as its "fused" row."""
+        ekf = self.runner.ekf
         cam, enu_from_cam = self.camera_pose()
         sigma = float(np.sqrt(0.5 * (ekf.covariance[3, 3] + ekf.covariance[4, 4])))
         status = "ok" if t - self.last_position_update <= COASTING_AFTER_S else "coasting"
@@ -554,6 +580,12 @@ class _Sequence:
         if not result.ok:
             self.emit(SequenceRow(i, t, "streetview", result.status, message=result.message))
             return
+        self._apply_streetview(i, t, result)
+
+    def _apply_streetview(self, i: int, t: float, result) -> None:
+        """A street-view fix as a gated position update (and heading, when accepted), with its row."""
+        drive, options, ekf = self.drive, self.options, self.runner.ekf
+        cam, _ = self.camera_pose()
         has_alt = math.isfinite(result.alt_m)
         cam_sv = drive.frame.to_enu(result.lat_deg, result.lon_deg, result.alt_m if has_alt else cam[2])
         enu_from_body = result.enu_from_cam @ drive.cam_from_device
@@ -574,6 +606,36 @@ class _Sequence:
         self.emit(self.geodetic_row(i, t, "streetview", "ok" if report.accepted else "rejected", cam_sv,
                                     result.heading_deg, sv_sigma, result.num_inliers,
                                     "" if report.accepted else f"gated out (nis {report.nis:.3g})"))
+
+    def _start_from_streetview(self, i: int, t: float, image: np.ndarray) -> bool:
+        """Before the course gives a heading: a street-view fix with its heading searched starts the filter."""
+        drive, options = self.drive, self.options
+        gps = drive.gps
+        kept = np.flatnonzero((gps.t_s <= t + 1.0) & self.gps_usable)
+        if not len(kept):
+            return False
+        k = int(kept[-1])
+        prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
+                      max(options.prior_min_sigma_m, float(gps.horizontal_accuracy_m[k])), 180.0)
+        result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
+        if not result.ok or result.num_inliers < options.start_min_inliers:
+            self.emit(SequenceRow(i, t, "streetview", result.status if not result.ok else "not_used",
+                                  num_inliers=result.num_inliers,
+                                  message=result.message or "too few inliers to start the filter from"))
+            return False
+        heading = ins.heading_deg_of(result.enu_from_cam @ drive.cam_from_device)
+        try:
+            runner = self._runner(heading_at=(t, heading))
+        except ValueError:
+            return False
+        if runner.t_start > t:
+            return False
+        self.runner, self.start_error = runner, ""
+        self.started_from = "streetview"
+        runner.advance(t)
+        self.flush_updates()
+        self._apply_streetview(i, t, result)
+        return True
 
     # -------------------------------------------------------------- end
 
@@ -608,6 +670,7 @@ class _Sequence:
             "interrupted": interrupted,
             "elapsed_s": elapsed_s,
             "filter_start_t_s": None if self.runner is None else self.runner.t_start,
+            "filter_started_from": None if self.runner is None else self.started_from,
             "filter_start_error": self.start_error,
             "error_metric": ("the paper's: horizontal distance from each estimate to the nearest segment of the "
                              "ground-truth polyline, metres (error.*); ape.*: time-aligned horizontal APE"),
