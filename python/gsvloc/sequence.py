@@ -90,7 +90,8 @@ class SequenceOptions(Options):
     vo_sigma_m_s: float = 0.3  # 1-sigma of each axis of a VO velocity
     vo_sigma_fraction: float = 0.05  # plus this fraction of the speed (AR scale error)
     vo_max_angle_deg: float = 15.0  # a VO step further than this from the device's forward axis is implausible
-    zero_velocity_sigma_m_s: float = 0.05  # VO "no_motion" with the AR poses standing still: zero velocity
+    standstill_speed_m_s: float = 0.3  # VO "no_motion" and the AR poses slower than this: a standstill
+    zero_velocity_sigma_m_s: float = 0.05  # its zero-velocity update's sigma (at least the AR speed); 0: none
     streetview_min_sigma_m: float = 0.3  # floor on a street-view fix's 1-sigma per axis
     streetview_heading_sigma_deg: float = 1.0  # 1-sigma of a street-view fix's heading; 0: no heading update
     prior_min_sigma_m: float = 2.0  # the prior given to localize_frame is at least this uncertain
@@ -132,6 +133,7 @@ class SequenceOptions(Options):
         check_number(self, "vo_sigma_fraction", low=0.0)
         check_number(self, "vo_max_angle_deg", low=0.0, high=180.0, low_open=True)
         check_number(self, "zero_velocity_sigma_m_s", low=0.0)
+        check_number(self, "standstill_speed_m_s", low=0.0)
         check_number(self, "streetview_min_sigma_m", low=0.0, low_open=True)
         check_number(self, "streetview_heading_sigma_deg", low=0.0)
         check_number(self, "prior_min_sigma_m", low=0.0, low_open=True)
@@ -536,14 +538,15 @@ class _Sequence:
         options = self.options
         motion = step.motion
         if step.status == "no_motion" and update and options.zero_velocity_sigma_m_s > 0:
-            # The image does not move and neither do the AR poses: the vehicle stands still.
+            # The image does not move and the AR poses barely do (their noise is about 1 cm per frame):
+            # the vehicle stands still, or creeps at most at the AR speed, which becomes the sigma.
             try:
-                still = translation_norm_between(self.drive.arkit, t - dt, t) < options.zero_velocity_sigma_m_s * dt
+                ar_speed = translation_norm_between(self.drive.arkit, t - dt, t) / dt
             except ValueError:
-                still = False
-            if still:
-                report = self.runner.ekf.update_body_velocity(np.zeros(3), options.zero_velocity_sigma_m_s,
-                                                              "zero_velocity")
+                ar_speed = math.inf
+            if ar_speed < options.standstill_speed_m_s:
+                report = self.runner.ekf.update_body_velocity(
+                    np.zeros(3), max(options.zero_velocity_sigma_m_s, ar_speed), "zero_velocity")
                 self.emit(SequenceRow(i, t, "vo", "standing" if report.accepted else "rejected",
                                       num_inliers=motion.num_inliers, message=f"nis {report.nis:.3g}"))
                 return
