@@ -485,7 +485,6 @@ class _Sequence:
         k = options.streetview_every
         if (runner is None or t < runner.t_start) and self.can_start_from_streetview and k > 0 and i % k == 0 \
                 and image is not None and self._start_from_streetview(i, t, image):
-            runner = self.runner
             self.emit_gps_until(i, t)
             if self.vo is not None:
                 self._vo_step(i, t, image, update=False)
