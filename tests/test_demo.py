@@ -33,3 +33,8 @@ def test_demo_runs_end_to_end(tmp_path, capsys):
     # A second demo reuses the drive and the store, and keeps the first run.
     assert cli.main(args + ["-q"]) == 0
     assert (out / "run-2" / "summary.json").is_file() and (run / "summary.json").is_file()
+    # Another drive in the same folder is refused, before any simulation; so are bad options.
+    assert cli.main(args[:-2] + ["--seed", "1", "--photos", str(SHARED_DATA), "-q"]) == 2
+    assert "holds another drive" in capsys.readouterr().err
+    assert cli.main(args + ["--every", "-1", "-q"]) == 2
+    assert "streetview_every" in capsys.readouterr().err

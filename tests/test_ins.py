@@ -127,6 +127,28 @@ def test_paper_state_is_the_ned_quaternion_position_and_velocity():
     assert np.linalg.norm(ekf.quat_wxyz) == pytest.approx(1.0)
 
 
+def test_repeated_rejections_reset_only_when_no_fix_agrees():
+    options = ins.InsOptions(init_position_sigma_m=1.0, max_rejections=3)
+
+    def settled():
+        ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=options)
+        for _ in range(5):
+            ekf.update_gps(np.zeros(3), 1.0)
+        return ekf
+
+    # Outlier street-view fixes while GNSS agrees with the state: never a reset.
+    ekf = settled()
+    for _ in range(6):
+        assert not ekf.update_position(np.array([30.0, 0.0, 0.0]), np.eye(3) * 0.25, "streetview").accepted
+        assert ekf.update_gps(np.zeros(3), 1.0).accepted
+    assert np.linalg.norm(ekf.position_m) < 0.5
+    # Every fix disagrees with the state (it is what is wrong): the fourth one resets.
+    ekf = settled()
+    reports = [ekf.update_position(np.array([30.0, 0.0, 0.0]), np.eye(3) * 0.25, "streetview") for _ in range(4)]
+    assert [r.accepted for r in reports] == [False, False, False, True] and reports[-1].reset
+    assert abs(ekf.position_m[0] - 30.0) < 1.0
+
+
 def test_heading_update_pulls_the_heading():
     ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 10.0)
     ekf.update_heading(14.0, 1.0)

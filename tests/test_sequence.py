@@ -150,6 +150,10 @@ def test_comma2k19_runs_with_imu_and_gnss_only_through_the_cli(segment, tmp_path
             summary["sources"][source]["error"]["rmse_m"], rel=1e-6)
         assert evaluation["sources"][source]["ape"]["rmse_m"] == pytest.approx(
             summary["sources"][source]["ape"]["rmse_m"], rel=1e-6)
+    assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "-q"]) == 2  # never replaces silently
+    assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "--force", "-q"]) == 0
+    assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "--out", str(out / "frames.csv"),
+                     "--force", "-q"]) == 2
     assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "--align", "se3", "--out",
                      str(tmp_path / "se3.json"), "-q"]) == 0
     aligned = json.loads((tmp_path / "se3.json").read_text())["sources"]["fused"]["ape"]
@@ -230,6 +234,7 @@ def test_table_ii_on_the_drive(drive_path, tmp_path, capsys):
         assert float(scipy_["rmse_m"]) == pytest.approx(float(ceres["rmse_m"]), abs=0.05)
     assert int(cells[("Ceres full BA", 1)]["ok"]) >= 3
     assert json.loads((out / "table.json").read_text())["ns"] == [1, 2]
+    assert cli.main(["table", str(drive_path), "--out", str(out), "-q"]) == 2  # never replaces silently
     markdown = (out / "table.md").read_text().splitlines()
     assert "| strategy | n = 1 | n = 2 |" in markdown
     assert sum(line.startswith(("| Ceres", "| SciPy")) for line in markdown) == 3

@@ -141,6 +141,12 @@ def _parse_span(text: str) -> tuple[float, float]:
     return t0, t1
 
 
+def _refuse_overwrite(paths: list[Path], force: bool) -> None:
+    existing = [str(p) for p in paths if p.exists()]
+    if existing and not force:
+        raise InputError(f"{', '.join(existing)} exist(s); pass --force to replace, or choose another --out")
+
+
 def _read_json_object(path: Path, what: str) -> dict:
     try:
         values = json.loads(Path(path).read_text())
@@ -206,6 +212,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     frames = args.run / "frames.csv" if args.run.is_dir() else args.run
     if not frames.is_file():
         raise InputError(f"no such file: {frames} (give a run folder or its frames.csv)")
+    out = args.out or (frames.parent / "evaluation.json")
+    if out.resolve() == frames.resolve():
+        raise InputError(f"--out {out} is the run's frames.csv")
+    _refuse_overwrite([out], args.force)
     drive = open_drive(args.truth)
     if drive.polyline_enu is None:
         raise InputError(f"{args.truth}: no ground truth to evaluate against")
@@ -241,7 +251,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             except ValueError as exc:
                 entry["ape"] = {"error": str(exc)}
         result["sources"][source] = entry
-    out = args.out or (frames.parent / "evaluation.json")
     write_json_atomic(out, result)
     if not args.quiet:
         for source, entry in result["sources"].items():
@@ -261,7 +270,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     simulation = demo_simulation(args.seed, args.length_m, args.pano_size)
     simulation.check()
-    report = run_demo(args.out, simulation=simulation, sequence=SequenceOptions(streetview_every=args.every),
+    sequence = SequenceOptions(streetview_every=args.every)
+    sequence.check()  # before minutes of simulation
+    report = run_demo(args.out, simulation=simulation, sequence=sequence,
                       photo_dir=args.photos, progress=not args.quiet, log=None if args.quiet else log.info)
     if not args.quiet:
         t = report.timings_s
@@ -281,6 +292,8 @@ def cmd_table(args: argparse.Namespace) -> int:
     from gsvloc.table import reproduce_table, write_table
 
     ns = tuple(range(1, args.max_n + 1))
+    out = args.out or Path("table")
+    _refuse_overwrite([out / "table.md", out / "table.csv", out / "table.json"], args.force)
     store = None
     if args.store is not None:
         if not args.store.is_file():
@@ -292,7 +305,6 @@ def cmd_table(args: argparse.Namespace) -> int:
     finally:
         if store is not None:
             store.close()
-    out = args.out or Path("table")
     files = write_table(result, out)
     if not args.quiet:
         print(result.markdown())
@@ -303,8 +315,9 @@ def cmd_table(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from gsvloc.benchmark import run_benchmark
 
-    report = run_benchmark(args.dataset, num_frames=args.frames, progress=not args.quiet)
     out = args.out or Path("bench.json")
+    _refuse_overwrite([out], args.force)
+    report = run_benchmark(args.dataset, num_frames=args.frames, progress=not args.quiet)
     write_json_atomic(out, report)
     if not args.quiet:
         for line in report["lines"]:
@@ -404,6 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--align", choices=["none", "se3", "sim3", "origin"], default="none",
                     help="APE alignment (default none; se3/sim3: Umeyama, as evo's --align / --correct_scale)")
     ev.add_argument("--out", type=Path, help="the JSON to write (default: evaluation.json beside frames.csv)")
+    ev.add_argument("--force", action="store_true", help="replace an existing evaluation.json")
     ev.set_defaults(func=cmd_evaluate)
 
     table = sub.add_parser("table", parents=[common], help="the paper's Table II on a dataset",
@@ -417,6 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--max-frames", type=int, help="use at most this many frames")
     table.add_argument("--store", type=Path, help="SQLite panorama store (default: the dataset's panoramas)")
     table.add_argument("--out", type=Path, help="output folder (default: table)")
+    table.add_argument("--force", action="store_true", help="replace existing table files")
     table.set_defaults(func=cmd_table)
 
     bench = sub.add_parser("bench", parents=[common], help="time each stage on a dataset",
@@ -427,6 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("dataset", type=Path, help="a dataset with frames and panoramas")
     bench.add_argument("--frames", type=int, default=20, help="frames to time (default 20)")
     bench.add_argument("--out", type=Path, help="JSON to write (default: bench.json)")
+    bench.add_argument("--force", action="store_true", help="replace an existing bench.json")
     bench.set_defaults(func=cmd_bench)
     return parser
 

@@ -10,8 +10,9 @@
 4. the headline: RMSE of GPS alone, street view alone and fused, by the paper's
    metric (distance to the ground-truth polyline) and as time-aligned APE.
 
-An existing ``drive/`` made with the same options and an existing store are
-reused, so a second demo only localizes again.
+An existing complete ``drive/`` made with the same options, and a store that
+holds exactly its panoramas, are reused, so a second demo only localizes
+again. A store that holds anything else is rebuilt from ``drive/``.
 """
 
 from __future__ import annotations
@@ -62,12 +63,30 @@ class DemoReport:
         return out
 
 
-def _same_drive(path: Path, options: SimulationOptions) -> bool:
+def _reusable_drive(path: Path, options: SimulationOptions) -> bool:
+    """Whether ``path`` holds a complete drive simulated with ``options``.
+
+    Raises:
+        FileExistsError: it holds another drive, or an incomplete one (an interrupted simulation).
+    """
     try:
-        meta = Dataset.open(path).meta
-    except InputError:
-        return False
-    return meta.get("generator", {}).get("options") == json.loads(json.dumps(options.to_dict()))
+        dataset = Dataset.open(path)
+    except InputError as exc:
+        raise FileExistsError(f"run_demo: {path} holds no complete drive ({exc}); remove it") from None
+    if dataset.meta.get("generator", {}).get("options") != json.loads(json.dumps(options.to_dict())):
+        raise FileExistsError(f"run_demo: {path} holds another drive; remove it or choose another folder")
+    # The simulator writes these last: without them the simulation was interrupted.
+    if dataset.imu is None or dataset.gps is None or dataset.arkit is None or dataset.ground_truth is None:
+        raise FileExistsError(f"run_demo: {path} holds an incomplete drive (an interrupted simulation); remove it")
+    return True
+
+
+def _store_matches(store_path: Path, dataset: Dataset) -> bool:
+    """Whether the store holds exactly the dataset's panoramas (ids and positions)."""
+    with PanoramaStore(store_path) as store:
+        stored = {p.pano_id: (p.lat_deg, p.lon_deg, p.heading_deg) for p in store}
+    wanted = {r.pano_id: (r.lat_deg, r.lon_deg, r.heading_deg) for r in dataset.panoramas}
+    return stored == wanted
 
 
 def _free_run_dir(out: Path) -> Path:
@@ -91,7 +110,7 @@ def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: Simulati
         log: called with one line per stage, or None.
 
     Raises:
-        FileExistsError: ``drive/`` exists but holds another drive.
+        FileExistsError: ``drive/`` exists but holds another or an incomplete drive.
         ValueError: bad options, or no photographs for the textures.
     """
     say = log or (lambda line: None)
@@ -102,9 +121,7 @@ def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: Simulati
 
     dataset_dir = out / "drive"
     t0 = time.perf_counter()
-    if dataset_dir.exists() and any(dataset_dir.iterdir()):
-        if not _same_drive(dataset_dir, simulation):
-            raise FileExistsError(f"run_demo: {dataset_dir} holds another drive; remove it or choose another folder")
+    if dataset_dir.exists() and any(dataset_dir.iterdir()) and _reusable_drive(dataset_dir, simulation):
         say(f"1/4 reusing the simulated drive in {dataset_dir}")
     else:
         say(f"1/4 simulating a {simulation.route.length_m:.0f} m drive into {dataset_dir}")
@@ -114,11 +131,13 @@ def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: Simulati
     store_path = out / "panoramas.sqlite"
     t0 = time.perf_counter()
     dataset = Dataset.open(dataset_dir)
-    with PanoramaStore(store_path) as store:
-        have = len(store)
-    if have == len(dataset.panoramas):
-        say(f"2/4 reusing the panorama store {store_path} ({have} panoramas)")
+    if store_path.exists() and _store_matches(store_path, dataset):
+        say(f"2/4 reusing the panorama store {store_path} ({len(dataset.panoramas)} panoramas)")
     else:
+        # The store is derived from drive/ alone: one that holds anything else is rebuilt.
+        for stale in (store_path, store_path.with_name(store_path.name + "-wal"),
+                      store_path.with_name(store_path.name + "-shm")):
+            stale.unlink(missing_ok=True)
         say(f"2/4 importing {len(dataset.panoramas)} panoramas into {store_path}")
         say(f"    {import_source(store_path, dataset_dir)}")
     timings["import_s"] = time.perf_counter() - t0

@@ -99,8 +99,9 @@ class InsOptions(Options):
     speed_sigma_m_s: float = 0.5  # vehicle speed (CAN) sigma (wheel-speed scale errors included)
     max_update_rate_hz: float = 5.0  # speed and constraint updates at most this often: their errors are correlated
     gate_probability: float = 0.999  # chi-square quantile of the gate; 1 disables gating
-    max_rejections: int = 3  # after this many position fixes of one kind rejected in a row, the next one
-    # resets: the position and velocity covariance is inflated by its innovation first (0: never)
+    max_rejections: int = 3  # after this many position fixes of one kind rejected with no position fix of any
+    # kind accepted in between, the next one resets: the position and velocity covariance is inflated by its
+    # innovation first (0: never)
     max_dt_s: float = 0.1  # a larger gap between IMU samples is bridged in steps no longer than this
 
     def check(self) -> None:
@@ -315,7 +316,11 @@ class InsEkf:
             report.reset = True
         else:
             report = self._update(kind, y, h, c)
-        self.rejections_in_a_row[kind] = 0 if report.accepted else self.rejections_in_a_row.get(kind, 0) + 1
+        if report.accepted:
+            # Any accepted position fix says the state is fine: earlier rejections were the fixes' fault.
+            self.rejections_in_a_row.clear()
+        else:
+            self.rejections_in_a_row[kind] = self.rejections_in_a_row.get(kind, 0) + 1
         return report
 
     def update_gps(self, position_m, horizontal_accuracy_m: float) -> UpdateReport:
@@ -482,7 +487,9 @@ class InsRunner:
                 raise ValueError(f"InsRunner: gps_outage_s must be (t0, t1) with t0 <= t1 (got {gps_outage_s!r})")
             self.gps_keep &= ~((gps.t_s >= t0) & (gps.t_s <= t1))
         if course is None or len(course.t_s) == 0:
-            course = course_from_fixes(gps, frame)
+            k = self.gps_keep  # fixes dropped by the outage give no course either
+            course = course_from_fixes(type(gps)(gps.t_s[k], gps.lat_deg[k], gps.lon_deg[k], gps.alt_m[k],
+                                                 gps.horizontal_accuracy_m[k]), frame)
         self.imu_t = np.asarray(imu.t_s, float)
         self.gyro, self.accel = np.asarray(imu.gyro_rad_s, float), np.asarray(imu.accel_m_s2, float)
         self.good = np.all(np.isfinite(self.accel), axis=1) & np.all(np.isfinite(self.gyro), axis=1) & \

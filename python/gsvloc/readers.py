@@ -828,7 +828,8 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
             is not finite, non-increasing times, lat/lon out of range.
     """
     for name, value in (("ublox_latency_s", ublox_latency_s), ("qcom_latency_s", qcom_latency_s)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value < 5.0):
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                           and 0.0 <= value < 5.0):
             raise ValueError(f"read_comma2k19: {name} must be a number in [0, 5) s (got {value!r})")
     segment = Path(segment_dir)
     accel_t, accel = _load_series(segment, "processed_log/IMU/accelerometer", 3)

@@ -65,6 +65,9 @@ UPDATE_COLUMNS = ["t_s", "kind", "nis", "accepted"]
 COASTING_AFTER_S = 2.0
 FUSED_STATUSES = ("ok", "coasting", "not_initialized", "no_imu")
 APE_MAX_DT_S = 0.01  # nearest-timestamp association of the APE, as evo's default
+# Everything a run may write into its folder; a run refuses a folder that holds any of them.
+OUTPUT_FILES = ("frames.csv", "updates.csv", "summary.json", "trajectory_fused.tum", "trajectory_streetview.tum",
+                "trajectory_gps.tum", "tracks.geojson", "tracks.gpx", "tracks.kml", "trajectory.png", "errors.png")
 
 
 def _default_localize() -> LocalizeOptions:
@@ -380,7 +383,7 @@ class _Sequence:
         self.frames_csv = self.updates_csv = None
         if out_dir is not None:
             out_dir.mkdir(parents=True, exist_ok=True)
-            for name in ("frames.csv", "updates.csv", "summary.json"):
+            for name in OUTPUT_FILES:
                 if (out_dir / name).exists():
                     raise FileExistsError(f"localize_sequence: {out_dir / name} exists; a run never overwrites "
                                           f"one (choose another output folder)")
@@ -519,7 +522,8 @@ class _Sequence:
         self.fused_row(i, t)
 
     def fused_row(self, i: int, t: float) -> None:
-        """The filter's state at frame i as its "fused" row."""
+        """The filter's state at frame i as its "fused" row (after writing the frame's updates)."""
+        self.flush_updates()
         ekf = self.runner.ekf
         cam, enu_from_cam = self.camera_pose()
         sigma = float(np.sqrt(0.5 * (ekf.covariance[3, 3] + ekf.covariance[4, 4])))
@@ -657,9 +661,12 @@ class _Sequence:
                 t = np.array([r.t_s for r in used])
                 enu = drive.frame.to_enu([r.lat_deg for r in used], [r.lon_deg for r in used],
                                          [r.alt_m for r in used]).reshape(-1, 3)
-                result = ape(t, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment="none",
-                             max_dt_s=APE_MAX_DT_S)
-                entry["ape"] = {"description": result.describe(), **result.stats.to_dict()}
+                try:
+                    result = ape(t, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment="none",
+                                 max_dt_s=APE_MAX_DT_S)
+                    entry["ape"] = {"description": result.describe(), **result.stats.to_dict()}
+                except ValueError as exc:  # e.g. no estimate within max_dt_s of a ground-truth time
+                    entry["ape"] = {"error": str(exc)}
             sources[source] = entry
         kinds: dict[str, dict[str, int]] = {}
         for r in (self.runner.ekf.reports if self.runner is not None else []):
@@ -784,10 +791,14 @@ def localize_sequence(dataset, options: SequenceOptions | Mapping[str, Any] | No
             run.frame(i)
         interrupted = False
     finally:
-        summary = run.summary(time.perf_counter() - start, interrupted)
+        run.flush_updates()
         run.close()
+        summary = run.summary(time.perf_counter() - start, interrupted)
         if out is not None:
-            summary["files"] = {"frames": "frames.csv", "updates": "updates.csv", **run.write_outputs(out)}
+            # The summary first, so that a failure (or another interrupt) while plotting cannot lose it.
+            summary["files"] = {"frames": "frames.csv", "updates": "updates.csv"}
+            write_json_atomic(out / "summary.json", summary)
+            summary["files"].update(run.write_outputs(out))
             write_json_atomic(out / "summary.json", summary)
     return SequenceResult(run.rows, list(run.runner.ekf.reports) if run.runner is not None else [], summary, out)
 

@@ -136,6 +136,8 @@ def reproduce_table(dataset, *, every: int = 10, ns: Sequence[int] = (1, 2, 3, 4
 
     if not isinstance(every, int) or isinstance(every, bool) or every < 1:
         raise ValueError(f"reproduce_table: every must be an integer >= 1 (got {every!r})")
+    if not isinstance(max_frames, int) or isinstance(max_frames, bool) or max_frames < 0:
+        raise ValueError(f"reproduce_table: max_frames must be an integer >= 0 (got {max_frames!r})")
     ns = tuple(int(n) for n in ns)
     if not ns or any(n < 1 for n in ns):
         raise ValueError(f"reproduce_table: ns must be integers >= 1 (got {ns!r})")
