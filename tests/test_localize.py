@@ -232,3 +232,25 @@ def test_scipy_solver_reaches_the_ceres_pose(drive, exact_results):
     assert compared >= 3
     with pytest.raises(ValueError, match="solver"):
         gsvloc.LocalizeOptions(solver="lbfgs").check()
+
+
+def test_variants_match_once_and_equal_separate_calls(drive):
+    panoramas = panoramas_of(drive, truth=False)
+    variants = [{"method": "bundle", "min_common_panoramas": 1}, {"method": "fixed", "min_common_panoramas": 2},
+                {"method": "fixed", "solver": "scipy"}]
+    rng = np.random.default_rng(0)
+    for i in FRAMES[:4]:
+        prior = gps_prior(drive, i, rng)
+        together = gsvloc.localize.localize_frame_variants(drive.frame_image(i), panoramas, drive.camera, prior,
+                                                           variants)
+        for options, result in zip(variants, together):
+            alone = gsvloc.localize_frame(drive.frame_image(i), panoramas, drive.camera, prior, options)
+            assert (result.status, result.method, result.min_common_panoramas) == \
+                (alone.status, alone.method, alone.min_common_panoramas)
+            np.testing.assert_array_equal(result.center_enu, alone.center_enu)
+            assert result.panoramas == alone.panoramas
+    with pytest.raises(ValueError, match="differ in max_features"):
+        gsvloc.localize.localize_frame_variants(drive.frame_image(0), panoramas, drive.camera, None,
+                                                [{}, {"max_features": 100}])
+    with pytest.raises(ValueError, match="at least one"):
+        gsvloc.localize.localize_frame_variants(drive.frame_image(0), panoramas, drive.camera, None, [])

@@ -55,6 +55,7 @@ from gsvloc.localize import (  # noqa: E402
     Prior,
     clear_view_cache,
     localize_frame,
+    localize_frame_variants,
     virtual_cam_angles,
 )
 from gsvloc.readers import read_arkit_csv, read_arkit_logger, read_comma2k19, read_kitti_poses  # noqa: E402
@@ -104,6 +105,7 @@ __all__ = [
     "import_source",
     "kvld_filter",
     "localize_frame",
+    "localize_frame_variants",
     "localize_sequence",
     "match_features",
     "pano_pixel_from_enu_direction",

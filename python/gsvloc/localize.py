@@ -479,24 +479,61 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
     Convention:
         See the module docstring.
     """
+    return localize_frame_variants(frame, panoramas, camera, prior, [options])[0]
+
+
+# The options that shape matching (panoramas, views, features, K-VLD); the others only shape the geometry.
+MATCHING_FIELDS = ("num_panoramas", "search_radius_m", "heading_step_deg", "heading_search_step_deg",
+                   "max_heading_sigma_deg", "max_features", "ratio", "kvld", "min_matches", "num_threads", "seed",
+                   "cache_views")
+
+
+def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Prior | None,
+                            variants: Sequence[LocalizeOptions | Mapping[str, Any] | None]) -> list[FrameResult]:
+    """:func:`localize_frame` under several geometry options, with one matching stage.
+
+    The panoramas, views, frame features, FLANN matches and K-VLD are computed once;
+    each variant then selects its tracks (``min_common_panoramas``) and solves its own
+    geometry (``method``, ``solver``, bounds, priors, ...). This is how the paper's
+    Table II compares strategies on the same matches.
+
+    Args:
+        frame, panoramas, camera, prior: as :func:`localize_frame`.
+        variants: one :class:`LocalizeOptions` (or dict, or None) per result. They must
+            agree on :data:`MATCHING_FIELDS`.
+
+    Returns:
+        One :class:`FrameResult` per variant, in order. Each one's ``timings_ms`` holds
+        the shared matching stages and its own geometry; its "total" is the time since
+        the call began.
+
+    Raises:
+        ValueError: as :func:`localize_frame`; no variant; variants that differ in a
+            matching field.
+        TypeError: as :func:`localize_frame`.
+    """
     t_start = time.perf_counter()
     timings = {k: 0.0 for k in ("panoramas", "views", "frame_features", "matching", "kvld", "geometry")}
     if not isinstance(camera, _core.Camera):
         raise TypeError(f"localize_frame: camera must be a gsvloc.Camera (got {type(camera).__name__})")
     grey = _check_frame(frame, camera)
-    options = LocalizeOptions.coerce(options, "localize_frame")
+    all_options = [LocalizeOptions.coerce(v, "localize_frame") for v in variants]
+    if not all_options:
+        raise ValueError("localize_frame_variants: variants must hold at least one set of options")
+    options = all_options[0]  # the matching stage's
+    for other in all_options[1:]:
+        differ = [name for name in MATCHING_FIELDS if getattr(other, name) != getattr(options, name)]
+        if differ:
+            raise ValueError(f"localize_frame_variants: variants must agree on the matching options (they differ "
+                             f"in {', '.join(differ)})")
     if prior is not None and not isinstance(prior, Prior):
         raise TypeError(f"localize_frame: prior must be a gsvloc.Prior or None (got {type(prior).__name__})")
     source = _Source(panoramas)
     if prior is None and source.store is not None:
         raise ValueError("localize_frame: a PanoramaStore needs a prior to search near")
 
-    def failed(status: str, message: str, origin=None, uses=(), num_tracks=0) -> FrameResult:
-        timings["total"] = (time.perf_counter() - t_start) * 1e3
-        nan3 = np.full(3, np.nan)
-        return FrameResult(status, message, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, nan3,
-                           np.full((3, 3), np.nan), np.full((3, 3), np.nan), origin, options.method,
-                           options.min_common_panoramas, tuple(uses), num_tracks, 0, math.nan, dict(timings))
+    def failed(status: str, message: str, origin=None, uses=(), num_tracks=0) -> list[FrameResult]:
+        return [_failed(o, timings, t_start, status, message, origin, uses, num_tracks) for o in all_options]
 
     # 1. Panoramas near the prior.
     t0 = time.perf_counter()
@@ -606,6 +643,54 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
     obs_frame = np.concatenate(obs_frame)
     obs_pano = np.concatenate(obs_pano)
     obs_bearing = np.concatenate(obs_bearing)
+    matched = _Matched(camera, prior, radius, origin, bool(known_alt), pano_centers, pano_rotations, len(nearby),
+                       uses, frame_features, obs_frame, obs_pano, obs_bearing, timings, t_start)
+    return [_solve(matched, o) for o in all_options]
+
+
+@dataclass(frozen=True, eq=False)
+class _Matched:
+    """What the matching stage of :func:`localize_frame_variants` hands to each variant's geometry."""
+
+    camera: _core.Camera
+    prior: Prior
+    radius: float
+    origin: LocalFrame
+    known_alt: bool
+    pano_centers: np.ndarray
+    pano_rotations: np.ndarray
+    num_panoramas: int
+    uses: list[list]
+    frame_features: Any
+    obs_frame: np.ndarray
+    obs_pano: np.ndarray
+    obs_bearing: np.ndarray
+    timings: dict[str, float]
+    t_start: float
+
+
+def _failed(options: LocalizeOptions, timings: dict[str, float], t_start: float, status: str, message: str,
+            origin=None, uses=(), num_tracks: int = 0) -> FrameResult:
+    """A FrameResult without a pose."""
+    timings = {**timings, "total": (time.perf_counter() - t_start) * 1e3}
+    nan3 = np.full(3, np.nan)
+    return FrameResult(status, message, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, nan3,
+                       np.full((3, 3), np.nan), np.full((3, 3), np.nan), origin, options.method,
+                       options.min_common_panoramas, tuple(uses), num_tracks, 0, math.nan, timings)
+
+
+def _solve(m: _Matched, options: LocalizeOptions) -> FrameResult:
+    """One variant's tracks (``min_common_panoramas``) and geometry on the shared matches."""
+    camera, prior, origin, radius = m.camera, m.prior, m.origin, m.radius
+    pano_centers, pano_rotations, frame_features = m.pano_centers, m.pano_rotations, m.frame_features
+    uses = [list(row) for row in m.uses]  # each variant fills in its own track and inlier counts
+    timings = dict(m.timings)
+    t_start, known_alt = m.t_start, m.known_alt
+
+    def failed(status: str, message: str, origin=None, uses=(), num_tracks=0) -> FrameResult:
+        return _failed(options, timings, t_start, status, message, origin, uses, num_tracks)
+
+    obs_frame, obs_pano, obs_bearing = m.obs_frame, m.obs_pano, m.obs_bearing
     n_min = options.min_common_panoramas if options.method == "bundle" else max(options.min_common_panoramas, 2)
     frame_ids, obs_track = np.unique(obs_frame, return_inverse=True)
     counts = np.bincount(obs_track, minlength=len(frame_ids))
@@ -615,7 +700,7 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
     frame_ids = frame_ids[keep_track]
     obs_track = new_index[obs_track[keep_obs]]
     obs_pano, obs_bearing = obs_pano[keep_obs], obs_bearing[keep_obs]
-    for p in range(len(nearby)):
+    for p in range(m.num_panoramas):
         uses[p][5] = int(np.sum(obs_pano == p))
     if len(frame_ids) < options.min_inliers:
         return failed("too_few_tracks", f"{len(frame_ids)} tracks are matched in at least {n_min} panoramas "
@@ -656,7 +741,7 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
                   "degenerate": "degenerate_geometry"}.get(solved.status, "too_few_inliers")
         return failed(status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)", origin,
                       _uses(uses), len(frame_ids))
-    for p in range(len(nearby)):
+    for p in range(m.num_panoramas):
         uses[p][6] = int(solved.pano_inliers[p])
     if solved.rms_reprojection_px > options.max_rms_reprojection_px:
         return failed("implausible_solution", f"RMS reprojection error {solved.rms_reprojection_px:.2f} px exceeds "

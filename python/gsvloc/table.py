@@ -1,9 +1,10 @@
 """The paper's Table II on a dataset: RMSE and std of street-view fixes over "min common panoramas" n.
 
-For every ``every``-th frame of a drive, :func:`gsvloc.localize_frame` runs
-with a GPS prior (the fix interpolated at the frame's time, with its reported
-accuracy, and the heading of the course derived from the fixes) once per
-strategy and n:
+For every ``every``-th frame of a drive, the frame is matched once
+(:func:`gsvloc.localize.localize_frame_variants`) with a GPS prior (the fix
+interpolated at the frame's time, with its reported accuracy, and the heading
+of the course derived from the fixes), and each strategy and n solves its own
+geometry on those matches:
 
 - "Ceres full BA": ``method="bundle"``;
 - "Ceres fixed-pose": ``method="fixed"``;
@@ -32,7 +33,7 @@ import numpy as np
 from gsvloc.evaluate import distance_to_polyline, error_stats
 from gsvloc.io import InputError, write_bytes_atomic, write_json_atomic
 from gsvloc.ins import course_from_fixes, enu_from_body
-from gsvloc.localize import LocalizeOptions, Prior, localize_frame, virtual_cam_angles
+from gsvloc.localize import LocalizeOptions, Prior, localize_frame_variants, virtual_cam_angles
 from gsvloc.report import write_csv_atomic
 
 STRATEGIES = (
@@ -155,19 +156,20 @@ def reproduce_table(dataset, *, every: int = 10, ns: Sequence[int] = (1, 2, 3, 4
     if max_frames:
         frames = frames[:max_frames]
     priors = gps_priors(drive, frames)
+    cells_order = [(strategy, n) for strategy, _ in STRATEGIES for n in ns]
+    cell_options = [LocalizeOptions.from_dict({**base.to_dict(), **fields, "min_common_panoramas": n})
+                    for _, fields in STRATEGIES for n in ns]
     errors: dict[tuple[str, int], list[float]] = {(s, n): [] for s, _ in STRATEGIES for n in ns}
     times: dict[tuple[str, int], list[float]] = {key: [] for key in errors}
     for i, prior in tqdm(list(zip(frames, priors)), desc="table", unit="frame", disable=not progress,
                          dynamic_ncols=True):
-        image = drive.image(i)
-        for strategy, fields in STRATEGIES:
-            for n in ns:
-                cell_options = LocalizeOptions.from_dict({**base.to_dict(), **fields, "min_common_panoramas": n})
-                result = localize_frame(image, drive.panoramas, drive.camera, prior, cell_options)
-                times[(strategy, n)].append(result.timings_ms.get("geometry", math.nan))
-                if result.ok:
-                    enu = drive.frame.to_enu(result.lat_deg, result.lon_deg, 0.0)
-                    errors[(strategy, n)].append(float(distance_to_polyline(enu[None, :2], drive.polyline_enu)[0][0]))
+        # One matching stage per frame; each cell solves its own geometry on the same matches.
+        results = localize_frame_variants(drive.image(i), drive.panoramas, drive.camera, prior, cell_options)
+        for key, result in zip(cells_order, results):
+            times[key].append(result.timings_ms.get("geometry", math.nan))
+            if result.ok:
+                enu = drive.frame.to_enu(result.lat_deg, result.lon_deg, 0.0)
+                errors[key].append(float(distance_to_polyline(enu[None, :2], drive.polyline_enu)[0][0]))
     cells = {}
     for (strategy, n), e in errors.items():
         stats = error_stats(e)
