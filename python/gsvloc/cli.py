@@ -8,6 +8,7 @@ missing or malformed input file).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import logging
@@ -141,6 +142,18 @@ def _parse_span(text: str) -> tuple[float, float]:
     return t0, t1
 
 
+@contextlib.contextmanager
+def _optional_store(path: Path | None):
+    """The panorama store at ``path`` (which must exist), open for the block; None without a path."""
+    if path is None:
+        yield None
+        return
+    if not path.is_file():
+        raise InputError(f"no such panorama store: {path}")
+    with gsvloc.PanoramaStore(path) as store:
+        yield store
+
+
 def _refuse_overwrite(paths: list[Path], force: bool) -> None:
     existing = [str(p) for p in paths if p.exists()]
     if existing and not force:
@@ -180,16 +193,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         options.check()
     except TypeError as exc:
         raise InputError(str(exc)) from None
-    store = None
-    if args.store is not None:
-        if not args.store.is_file():
-            raise InputError(f"no such panorama store: {args.store}")
-        store = gsvloc.PanoramaStore(args.store)
-    try:
+    with _optional_store(args.store) as store:
         result = localize_sequence(args.dataset, options, out_dir=args.out, panoramas=store, progress=not args.quiet)
-    finally:
-        if store is not None:
-            store.close()
     if not args.quiet:
         summary = result.summary
         print(f"{summary['drive']}: {summary['frames_processed']} frames in {summary['elapsed_s']:.1f} s -> {args.out}/")
@@ -294,17 +299,9 @@ def cmd_table(args: argparse.Namespace) -> int:
     ns = tuple(range(1, args.max_n + 1))
     out = args.out or Path("table")
     _refuse_overwrite([out / "table.md", out / "table.csv", out / "table.json"], args.force)
-    store = None
-    if args.store is not None:
-        if not args.store.is_file():
-            raise InputError(f"no such panorama store: {args.store}")
-        store = gsvloc.PanoramaStore(args.store)
-    try:
+    with _optional_store(args.store) as store:
         result = reproduce_table(args.dataset, every=args.every, ns=ns, panoramas=store,
                                  max_frames=args.max_frames or 0, progress=not args.quiet)
-    finally:
-        if store is not None:
-            store.close()
     files = write_table(result, out)
     if not args.quiet:
         print(result.markdown())
