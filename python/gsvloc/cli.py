@@ -211,8 +211,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import csv
 
-    from gsvloc.evaluate import ape, error_stats, polyline_errors
-    from gsvloc.sequence import APE_MAX_DT_S, open_drive
+    from gsvloc.evaluate import error_stats, polyline_errors
+    from gsvloc.sequence import drive_ape, open_drive
 
     frames = args.run / "frames.csv" if args.run.is_dir() else args.run
     if not frames.is_file():
@@ -249,12 +249,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         entry = {"polyline": error_stats(polyline_errors(lat, lon, polyline, drive.frame)).to_dict()}
         if drive.truth_t is not None:
             enu = drive.frame.to_enu(lat, lon, np.nan_to_num(alt)).reshape(-1, 3)
-            try:
-                a = ape(t, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment=args.align,
-                        max_dt_s=APE_MAX_DT_S)
-                entry["ape"] = {"description": a.describe(), **a.stats.to_dict()}
-            except ValueError as exc:
-                entry["ape"] = {"error": str(exc)}
+            entry["ape"] = drive_ape(drive, t, enu, args.align)
         result["sources"][source] = entry
     write_json_atomic(out, result)
     if not args.quiet:

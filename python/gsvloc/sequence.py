@@ -202,6 +202,20 @@ class Drive:
                          for i in range(3)], axis=-1)
 
 
+def drive_ape(drive: Drive, t_s: np.ndarray, enu: np.ndarray, alignment: str = "none") -> dict:
+    """Horizontal APE of estimates against the drive's timestamped ground truth, as a JSON-ready dict.
+
+    Nearest-timestamp association within :data:`APE_MAX_DT_S` (evo's default). When no
+    estimate has a ground-truth time that near, the dict holds ``error`` instead of figures.
+    """
+    try:
+        result = ape(t_s, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment=alignment,
+                     max_dt_s=APE_MAX_DT_S)
+    except ValueError as exc:  # e.g. no estimate within max_dt_s of a ground-truth time
+        return {"error": str(exc)}
+    return {"description": result.describe(), **result.stats.to_dict()}
+
+
 def _cleaned_imu(imu: ImuSamples) -> tuple[ImuSamples, ins.CleaningReport]:
     report = ins.clean_samples(imu.t_s, imu.accel_m_s2, imu.gyro_rad_s)
     if report.num_kept == report.num_input:
@@ -658,15 +672,9 @@ class _Sequence:
             if drive.polyline_enu is not None and source != "vo":
                 entry["error"] = error_stats([r.error_m for r in used]).to_dict()
             if drive.truth_t is not None and used:
-                t = np.array([r.t_s for r in used])
                 enu = drive.frame.to_enu([r.lat_deg for r in used], [r.lon_deg for r in used],
                                          [r.alt_m for r in used]).reshape(-1, 3)
-                try:
-                    result = ape(t, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment="none",
-                                 max_dt_s=APE_MAX_DT_S)
-                    entry["ape"] = {"description": result.describe(), **result.stats.to_dict()}
-                except ValueError as exc:  # e.g. no estimate within max_dt_s of a ground-truth time
-                    entry["ape"] = {"error": str(exc)}
+                entry["ape"] = drive_ape(drive, np.array([r.t_s for r in used]), enu)
             sources[source] = entry
         kinds: dict[str, dict[str, int]] = {}
         for r in (self.runner.ekf.reports if self.runner is not None else []):
