@@ -108,6 +108,7 @@ run_bench() {
   "$PY" bench/bench_simulate.py
   "$PY" bench/bench_localize.py
   "$PY" bench/bench_bundle.py
+  "$PY" bench/bench_streetview.py --singapore
 }
 
 cmd="${1:-setup}"

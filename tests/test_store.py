@@ -333,8 +333,10 @@ def _truncated_jpeg(recs: list[dict], folder: Path) -> None:
                  r"panoramas\.csv line 4, column heading_deg: 'nan' is not finite", id="nan"),
     pytest.param(lambda recs, folder: recs[0].update(lat_deg=91.0),
                  r"panoramas\.csv line 2, column lat_deg: 91\.0 is outside \[-90, 90\]", id="latitude-range"),
-    pytest.param(lambda recs, folder: recs[0].update(alt_m=""),
-                 r"panoramas\.csv line 2, column alt_m: '' is not a number", id="empty-cell"),
+    pytest.param(lambda recs, folder: recs[0].update(lat_deg=""),
+                 r"panoramas\.csv line 2, column lat_deg: '' is not a number", id="empty-cell"),
+    pytest.param(lambda recs, folder: recs[1].update(heading_deg=""),
+                 r"panoramas\.csv line 3, column heading_deg: '' is not a number", id="empty-heading"),
     pytest.param(lambda recs, folder: recs[3].update(captured="May 2024"),
                  r"panoramas\.csv line 5, column captured: 'May 2024' is not an ISO 8601 date", id="bad-date"),
     pytest.param(lambda recs, folder: recs[2].update(pano_id="p0"),
@@ -738,3 +740,70 @@ def test_features_are_dropped_when_the_image_changes(tmp_path):
         report = store.import_folder(folder, verify_images=False)
         assert (report.unchanged, report.features_dropped) == (4, 0)
         assert store.has_features("p2", "a") and store.get("p2").width_px == 32
+
+
+# --------------------------------------------------------------------------- real Street View metadata
+
+
+def test_csv_without_altitude_tilt_or_date_imports_them_as_unknown(tmp_path):
+    folder = tmp_path / "sv"
+    records = [record(i) for i in range(3)]
+    records[1]["alt_m"] = ""  # an empty cell: no altitude for this one
+    for i, r in enumerate(records):
+        write_image(folder / r["file"], seed=i)
+    write_csv(folder / "panoramas.csv", records)
+    with PanoramaStore(tmp_path / "store.sqlite") as store:
+        store.import_folder(folder)
+        assert [store.get(f"p{i}").alt_m for i in range(3)] == [10.0, None, 10.0]
+    columns = ["pano_id", "file", "lat_deg", "lon_deg", "heading_deg"]  # no alt_m, pitch, roll, captured
+    write_csv(folder / "panoramas.csv", records, columns)
+    with PanoramaStore(tmp_path / "store2.sqlite") as store:
+        store.import_folder(folder)
+        p = store.get("p2")
+        assert (p.alt_m, p.pitch_deg, p.roll_deg, p.captured, p.heading_deg) == (None, 0.0, 0.0, "", 10.0)
+
+
+def test_missing_heading_is_an_error_unless_it_is_to_be_estimated(tmp_path):
+    folder = tmp_path / "sv"
+    records = [record(i) for i in range(3)]
+    for i, r in enumerate(records):
+        write_image(folder / r["file"], seed=i)
+    write_csv(folder / "panoramas.csv", records, ["pano_id", "file", "lat_deg", "lon_deg"])
+    (folder / "meta.json").write_text(json.dumps([{"pano_id": "j0", "lat": 1.0, "lng": 2.0, "file": "p0.png"}]))
+    with PanoramaStore(tmp_path / "store.sqlite") as store:
+        with pytest.raises(InputError, match=r"column heading_deg: missing"):
+            store.import_folder(folder / "panoramas.csv")
+        with pytest.raises(InputError, match=r"record 1: no heading_deg .*missing_heading='estimate'"):
+            store.import_folder(folder / "meta.json")
+        with pytest.raises(ValueError, match="missing_heading must be 'error' or 'estimate'"):
+            store.import_folder(folder / "meta.json", missing_heading="guess")
+        store.import_folder(folder / "panoramas.csv", missing_heading="estimate")
+        store.import_folder(folder / "meta.json", missing_heading="estimate")
+        assert {p.pano_id: p.heading_deg for p in store} == {"p0": None, "p1": None, "p2": None, "j0": None}
+        store.set_heading("p1", 370.0)
+        assert store.get("p1").heading_deg == 10.0
+        with pytest.raises(ValueError, match="heading_deg must be a finite number or None"):
+            store.set_heading("p1", float("nan"))
+
+
+def test_version_1_store_is_upgraded_in_place_keeping_its_features(tmp_path):
+    path = tmp_path / "v1.sqlite"
+    folder = tmp_path / "sv"
+    make_folder(folder)
+    with PanoramaStore(path) as store:
+        store.import_folder(folder)
+        store.put_features("p1", "k", b"cached")
+    with sqlite3.connect(path) as conn:  # rewrite it as version 1 wrote it: heading NOT NULL
+        conn.execute("PRAGMA foreign_keys = OFF")
+        sql = conn.execute("SELECT sql FROM sqlite_master WHERE name = 'panoramas'").fetchone()[0]
+        conn.execute(sql.replace("panoramas", "old", 1).replace("heading_deg REAL,", "heading_deg REAL NOT NULL,"))
+        conn.execute("INSERT INTO old SELECT * FROM panoramas")
+        conn.execute("DROP TABLE panoramas")
+        conn.execute("ALTER TABLE old RENAME TO panoramas")
+        conn.execute("PRAGMA user_version = 1")
+    with PanoramaStore(path) as store:
+        assert len(store) == 4 and store.get_features("p1", "k") == b"cached"
+        store.set_heading("p2", None)
+        assert store.get("p2").heading_deg is None
+    with sqlite3.connect(path) as conn:
+        assert conn.execute("PRAGMA user_version").fetchone()[0] == 2

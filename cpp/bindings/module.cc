@@ -932,8 +932,9 @@ Convention:
 
   m.def("extract_features",
         [](const py::object& image_obj, int max_features, int num_octave_layers, double contrast_threshold,
-           double edge_threshold, double sigma) {
+           double edge_threshold, double sigma, bool root_sift) {
           gsvloc::SiftOptions options;
+          options.root_sift = root_sift;
           options.max_features = max_features;
           options.num_octave_layers = num_octave_layers;
           options.contrast_threshold = contrast_threshold;
@@ -946,7 +947,8 @@ Convention:
           return gsvloc::ExtractFeatures(view, options);
         },
         py::arg("image"), py::kw_only(), py::arg("max_features") = 4000, py::arg("num_octave_layers") = 3,
-        py::arg("contrast_threshold") = 0.04, py::arg("edge_threshold") = 10.0, py::arg("sigma") = 1.6, R"doc(
+        py::arg("contrast_threshold") = 0.04, py::arg("edge_threshold") = 10.0, py::arg("sigma") = 1.6,
+        py::arg("root_sift") = false, R"doc(
 SIFT keypoints and descriptors (OpenCV's SIFT, in C++).
 
 Args:
@@ -954,6 +956,9 @@ Args:
     max_features: keep the strongest this many (by response); 0 keeps all.
     num_octave_layers, contrast_threshold, edge_threshold, sigma: SIFT
         parameters (Lowe's defaults).
+    root_sift: RootSIFT descriptors (L1-normalised, square-rooted; unit
+        L2 norm), which match more reliably under L2 (Arandjelovic and
+        Zisserman, CVPR 2012).
 
 Returns:
     gsvloc.Features, strongest first; deterministic.

@@ -366,6 +366,21 @@ struct PanoPriorCost {
   const Eigen::Matrix<double, 6, 1> weights;
 };
 
+// A weak isotropic prior holding a point near its estimate: added only for the
+// covariance, so that a point the data leaves free along its rays (nearly
+// parallel rays) regularises the information matrix instead of making it
+// singular. Its own variance stays that large; the centre's is then honest.
+struct WeakPointPriorCost {
+  WeakPointPriorCost(const Eigen::Vector3d& point, double sigma_m) : point(point), inv_sigma(1.0 / sigma_m) {}
+  template <typename T>
+  bool operator()(const T* p, T* residual) const {
+    for (int i = 0; i < 3; ++i) residual[i] = (p[i] - T(point[i])) * T(inv_sigma);
+    return true;
+  }
+  const Eigen::Vector3d point;
+  const double inv_sigma;
+};
+
 // Gaussian prior on the phone's horizontal centre.
 struct PhonePriorCost {
   PhonePriorCost(const Eigen::Vector3d& prior, double sigma_m) : prior(prior), inv_sigma(1.0 / sigma_m) {}
@@ -1241,14 +1256,33 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
         if (observed[p]) problem.SetParameterBlockConstant(deltas[p].data());
       }
     }
-    ceres::Covariance::Options cov_options;
-    cov_options.algorithm_type = ceres::SPARSE_QR;
-    cov_options.num_threads = options.num_threads;
-    ceres::Covariance covariance(cov_options);
     const std::vector<std::pair<const double*, const double*>> blocks = {{center.data(), center.data()}};
     Eigen::Matrix<double, 3, 3, Eigen::RowMajor> cov;
-    if (covariance.Compute(blocks, &problem) && covariance.GetCovarianceBlock(center.data(), center.data(), cov.data()) &&
-        cov.allFinite()) {
+    auto compute = [&]() {
+      ceres::Covariance::Options cov_options;
+      cov_options.algorithm_type = ceres::SPARSE_QR;
+      cov_options.num_threads = options.num_threads;
+      ceres::Covariance covariance(cov_options);
+      return covariance.Compute(blocks, &problem) &&
+             covariance.GetCovarianceBlock(center.data(), center.data(), cov.data()) && cov.allFinite();
+    };
+    bool have = compute();
+    if (!have) {
+      // Rank deficient (a point whose inlier rays are nearly parallel): a
+      // weak prior on every point (1 km) makes the information matrix
+      // invertible without telling the centre anything it does not know. A
+      // pseudo-inverse would instead drop those directions and understate
+      // the centre's variance.
+      constexpr double kWeakPointSigmaM = 1000.0;
+      for (int t = 0; t < num_tracks; ++t) {
+        if (!result.used[t] || !result.inlier[t]) continue;
+        problem.AddResidualBlock(new ceres::AutoDiffCostFunction<WeakPointPriorCost, 3, 3>(
+                                     new WeakPointPriorCost(points[t], kWeakPointSigmaM)),
+                                 nullptr, points[t].data());
+      }
+      have = compute();
+    }
+    if (have) {
       result.center_covariance = cov;
       result.covariance_ok = true;
       const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues()[2];

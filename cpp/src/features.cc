@@ -107,10 +107,24 @@ std::mutex& FlannMutex() {
 }
 
 // Nearest and second-nearest neighbours in `base` of every row of `queries`.
+// The two nearest neighbours in `base` of each query descriptor (rows of
+// `queries`, or only the rows listed in `rows` when it is not null; results
+// are then in the order of `rows`).
 void Knn2(const Features& base, const Features& queries, const MatchOptions& options,
           std::vector<int>* first, std::vector<int>* second, std::vector<float>* d1_sq,
-          std::vector<float>* d2_sq) {
-  const int nq = queries.size();
+          std::vector<float>* d2_sq, const std::vector<int>* rows = nullptr) {
+  std::vector<float> gathered;
+  const float* query_data = queries.descriptors.data();
+  if (rows != nullptr) {
+    gathered.resize(rows->size() * Features::kDescriptorSize);
+    for (size_t r = 0; r < rows->size(); ++r) {
+      std::memcpy(&gathered[r * Features::kDescriptorSize],
+                  &queries.descriptors[static_cast<size_t>((*rows)[r]) * Features::kDescriptorSize],
+                  Features::kDescriptorSize * sizeof(float));
+    }
+    query_data = gathered.data();
+  }
+  const int nq = rows != nullptr ? static_cast<int>(rows->size()) : queries.size();
   const int k = std::min(2, base.size());
   first->assign(nq, -1);
   second->assign(nq, -1);
@@ -119,8 +133,7 @@ void Knn2(const Features& base, const Features& queries, const MatchOptions& opt
   if (nq == 0 || k == 0) return;
   flann::Matrix<float> data(const_cast<float*>(base.descriptors.data()), base.size(),
                             Features::kDescriptorSize);
-  flann::Matrix<float> query(const_cast<float*>(queries.descriptors.data()), nq,
-                             Features::kDescriptorSize);
+  flann::Matrix<float> query(const_cast<float*>(query_data), nq, Features::kDescriptorSize);
   std::vector<int> indices(static_cast<size_t>(nq) * k);
   std::vector<float> dists(static_cast<size_t>(nq) * k);
   flann::Matrix<int> index_m(indices.data(), nq, k);
@@ -275,8 +288,14 @@ Features ExtractFeatures(const ImageView<std::uint8_t>& image, const SiftOptions
     f.scale[i] = 0.5f * k.size;
     f.orientation_rad[i] = static_cast<float>(k.angle * M_PI / 180.0);
     f.response[i] = k.response;
-    std::memcpy(&f.descriptors[static_cast<size_t>(i) * Features::kDescriptorSize], descriptors.ptr<float>(i),
-                Features::kDescriptorSize * sizeof(float));
+    float* d = &f.descriptors[static_cast<size_t>(i) * Features::kDescriptorSize];
+    std::memcpy(d, descriptors.ptr<float>(i), Features::kDescriptorSize * sizeof(float));
+    if (options.root_sift) {
+      float l1 = 0.0f;
+      for (int j = 0; j < Features::kDescriptorSize; ++j) l1 += std::abs(d[j]);
+      const float inv = l1 > 0.0f ? 1.0f / l1 : 0.0f;
+      for (int j = 0; j < Features::kDescriptorSize; ++j) d[j] = std::sqrt(std::abs(d[j]) * inv);
+    }
   }
   return f;
 }
@@ -301,12 +320,28 @@ Matches MatchFeatures(const Features& a, const Features& b, const MatchOptions& 
   std::vector<int> first, second, back_first, back_second;
   std::vector<float> d1, d2, back_d1, back_d2;
   Knn2(b, a, options, &first, &second, &d1, &d2);
-  if (options.cross_check) Knn2(a, b, options, &back_first, &back_second, &back_d1, &back_d2);
   const float ratio_sq = static_cast<float>(options.ratio * options.ratio);
+  // The mutual check needs the nearest neighbour in a of only those features of
+  // b that some feature of a chose: query just those (far fewer than b.size()).
+  std::vector<int> back_of(b.size(), -1);
+  if (options.cross_check) {
+    std::vector<int> rows;
+    std::vector<char> chosen(b.size(), 0);
+    for (int i = 0; i < a.size(); ++i) {
+      const int j = first[i];
+      if (j >= 0 && d1[i] < ratio_sq * d2[i] && !chosen[j]) {
+        chosen[j] = 1;
+        rows.push_back(j);
+      }
+    }
+    std::sort(rows.begin(), rows.end());
+    Knn2(a, b, options, &back_first, &back_second, &back_d1, &back_d2, &rows);
+    for (size_t r = 0; r < rows.size(); ++r) back_of[rows[r]] = back_first[r];
+  }
   for (int i = 0; i < a.size(); ++i) {
     const int j = first[i];
     if (j < 0 || !(d1[i] < ratio_sq * d2[i])) continue;
-    if (options.cross_check && back_first[j] != i) continue;
+    if (options.cross_check && back_of[j] != i) continue;
     matches.indices.emplace_back(i, j);
     matches.distances.push_back(std::sqrt(d1[i]));
   }

@@ -177,7 +177,7 @@ def estimate_camera_pose(
 ) -> PnpResult: ...
 def extract_features(
     image: npt.NDArray[np.uint8], *, max_features: int = 4000, num_octave_layers: int = 3,
-    contrast_threshold: float = 0.04, edge_threshold: float = 10.0, sigma: float = 1.6,
+    contrast_threshold: float = 0.04, edge_threshold: float = 10.0, sigma: float = 1.6, root_sift: bool = False,
 ) -> Features: ...
 def match_features(
     features_a: Features, features_b: Features, ratio: float = 0.8, *, cross_check: bool = False, num_trees: int = 4,

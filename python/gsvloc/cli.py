@@ -126,7 +126,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_import(args: argparse.Namespace) -> int:
     from gsvloc.store import import_source
 
-    report = import_source(args.store, args.source, verify_images=not args.no_verify)
+    report = import_source(args.store, args.source, verify_images=not args.no_verify,
+                           missing_heading=args.missing_heading)
     if not args.quiet:
         print(report)
     return EXIT_OK
@@ -377,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("store", type=Path, help="the store file (SQLite)")
     imp.add_argument("source", type=Path, help="dataset folder, panorama folder, or metadata file")
     imp.add_argument("--no-verify", action="store_true", help="do not decode each image while importing")
+    imp.add_argument("--missing-heading", choices=("error", "estimate"), default="error",
+                     help="a record without heading is an error (default), or is imported without one and its "
+                          "heading estimated by matching it with the panoramas around it")
     imp.set_defaults(func=cmd_import)
 
     run = sub.add_parser("run", parents=[common], help="localize a whole drive (VO, street view, INS/EKF)",

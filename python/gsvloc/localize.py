@@ -58,7 +58,7 @@ STATUSES = ("ok", "no_panorama_in_range", "too_few_matches", "too_few_tracks", "
             "solver_failed", "too_few_inliers", "implausible_solution")
 
 # Version of the cached view and feature layout; bump to invalidate old caches.
-_VIEW_CACHE_VERSION = 1
+_VIEW_CACHE_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -120,31 +120,53 @@ class LocalizeOptions(Options):
     """
 
     method: str = "bundle"  # "bundle" (full local BA) or "fixed" (fixed-pose BA with PnP)
-    min_common_panoramas: int = 2  # n: a track must be matched in at least n panoramas ("fixed" needs 2 rays)
+    # n: a track must be matched in at least n panoramas ("fixed" needs 2 rays). "auto" chooses n per frame:
+    # the largest n with auto_min_tracks tracks, then smaller n while the geometry fails, down to auto_lowest_n.
+    min_common_panoramas: int | str = "auto"
+    auto_min_tracks: int = 20  # tracks the n chosen by "auto" needs
+    # The smallest n "auto" tries ("bundle"; "fixed" needs 2). 1 answers more frames, but on real repeated
+    # facades it also gave confident wrong answers (3 of 37 ok results > 3 m off on Frankfurt), so 2.
+    auto_lowest_n: int = 2
     num_panoramas: int = 4  # panoramas used, nearest the prior first
     search_radius_m: float = 50.0  # m, panoramas further from the prior are not used
-    heading_step_deg: float = 10.0  # deg, view headings are the prior heading rounded to this step
+    heading_step_deg: float = 10.0  # deg, view headings are rounded to this step (so views are reused)
+    # Views (see view_window and view_camera): the frame's orientation, a window where the content is.
+    view_near_m: float = 6.0  # m, the nearest content a view must cover; 0: the frame's field of view only
+    view_margin_deg: float = 10.0  # deg, added to every side of a view's window
+    view_hfov_deg: float = 90.0  # deg, a view's width when no position is known (heading search)
+    max_view_off_axis_deg: float = 70.0  # deg, a view's window ends this far off its axis
+    max_view_width_px: int = 2048  # px, a wider window gets a lower focal length
+    view_focal_scale: float = 1.0  # view focal / the phone's focal
     heading_search_step_deg: float = 45.0  # deg, views tried when the heading is unknown or very uncertain
     max_heading_sigma_deg: float = 30.0  # deg, a prior heading less certain than this is searched
     # Features and matching.
     max_features: int = 4000  # SIFT features per image
-    ratio: float = 0.8  # Lowe's ratio test
+    root_sift: bool = True  # RootSIFT descriptors (Hellinger distance)
+    ratio: float = 0.9  # Lowe's ratio test (with the mutual check and K-VLD after it)
+    cross_check: bool = True  # keep only mutual nearest neighbours
     kvld: Mapping[str, Any] | None = None  # gsvloc.KvldOptions fields; None: the reference defaults
     min_matches: int = 8  # K-VLD matches a panorama needs to be used
     # Geometry.
     pixel_sigma_px: float = 1.5  # px, observation sigma in the frame and in the views
     position_bound_m: float = 5.0  # m, bound on each coordinate of a panorama's centre change ("bundle")
-    rotation_bound_deg: float = 5.0  # deg, bound on each coordinate of its rotation change ("bundle")
+    rotation_bound_deg: float = 10.0  # deg, bound on each coordinate of its rotation change ("bundle")
     pano_position_sigma_m: float = 1.0  # m, Gaussian prior on panorama centres; 0: none (the paper's BA)
-    pano_heading_sigma_deg: float = 2.0  # deg, Gaussian prior on panorama headings; 0: none
+    pano_heading_sigma_deg: float = 3.0  # deg, Gaussian prior on panorama headings; 0: none
     use_prior_position: bool = True  # the prior's position enters the BA as a Gaussian (sigma from the Prior)
     tukey_c: float = 3.0  # Tukey biweight constant, in sigmas
     tukey_stages: int = 1  # graduated robustness: solves with c shrinking from c * tukey_initial_scale to c
     tukey_initial_scale: float = 3.0  # the first stage's c, in units of tukey_c
+    fallback_tukey_stages: int = 2  # where that gives no pose, solve again with these stages; 0: no second solve
+    fallback_tukey_initial_scale: float = 4.0
     linear_solver: str = "dense_schur"  # Ceres linear solver
     solver: str = "ceres"  # "ceres", or "scipy": least_squares on the same problem (comparison only; no covariance)
     min_inliers: int = 8  # inlier tracks a pose needs
+    # At n = 1 nothing triangulates a point from the panoramas alone: the centre comes from the directions in
+    # which at least two panoramas see the frame, so two of them must each have this many inliers.
+    min_pano_inliers: int = 8
+    min_inlier_ratio: float = 0.5  # a pose most tracks disagree with is not trusted
     max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
+    max_position_sigma_m: float = 3.0  # m, a centre whose largest 1-sigma exceeds this is not pinned down
     num_threads: int = 0  # feature and K-VLD threads; 0: OpenMP's default
     seed: int = 0  # RANSAC and FLANN seed; results are deterministic
     cache_views: bool = True  # keep views and features in memory (and in a store's feature cache)
@@ -154,16 +176,28 @@ class LocalizeOptions(Options):
             fail(self, "method", "must be 'bundle' or 'fixed'")
         if self.solver not in ("ceres", "scipy"):
             fail(self, "solver", "must be 'ceres' or 'scipy'")
-        check_number(self, "min_common_panoramas", low=1, integer=True)
+        if self.min_common_panoramas != "auto":
+            check_number(self, "min_common_panoramas", low=1, integer=True)
+        check_number(self, "auto_min_tracks", low=3, integer=True)
+        check_number(self, "auto_lowest_n", low=1, integer=True)
         check_number(self, "num_panoramas", low=1, high=64, integer=True)
-        if self.min_common_panoramas > self.num_panoramas:
+        if self.min_common_panoramas != "auto" and self.min_common_panoramas > self.num_panoramas:
             fail(self, "min_common_panoramas", f"must be at most num_panoramas ({self.num_panoramas})")
         check_number(self, "search_radius_m", low=0.0, low_open=True)
         check_number(self, "heading_step_deg", low=0.0, high=90.0, low_open=True)
+        check_number(self, "view_near_m", low=0.0)
+        check_number(self, "view_margin_deg", low=0.0, high=45.0)
+        check_number(self, "view_hfov_deg", low=10.0, high=150.0)
+        check_number(self, "max_view_off_axis_deg", low=10.0, high=85.0)
+        check_number(self, "max_view_width_px", low=64, high=8192, integer=True)
+        check_number(self, "view_focal_scale", low=0.1, high=4.0)
         check_number(self, "heading_search_step_deg", low=1.0, high=180.0)
         check_number(self, "max_heading_sigma_deg", low=0.0)
         check_number(self, "max_features", low=16, integer=True)
         check_number(self, "ratio", low=0.0, high=1.0, low_open=True)
+        for name in ("root_sift", "cross_check"):
+            if not isinstance(getattr(self, name), bool):
+                fail(self, name, "must be a bool")
         if self.kvld is not None and not isinstance(self.kvld, (Mapping, _core.KvldOptions)):
             fail(self, "kvld", "must be a mapping of gsvloc.KvldOptions fields, a KvldOptions or None")
         check_number(self, "min_matches", low=8, integer=True)
@@ -177,9 +211,14 @@ class LocalizeOptions(Options):
         check_number(self, "tukey_c", low=0.0, low_open=True)
         check_number(self, "tukey_stages", low=1, high=10, integer=True)
         check_number(self, "tukey_initial_scale", low=1.0)
+        check_number(self, "fallback_tukey_stages", low=0, high=10, integer=True)
+        check_number(self, "fallback_tukey_initial_scale", low=1.0)
         _core.BundleOptions(linear_solver=self.linear_solver)  # raises ValueError naming the choices
         check_number(self, "min_inliers", low=3, integer=True)
+        check_number(self, "min_pano_inliers", low=1, integer=True)
+        check_number(self, "min_inlier_ratio", low=0.0, high=1.0)
         check_number(self, "max_rms_reprojection_px", low=0.0, low_open=True)
+        check_number(self, "max_position_sigma_m", low=0.0, low_open=True)
         check_number(self, "num_threads", low=0, high=256, integer=True)
         check_number(self, "seed", low=0, high=2**32 - 1, integer=True)
 
@@ -266,6 +305,7 @@ class _View:
     """A panorama's virtual view: grey image, its K-VLD pyramid and features."""
 
     heading_deg: float
+    camera: _core.Camera  # the view's own pinhole intrinsics
     image: np.ndarray
     features: _core.Features
     pyramid: _core.KvldPyramid | None = None
@@ -317,10 +357,66 @@ def clear_view_cache() -> None:
     _VIEWS.clear()
 
 
-def _view_key(camera: _core.Camera, heading_deg: float, pano_heading_deg: float, options: LocalizeOptions) -> str:
+def _view_key(camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float], pano_heading_deg: float,
+              options: LocalizeOptions) -> str:
     """The cache key of a view: it depends on the panorama's heading metadata as well as on the view."""
-    return (f"view-v{_VIEW_CACHE_VERSION}/sift{options.max_features}/h{heading_deg:.3f}/ph{pano_heading_deg:.6f}/"
-            f"{camera.width}x{camera.height}/f{camera.fx:.4f},{camera.fy:.4f}/c{camera.cx:.4f},{camera.cy:.4f}")
+    return (f"view-v{_VIEW_CACHE_VERSION}/sift{options.max_features}{'r' if options.root_sift else ''}/h{heading_deg:.3f}/ph{pano_heading_deg:.6f}/"
+            f"w{window_deg[0]:g},{window_deg[1]:g}/m{options.view_margin_deg:g}/s{options.view_focal_scale:g}/"
+            f"max{options.max_view_width_px}/{camera.width}x{camera.height}/f{camera.fx:.4f},{camera.fy:.4f}/"
+            f"c{camera.cx:.4f},{camera.cy:.4f}")
+
+
+def view_window(camera: _core.Camera, pano_center_enu: np.ndarray | None, heading_deg: float,
+                options: LocalizeOptions) -> tuple[float, float]:
+    """The horizontal window of a panorama's view, in degrees off the view's axis (left, right).
+
+    A view keeps the frame's orientation (its axis at the frame's heading), so that a
+    facade facing the frame appears in it as in the frame, shifted and scaled but not
+    foreshortened. Its window spans the directions in which the panorama sees what
+    the frame sees: the frame's field of view at infinity, and the points
+    ``view_near_m`` in front of the prior along the frame's edge and centre rays,
+    widened by ``view_margin_deg`` and rounded out to ``heading_step_deg`` (so that
+    views are reused). Without a panorama centre (None) the window is the frame's
+    field of view widened to ``view_hfov_deg``.
+
+    Convention:
+        ``pano_center_enu`` in the local ENU frame whose origin is the prior; degrees,
+        positive to the right of the axis, each within +-``max_view_off_axis_deg``.
+    """
+    half = 0.5 * camera.hfov_deg
+    angles = [-half, half]
+    if pano_center_enu is not None and options.view_near_m > 0:
+        for off in (-half, 0.0, half):
+            a = math.radians(heading_deg + off)
+            d = options.view_near_m * np.array([math.sin(a), math.cos(a)]) - np.asarray(pano_center_enu)[:2]
+            angles.append(float(wrap_deg(math.degrees(math.atan2(d[0], d[1])) - heading_deg)))
+    else:
+        angles += [-0.5 * options.view_hfov_deg, 0.5 * options.view_hfov_deg]
+    step, limit = options.heading_step_deg, options.max_view_off_axis_deg
+    left = max(math.floor((min(angles) - options.view_margin_deg) / step) * step, -limit)
+    right = min(math.ceil((max(angles) + options.view_margin_deg) / step) * step, limit)
+    return float(left), float(right)
+
+
+def view_camera(camera: _core.Camera, window_deg: tuple[float, float], options: LocalizeOptions) -> _core.Camera:
+    """The pinhole intrinsics of a panorama's view over ``window_deg`` (see :func:`view_window`).
+
+    The focal length is the phone's times ``view_focal_scale``, so that a facade facing
+    the frame has the same scale in the view as in the frame (a real 2048-wide
+    panorama is then upsampled about 2x, which still matched better than views at
+    the panorama's own resolution); it is lowered where the window would be wider
+    than ``max_view_width_px``. The principal point is shifted so that the image spans
+    the window; the vertical field of view is the phone's plus ``view_margin_deg``.
+
+    Convention:
+        Pixels; square pixels; the principal point need not lie inside the image.
+    """
+    t_left, t_right = (math.tan(math.radians(a)) for a in window_deg)
+    f = min(options.view_focal_scale * camera.fx, options.max_view_width_px / (t_right - t_left))
+    vfov = min(camera.vfov_deg + options.view_margin_deg, 150.0)
+    width = max(16, int(math.ceil(f * (t_right - t_left))))
+    height = max(16, int(round(2.0 * f * math.tan(math.radians(vfov) / 2.0))))
+    return _core.Camera(f, f, -f * t_left, 0.5 * (height - 1), width, height)
 
 
 class _Source:
@@ -340,23 +436,27 @@ class _Source:
                         raise TypeError(f"localize_frame: panoramas[{i}] has no {name} (got {type(p).__name__})")
                 if getattr(p, "image", None) is None and getattr(p, "image_path", None) is None:
                     raise ValueError(f"localize_frame: panoramas[{i}] ({p.pano_id}) has neither image nor image_path")
-                for name in ("lat_deg", "lon_deg", "heading_deg"):
+                for name in ("lat_deg", "lon_deg") + (("heading_deg",) if p.heading_deg is not None else ()):
                     _check_real("localize_frame", f"panoramas[{i}].{name}", getattr(p, name), -1e6, 1e6)
             self.items = list(panoramas)
             self.tag = ("list",)
         else:
             self.tag = ("store", str(panoramas.path))
 
-    def near(self, lat_deg: float, lon_deg: float, radius_m: float, k: int) -> list[tuple[Any, float]]:
+    def near(self, lat_deg: float, lon_deg: float, radius_m: float, k: int) -> tuple[list[tuple[Any, float]], int]:
+        """The k nearest panoramas with a heading within radius_m, and how many without one were passed over."""
         if self.store is not None:
-            return [(p, p.distance_m) for p in self.store.near(lat_deg, lon_deg, radius_m=radius_m, k=k)]
-        if not self.items:
-            return []
-        frame = LocalFrame(lat_deg, lon_deg)
-        enu = frame.to_enu([p.lat_deg for p in self.items], [p.lon_deg for p in self.items])
-        d = np.hypot(enu[:, 0], enu[:, 1])
-        order = np.argsort(d, kind="stable")
-        return [(self.items[i], float(d[i])) for i in order[:k] if d[i] <= radius_m]
+            found = [(p, p.distance_m) for p in self.store.near(lat_deg, lon_deg, radius_m=radius_m)]
+        elif not self.items:
+            found = []
+        else:
+            frame = LocalFrame(lat_deg, lon_deg)
+            enu = frame.to_enu([p.lat_deg for p in self.items], [p.lon_deg for p in self.items])
+            d = np.hypot(enu[:, 0], enu[:, 1])
+            order = np.argsort(d, kind="stable")
+            found = [(self.items[i], float(d[i])) for i in order if d[i] <= radius_m]
+        usable = [(p, d) for p, d in found if p.heading_deg is not None]
+        return usable[:k], len(found) - len(usable)
 
     def image(self, pano) -> np.ndarray:
         if self.store is not None:
@@ -365,8 +465,9 @@ class _Source:
             return np.asarray(pano.image)
         return read_image(pano.image_path)
 
-    def view(self, pano, camera: _core.Camera, heading_deg: float, options: LocalizeOptions) -> _View:
-        key = _view_key(camera, heading_deg, float(pano.heading_deg), options)
+    def view(self, pano, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
+             options: LocalizeOptions) -> _View:
+        key = _view_key(camera, heading_deg, window_deg, float(pano.heading_deg), options)
         memory_key = (*self.tag, pano.pano_id, _image_identity(pano), key)
         if options.cache_views:
             view = _VIEWS.get(memory_key)
@@ -375,22 +476,26 @@ class _Source:
             if self.store is not None:
                 cached = self.store.get_features(pano.pano_id, key)
                 if isinstance(cached, dict) and {"image", "xy", "scale", "orientation_rad", "response",
-                                                 "descriptors"} <= cached.keys():
-                    view = _View(heading_deg, cached["image"], _core.Features(
+                                                 "descriptors", "intrinsics"} <= cached.keys():
+                    fx, fy, cx, cy, w, h = cached["intrinsics"].tolist()
+                    view = _View(heading_deg, _core.Camera(fx, fy, cx, cy, int(w), int(h)), cached["image"],
+                                 _core.Features(
                         cached["xy"], cached["scale"], cached["orientation_rad"], cached["response"],
                         cached["descriptors"]))
                     _VIEWS.put(memory_key, view)
                     return view
         pano_image = self.image(pano)
-        rendered = _core.backproject(pano_image, camera, heading_deg, 0.0, 0.0, float(pano.heading_deg),
+        cam = view_camera(camera, window_deg, options)
+        rendered = _core.backproject(pano_image, cam, heading_deg, 0.0, 0.0, float(pano.heading_deg),
                                      num_threads=options.num_threads)
         grey = grey_image(rendered)
-        features = _core.extract_features(grey, max_features=options.max_features)
-        view = _View(heading_deg, grey, features)
+        features = _core.extract_features(grey, max_features=options.max_features, root_sift=options.root_sift)
+        view = _View(heading_deg, cam, grey, features)
         if options.cache_views:
             _VIEWS.put(memory_key, view)
             if self.store is not None:
                 self.store.put_features(pano.pano_id, key, {
+                    "intrinsics": np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height]),
                     "image": grey, "xy": features.xy, "scale": features.scale,
                     "orientation_rad": features.orientation_rad, "response": features.response,
                     "descriptors": features.descriptors})
@@ -483,8 +588,10 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
 
 
 # The options that shape matching (panoramas, views, features, K-VLD); the others only shape the geometry.
-MATCHING_FIELDS = ("num_panoramas", "search_radius_m", "heading_step_deg", "heading_search_step_deg",
-                   "max_heading_sigma_deg", "max_features", "ratio", "kvld", "min_matches", "num_threads", "seed",
+MATCHING_FIELDS = ("num_panoramas", "search_radius_m", "heading_step_deg", "view_near_m", "view_margin_deg",
+                   "view_hfov_deg", "max_view_off_axis_deg", "max_view_width_px", "view_focal_scale",
+                   "heading_search_step_deg", "max_heading_sigma_deg", "max_features", "root_sift", "ratio",
+                   "cross_check", "kvld", "min_matches", "num_threads", "seed",
                    "cache_views")
 
 
@@ -547,10 +654,12 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
         radius = math.inf
     else:
         radius = options.search_radius_m
-    nearby = source.near(prior.lat_deg, prior.lon_deg, radius, options.num_panoramas)
+    nearby, headingless = source.near(prior.lat_deg, prior.lon_deg, radius, options.num_panoramas)
     timings["panoramas"] = (time.perf_counter() - t0) * 1e3
     if not nearby:
-        return failed("no_panorama_in_range", f"no panorama within {radius:g} m of the prior")
+        note = (f" with a heading ({headingless} without one: estimate their headings with "
+                "gsvloc.estimate_pano_headings or PanoramaStore.estimate_headings)") if headingless else ""
+        return failed("no_panorama_in_range", f"no panorama within {radius:g} m of the prior{note}")
 
     known_alt = [p.alt_m for p, _ in nearby if getattr(p, "alt_m", None) is not None and math.isfinite(p.alt_m)]
     origin_alt = float(np.mean(known_alt)) if known_alt else 0.0
@@ -562,18 +671,19 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
 
     # 2-3. Frame features, then views, matches and K-VLD per panorama.
     t0 = time.perf_counter()
-    frame_features = _core.extract_features(grey, max_features=options.max_features)
+    frame_features = _core.extract_features(grey, max_features=options.max_features, root_sift=options.root_sift)
     frame_pyramid = _core.KvldPyramid(grey, num_threads=options.num_threads)
     timings["frame_features"] = (time.perf_counter() - t0) * 1e3
     if len(frame_features) < options.min_matches:
-        return failed("too_few_matches", f"the frame has only {len(frame_features)} features", origin)
+        return failed("too_few_matches", f"the frame has only {len(frame_features)} features "
+                      f"(need {options.min_matches})", origin)
     kvld_options = options.kvld_options()
     unreadable: dict[str, str] = {}
 
-    def match(pano, heading: float) -> tuple[_View, int, np.ndarray]:
+    def match(pano, heading: float, window: tuple[float, float]) -> tuple[_View, int, np.ndarray]:
         t = time.perf_counter()
         try:
-            view = source.view(pano, camera, heading, options)
+            view = source.view(pano, camera, heading, window, options)
         except (InputError, ValueError) as exc:  # a missing or corrupt image: the panorama is skipped
             unreadable[pano.pano_id] = str(exc)
             return None, 0, np.zeros((0, 2), np.int64)
@@ -582,7 +692,8 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
         if len(view.features) < 2:
             return view, 0, np.zeros((0, 2), np.int64)
         t = time.perf_counter()
-        matches = _core.match_features(frame_features, view.features, options.ratio, seed=options.seed,
+        matches = _core.match_features(frame_features, view.features, options.ratio,
+                                       cross_check=options.cross_check, seed=options.seed,
                                        num_threads=options.num_threads)
         timings["matching"] += (time.perf_counter() - t) * 1e3
         if len(matches) < options.min_matches:
@@ -598,26 +709,27 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
     if heading is None or prior.heading_sigma_deg > options.max_heading_sigma_deg:
         # Unknown heading: try views of the nearest panorama all around, keep the best.
         step = options.heading_search_step_deg
+        window = view_window(camera, None, 0.0, options)
         best = None
         for h in np.arange(0.0, 360.0, step):
-            result = match(nearby[0][0], float(h))
+            result = match(nearby[0][0], float(h), window)
             searched[float(h)] = result
             if best is None or len(result[2]) > len(searched[best][2]):
                 best = float(h)
         heading = best
-    view_heading = (round(float(heading) / options.heading_step_deg) * options.heading_step_deg) % 360.0
 
+    view_heading = (round(float(heading) / options.heading_step_deg) * options.heading_step_deg) % 360.0
     uses, per_pano = [], []
     for i, (pano, distance) in enumerate(nearby):
         if i == 0 and view_heading in searched:
             view, num_matches, kept = searched[view_heading]
         else:
-            view, num_matches, kept = match(pano, view_heading)
+            window = view_window(camera, pano_centers[i], view_heading, options)
+            view, num_matches, kept = match(pano, view_heading, window)
         per_pano.append((view, kept))
         uses.append([pano.pano_id, float(distance), view_heading, num_matches, len(kept), 0, 0])
 
     # 4. Tracks: frame feature -> (panorama, bearing in its own frame).
-    view_cam = _core.enu_from_virtual_cam(view_heading, 0.0, 0.0)
     obs_frame, obs_pano, obs_bearing = [], [], []
     # SIFT repeats a keypoint once per dominant orientation: one track per frame
     # location, one frame feature per view location.
@@ -628,8 +740,9 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
             kept = kept[np.unique(view.first_of_location[kept[:, 1]], return_index=True)[1]]
         if len(kept) < options.min_matches:
             continue
-        xy = view.xy[kept[:, 1]]
-        rays = np.c_[(xy[:, 0] - camera.cx) / camera.fx, (xy[:, 1] - camera.cy) / camera.fy, np.ones(len(xy))]
+        xy, vc = view.xy[kept[:, 1]], view.camera
+        rays = np.c_[(xy[:, 0] - vc.cx) / vc.fx, (xy[:, 1] - vc.cy) / vc.fy, np.ones(len(xy))]
+        view_cam = _core.enu_from_virtual_cam(view.heading_deg, 0.0, 0.0)
         pano_from_view = _core.enu_from_pano(float(nearby[p][0].heading_deg)).T @ view_cam
         bearings = rays @ pano_from_view.T
         bearings /= np.linalg.norm(bearings, axis=1, keepdims=True)
@@ -638,8 +751,9 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
         obs_bearing.append(bearings)
     if not obs_frame:
         note = "".join(f"; {k}: {v}" for k, v in unreadable.items())
-        return failed("too_few_matches", f"no panorama kept {options.min_matches} or more matches after K-VLD"
-                      + note, origin, _uses(uses))
+        found = ", ".join(f"{u[3]}/{u[4]}" for u in uses)
+        return failed("too_few_matches", f"no panorama kept {options.min_matches} or more matches after K-VLD "
+                      f"(ratio-test/K-VLD matches per panorama: {found})" + note, origin, _uses(uses))
     obs_frame = np.concatenate(obs_frame)
     obs_pano = np.concatenate(obs_pano)
     obs_bearing = np.concatenate(obs_bearing)
@@ -670,17 +784,47 @@ class _Matched:
 
 
 def _failed(options: LocalizeOptions, timings: dict[str, float], t_start: float, status: str, message: str,
-            origin=None, uses=(), num_tracks: int = 0) -> FrameResult:
+            origin=None, uses=(), num_tracks: int = 0, n: int | None = None) -> FrameResult:
     """A FrameResult without a pose."""
     timings = {**timings, "total": (time.perf_counter() - t_start) * 1e3}
     nan3 = np.full(3, np.nan)
+    if n is None:
+        n = options.min_common_panoramas if options.min_common_panoramas != "auto" else 0
     return FrameResult(status, message, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, nan3,
                        np.full((3, 3), np.nan), np.full((3, 3), np.nan), origin, options.method,
-                       options.min_common_panoramas, tuple(uses), num_tracks, 0, math.nan, timings)
+                       n, tuple(uses), num_tracks, 0, math.nan, timings)
+
+
+def _track_counts(m: _Matched) -> np.ndarray:
+    """For each n = 1, 2, ...: how many tracks are matched in at least n panoramas (index n - 1)."""
+    if len(m.obs_frame) == 0:
+        return np.zeros(0, np.int64)
+    _, per_track = np.unique(m.obs_frame, return_counts=True)
+    return np.array([int(np.sum(per_track >= n)) for n in range(1, int(per_track.max()) + 1)])
 
 
 def _solve(m: _Matched, options: LocalizeOptions) -> FrameResult:
-    """One variant's tracks (``min_common_panoramas``) and geometry on the shared matches."""
+    """One variant's geometry on the shared matches, with n fixed or chosen per frame ("auto")."""
+    if options.min_common_panoramas != "auto":
+        return _solve_n(m, options, max(options.min_common_panoramas, 2 if options.method == "fixed" else 1))
+    lowest = max(options.auto_lowest_n, 2 if options.method == "fixed" else 1)
+    counts = _track_counts(m)
+    need = max(options.auto_min_tracks, options.min_inliers)
+    enough = [n for n in range(lowest, len(counts) + 1) if counts[n - 1] >= need]
+    if not enough:
+        n = max(lowest, min(len(counts), 2))
+        return _solve_n(m, options, n, f" (no n has {need} tracks; matched in >= 1, 2, ... panoramas: "
+                        f"{', '.join(str(c) for c in counts) or 'none'})")
+    result = None
+    for n in range(max(enough), lowest - 1, -1):
+        result = _solve_n(m, options, n)
+        if result.ok:
+            break
+    return result
+
+
+def _solve_n(m: _Matched, options: LocalizeOptions, n_min: int, note: str = "") -> FrameResult:
+    """One variant's tracks (those matched in at least ``n_min`` panoramas) and geometry."""
     camera, prior, origin, radius = m.camera, m.prior, m.origin, m.radius
     pano_centers, pano_rotations, frame_features = m.pano_centers, m.pano_rotations, m.frame_features
     uses = [list(row) for row in m.uses]  # each variant fills in its own track and inlier counts
@@ -688,10 +832,9 @@ def _solve(m: _Matched, options: LocalizeOptions) -> FrameResult:
     t_start, known_alt = m.t_start, m.known_alt
 
     def failed(status: str, message: str, origin=None, uses=(), num_tracks=0) -> FrameResult:
-        return _failed(options, timings, t_start, status, message, origin, uses, num_tracks)
+        return _failed(options, timings, t_start, status, message, origin, uses, num_tracks, n_min)
 
     obs_frame, obs_pano, obs_bearing = m.obs_frame, m.obs_pano, m.obs_bearing
-    n_min = options.min_common_panoramas if options.method == "bundle" else max(options.min_common_panoramas, 2)
     frame_ids, obs_track = np.unique(obs_frame, return_inverse=True)
     counts = np.bincount(obs_track, minlength=len(frame_ids))
     keep_track = counts >= n_min
@@ -704,7 +847,7 @@ def _solve(m: _Matched, options: LocalizeOptions) -> FrameResult:
         uses[p][5] = int(np.sum(obs_pano == p))
     if len(frame_ids) < options.min_inliers:
         return failed("too_few_tracks", f"{len(frame_ids)} tracks are matched in at least {n_min} panoramas "
-                      f"(need {options.min_inliers})", origin, _uses(uses), len(frame_ids))
+                      f"(need {options.min_inliers}){note}", origin, _uses(uses), len(frame_ids))
 
     # 5. Geometry.
     t0 = time.perf_counter()
@@ -719,6 +862,7 @@ def _solve(m: _Matched, options: LocalizeOptions) -> FrameResult:
         pixel_sigma_px=options.pixel_sigma_px, bearing_sigma_rad=options.pixel_sigma_px / camera.fx,
         tukey_c=options.tukey_c, num_stages=options.tukey_stages, initial_scale=options.tukey_initial_scale,
         linear_solver=options.linear_solver, min_inliers=options.min_inliers,
+        max_position_sigma_m=options.max_position_sigma_m,
         seed=options.seed, fix_panoramas=options.method == "fixed")
     fixed = options.method == "fixed"
     init = bundle.initialize_from_panoramas(bundle_options) if fixed else bundle.initialize(bundle_options)
@@ -727,25 +871,22 @@ def _solve(m: _Matched, options: LocalizeOptions) -> FrameResult:
         status = "degenerate_geometry" if init.status == "initialization_failed" else "too_few_tracks"
         return failed(status, f"{options.method} initialisation: {init.status}", origin, _uses(uses),
                       len(frame_ids))
-    if options.solver == "scipy":
-        from gsvloc.baseline import BundleProblem, solve_pose_scipy
-
-        problem = BundleProblem(camera, pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing,
-                                prior_center, prior_sigma)
-        solved = solve_pose_scipy(problem, init, bundle_options)
-    else:
-        solved = bundle.solve_from(init, bundle_options)
+    # A direct robust solve first; where it gives no pose, graduated robustness (Tukey's c shrinking from
+    # fallback_tukey_initial_scale * c), which pulls in a start that is several sigmas off.
+    attempts = [(options.tukey_stages, options.tukey_initial_scale)]
+    if options.fallback_tukey_stages > 0:
+        attempts.append((options.fallback_tukey_stages, options.fallback_tukey_initial_scale))
+    for stages, scale in attempts:
+        bundle_options.num_stages, bundle_options.initial_scale = stages, scale
+        solved, failure = _attempt(m, options, bundle, init, bundle_options, n_min, pixels, obs_track, obs_pano,
+                                   obs_bearing, prior_center, prior_sigma)
+        if failure is None:
+            break
     timings["geometry"] = (time.perf_counter() - t0) * 1e3
-    if solved.status != "ok":
-        status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed",
-                  "degenerate": "degenerate_geometry"}.get(solved.status, "too_few_inliers")
-        return failed(status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)", origin,
-                      _uses(uses), len(frame_ids))
     for p in range(m.num_panoramas):
-        uses[p][6] = int(solved.pano_inliers[p])
-    if solved.rms_reprojection_px > options.max_rms_reprojection_px:
-        return failed("implausible_solution", f"RMS reprojection error {solved.rms_reprojection_px:.2f} px exceeds "
-                      f"{options.max_rms_reprojection_px:g} px", origin, _uses(uses), len(frame_ids))
+        uses[p][6] = int(solved.pano_inliers[p]) if solved is not None and solved.status == "ok" else 0
+    if failure is not None:
+        return failed(*failure, origin, _uses(uses), len(frame_ids))
     center = solved.center_enu
     nearest = float(np.min(np.linalg.norm(pano_centers[:, :2] - center[:2], axis=1)))
     if nearest > options.search_radius_m or np.linalg.norm(center[:2]) > radius + 3 * prior.position_sigma_m:
@@ -759,8 +900,46 @@ def _solve(m: _Matched, options: LocalizeOptions) -> FrameResult:
     return FrameResult(
         "ok", "", float(lat), float(lon), float(alt) if known_alt else math.nan, heading_deg, pitch_deg, roll_deg,
         center.copy(), solved.enu_from_cam.copy(), solved.center_covariance.copy(), origin, options.method,
-        options.min_common_panoramas, _uses(uses), len(frame_ids), int(solved.num_inliers),
+        n_min, _uses(uses), len(frame_ids), int(solved.num_inliers),
         float(solved.rms_reprojection_px), dict(timings))
+
+
+def _attempt(m: _Matched, options: LocalizeOptions, bundle, init, bundle_options, n_min: int, pixels, obs_track,
+             obs_pano, obs_bearing, prior_center, prior_sigma) -> tuple[Any, tuple[str, str] | None]:
+    """One solve of a variant's geometry and its checks: (solution, None) or (solution, (status, message))."""
+    camera, pano_centers, pano_rotations = m.camera, m.pano_centers, m.pano_rotations
+    if options.solver == "scipy":
+        from gsvloc.baseline import BundleProblem, solve_pose_scipy
+
+        problem = BundleProblem(camera, pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing,
+                                prior_center, prior_sigma)
+        solved = solve_pose_scipy(problem, init, bundle_options)
+    else:
+        solved = bundle.solve_from(init, bundle_options)
+    if solved.status != "ok":
+        status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed",
+                  "degenerate": "degenerate_geometry"}.get(solved.status, "too_few_inliers")
+        return solved, (status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)")
+    tracks = len(solved.inlier)
+    if solved.num_inliers < options.min_inlier_ratio * tracks:
+        return solved, ("too_few_inliers", f"{solved.num_inliers} of {tracks} tracks are inliers (need "
+                        f"{options.min_inlier_ratio:.0%}): the matches do not agree on one pose")
+    supporting = int(np.sum(np.asarray(solved.pano_inliers) >= options.min_pano_inliers))
+    if n_min == 1 and supporting < 2:
+        return solved, ("degenerate_geometry", f"at n = 1 two panoramas need {options.min_pano_inliers} inliers "
+                        f"each (inliers per panorama: {', '.join(str(int(i)) for i in solved.pano_inliers)})")
+    if solved.rms_reprojection_px > options.max_rms_reprojection_px:
+        return solved, ("implausible_solution", f"RMS reprojection error {solved.rms_reprojection_px:.2f} px "
+                        f"exceeds {options.max_rms_reprojection_px:g} px")
+    if options.solver == "ceres":
+        horizontal = solved.center_covariance[:2, :2]
+        if not np.all(np.isfinite(horizontal)):
+            return solved, ("degenerate_geometry", "the position covariance could not be computed")
+        sigma = float(np.sqrt(max(np.linalg.eigvalsh(horizontal)[-1], 0.0)))
+        if sigma > options.max_position_sigma_m:
+            return solved, ("degenerate_geometry", f"the data does not pin the position down: its largest "
+                            f"horizontal 1-sigma is {sigma:.1f} m (at most {options.max_position_sigma_m:g} m)")
+    return solved, None
 
 
 def _first_of_each_location(xy: np.ndarray) -> np.ndarray:

@@ -91,7 +91,11 @@ def _parse_int(cell: str) -> int:
     return value
 
 
-_CELL_PARSERS = {float: _parse_float, int: _parse_int, str: str}
+def _parse_optional_float(cell: str) -> float:
+    return math.nan if cell == "" else _parse_float(cell)
+
+
+_CELL_PARSERS = {float: _parse_float, int: _parse_int, str: str, "optional": _parse_optional_float}
 
 
 def _first_bad(ok) -> int | None:
@@ -159,7 +163,8 @@ def _table(name: str, header: Sequence[str], rows: Sequence[tuple[int, Sequence[
                 values[column].append(parse(cells[j]))
             except ValueError as exc:
                 raise InputError(f"{name} line {line}, column {column}: {exc}") from None
-    arrays = {column: values[column] if kind is str else np.array(values[column], dtype=np.dtype(kind))
+    arrays = {column: values[column] if kind is str else
+              np.array(values[column], dtype=np.float64 if kind == "optional" else np.dtype(kind))
               for column, kind in columns.items()}
     return Table(name, np.array([line for line, _ in rows], dtype=np.int64), arrays)
 
@@ -454,7 +459,31 @@ def parse_polyline_csv(text: str, name: str = "ground_truth_polyline.csv") -> np
     return table.stack("lat_deg", "lon_deg")
 
 
-def _panorama_records(table: Table, folder: Path | None) -> list[PanoramaRecord]:
+def parse_panorama_table(text: str, name: str, optional: Sequence[str] = ()) -> Table:
+    """Parse a panorama metadata CSV (the columns of ``panoramas.csv``) into a checked Table.
+
+    The checks and messages are those of :func:`parse_panoramas_csv`, except that the
+    float columns named in ``optional`` may be absent or have empty cells, which
+    become NaN (e.g. ``alt_m``: Street View metadata has no altitude), and that a
+    missing ``captured`` column means no date is known.
+
+    Raises:
+        InputError: naming the file, line and column of the first problem.
+    """
+    header = {cell.strip() for cell in text.split("\n", 1)[0].rstrip("\r").split(",")}
+    columns = {c: k for c, k in PANORAMAS_COLUMNS.items()
+               if (c not in optional and c != "captured") or c in header}
+    table = parse_csv(text, name, {c: ("optional" if c in optional else k) for c, k in columns.items()})
+    for column in optional:
+        if column not in table.columns:
+            table.columns[column] = np.full(len(table), np.nan)
+    if "captured" not in table.columns:  # no capture dates: unknown
+        table.columns["captured"] = [""] * len(table)
+    _panorama_records(table, None, validate_only=True)
+    return table
+
+
+def _panorama_records(table: Table, folder: Path | None, validate_only: bool = False) -> list[PanoramaRecord]:
     ids = table["pano_id"]
     table.require("pano_id", [bool(i) for i in ids], "is empty")
     seen: set[str] = set()
@@ -467,6 +496,8 @@ def _panorama_records(table: Table, folder: Path | None) -> list[PanoramaRecord]
     table.require_lat_lon()
     table.require("captured", [_CAPTURED.fullmatch(c) is not None for c in table["captured"]],
                   "is not an ISO 8601 date (YYYY-MM or YYYY-MM-DD) or empty")
+    if validate_only:
+        return []
     return [PanoramaRecord(**{column: table[column][i] if kind is str else float(table[column][i])
                               for column, kind in PANORAMAS_COLUMNS.items()})
             for i in range(len(table))]

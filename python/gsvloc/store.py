@@ -33,7 +33,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from datetime import date, datetime
 from io import BytesIO
 from pathlib import Path
@@ -43,11 +43,11 @@ import numpy as np
 import pymap3d
 
 from gsvloc.io import InputError, read_image
-from gsvloc.readers import parse_panoramas_csv, read_text
+from gsvloc.readers import parse_panorama_table, read_text
 from gsvloc.types import PANORAMA_COLUMNS
 
-SCHEMA_VERSION = 1
-"""The ``PRAGMA user_version`` this module writes and reads."""
+SCHEMA_VERSION = 2
+"""The ``PRAGMA user_version`` this module writes and reads (version 1 stores are upgraded on open)."""
 
 APPLICATION_ID = 0x67737673
 """``PRAGMA application_id`` of a gsvloc panorama store (ASCII "gsvs")."""
@@ -66,15 +66,14 @@ _TIE_RESOLUTION_M = 1e-6  # distances equal to this resolution are ties, ordered
 _IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 _JPEG_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 
-_SCHEMA = (
-    """CREATE TABLE panoramas (
+_PANORAMAS_TABLE = """CREATE TABLE {name} (
         id INTEGER PRIMARY KEY,
         pano_id TEXT NOT NULL UNIQUE,
         image_path TEXT NOT NULL,
         lat_deg REAL NOT NULL,
         lon_deg REAL NOT NULL,
         alt_m REAL,
-        heading_deg REAL NOT NULL,
+        heading_deg REAL,
         pitch_deg REAL NOT NULL,
         roll_deg REAL NOT NULL,
         captured TEXT NOT NULL,
@@ -84,7 +83,9 @@ _SCHEMA = (
         image_sha256 TEXT,
         ecef_x_m REAL NOT NULL,
         ecef_y_m REAL NOT NULL,
-        ecef_z_m REAL NOT NULL)""",
+        ecef_z_m REAL NOT NULL)"""
+_SCHEMA = (
+    _PANORAMAS_TABLE.format(name="panoramas"),
     """CREATE TABLE features (
         panorama INTEGER NOT NULL REFERENCES panoramas(id) ON DELETE CASCADE,
         key TEXT NOT NULL,
@@ -187,13 +188,18 @@ class ImportReport:
     skipped: dict[str, int] = field(default_factory=dict)
     features_dropped: int = 0
     not_2to1: tuple[str, ...] = ()
+    headings: tuple = ()  # gsvloc.headings.HeadingEstimate of each panorama whose heading was estimated
 
     def __str__(self) -> str:
         skipped = sum(self.skipped.values())
         reasons = f" ({', '.join(f'{r}: {n}' for r, n in sorted(self.skipped.items()))})" if skipped else ""
-        return (f"{self.source}: {self.imported} imported, {self.updated} updated, {self.unchanged} unchanged, "
+        text = (f"{self.source}: {self.imported} imported, {self.updated} updated, {self.unchanged} unchanged, "
                 f"{skipped} skipped{reasons}; {self.features_dropped} cached feature(s) dropped; "
                 f"{len(self.not_2to1)} image(s) not 2:1")
+        for h in self.headings:
+            text += (f"\n  heading of {h.pano_id}: {h.heading_deg:.1f} deg from {', '.join(h.neighbours)}"
+                     f" ({h.num_inliers} inliers)" if h.ok else f"\n  heading of {h.pano_id}: none ({h.message})")
+        return text
 
 
 @dataclass(frozen=True)
@@ -302,6 +308,9 @@ class PanoramaStore:
         if application_id != APPLICATION_ID:
             raise InputError(f"PanoramaStore: {self.path} is an SQLite database but not a gsvloc panorama store "
                              f"(application_id {application_id:#x}, expected {APPLICATION_ID:#x})")
+        if version == 1:
+            _upgrade_from_v1(conn)
+            version = _pragma(conn, "user_version")
         if version != SCHEMA_VERSION:
             newer = " (written by a newer gsvloc; upgrade gsvloc)" if version > SCHEMA_VERSION else ""
             raise InputError(f"PanoramaStore: {self.path} has schema version {version}; this gsvloc reads "
@@ -343,6 +352,7 @@ class PanoramaStore:
             dataset: e.g. a ``gsvloc.Dataset``.
             verify_images: read and decode every image now (see :meth:`import_folder`).
             progress: called as ``progress(phase, done, total)``.
+            missing_heading: "error" or "estimate" (see above).
 
         Returns:
             The :class:`ImportReport`.
@@ -369,7 +379,7 @@ class PanoramaStore:
         return self._import(rows, source, {}, verify_images, progress)
 
     def import_folder(self, path: str | os.PathLike, *, verify_images: bool = True,
-                      progress: Progress | None = None) -> ImportReport:
+                      progress: Progress | None = None, missing_heading: str = "error") -> ImportReport:
         """Import a folder of equirectangular images and their metadata, in one transaction.
 
         The metadata is, in this order of preference: ``panoramas.csv`` in the folder
@@ -396,8 +406,11 @@ class PanoramaStore:
         ``date``, ``imageDate``, ``captureTime``. ``tilt`` (90 = level) becomes
         ``pitch_deg = tilt - 90``; ``originPitch`` and ``pose.pitch`` are already pitches
         (0 = level). A record with
-        no heading is an error: the heading of the centre column cannot be guessed. A
-        record without altitude is stored with ``alt_m = None``. Records whose
+        no heading is an error unless ``missing_heading="estimate"``: it is then stored
+        with ``heading_deg = None``, and :func:`gsvloc.estimate_pano_headings` (or
+        :meth:`estimate_headings`) estimates it from the panoramas around it. A record
+        without altitude, or a CSV without the ``alt_m`` column or with an empty cell,
+        is stored with ``alt_m = None``; absent pitch and roll are 0. Records whose
         ``status`` is not "OK" are skipped and counted in the report. The image is the
         ``file`` key (relative to the folder) or the first of ``<pano_id>.jpg``,
         ``.jpeg``, ``.png`` in the folder.
@@ -430,12 +443,8 @@ class PanoramaStore:
             WGS-84 degrees and metres; headings clockwise from true north; the Street View
             tilt mapping above.
         """
-        metadata = _metadata_file(Path(path))
-        if metadata.suffix.lower() == ".csv":
-            rows, skipped = _rows_from_csv(metadata), {}
-        else:
-            rows, skipped = _rows_from_json(metadata)
-        return self._import(rows, str(metadata), skipped, verify_images, progress)
+        rows, source, skipped = _read_rows(Path(path), _headings_required("import_folder", missing_heading))
+        return self._import(rows, source, skipped, verify_images, progress)
 
     def _import(self, rows: list[_Row], source: str, skipped: dict[str, int], verify_images: bool,
                 progress: Progress | None) -> ImportReport:
@@ -683,6 +692,51 @@ class PanoramaStore:
         return self._db.execute("SELECT 1 FROM features JOIN panoramas ON panoramas.id = features.panorama "
                                 "WHERE pano_id = ? AND key = ?", (pano_id, key)).fetchone() is not None
 
+    def set_heading(self, pano_id: str, heading_deg: float | None) -> None:
+        """Set (or, with None, clear) a panorama's heading; its cached views are dropped.
+
+        Raises:
+            KeyError: an unknown pano id.
+            ValueError: a heading that is not a finite number.
+        """
+        if heading_deg is not None:
+            if isinstance(heading_deg, bool) or not isinstance(heading_deg, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(float(heading_deg)):
+                raise ValueError(f"PanoramaStore.set_heading: heading_deg must be a finite number or None "
+                                 f"(got {heading_deg!r})")
+            heading_deg = float(heading_deg) % 360.0
+        rowid = self._panorama_rowid(pano_id)
+        with _transaction(self._db):
+            self._db.execute("UPDATE panoramas SET heading_deg = ? WHERE id = ?", (heading_deg, rowid))
+            self._db.execute("DELETE FROM features WHERE panorama = ?", (rowid,))
+        self._own_writes += 1
+
+    def estimate_headings(self, **kwargs) -> dict:
+        """Estimate and store the heading of every panorama that has none.
+
+        See :func:`gsvloc.headings.estimate_pano_headings` (its keyword arguments are
+        passed on). Panoramas whose heading cannot be estimated keep none (and are not
+        used by ``localize_frame``).
+
+        Returns:
+            pano_id -> :class:`gsvloc.headings.HeadingEstimate`.
+        """
+        from gsvloc.headings import estimate_pano_headings
+
+        unknown = [p for p in self if p.heading_deg is None]
+        if not unknown:
+            return {}
+        radius = kwargs.get("radius_m", 40.0)
+        involved = {p.pano_id: p for p in unknown}
+        for p in unknown:
+            for q in self.near(p.lat_deg, p.lon_deg, radius_m=radius):
+                involved.setdefault(q.pano_id, q)
+        estimates = estimate_pano_headings(list(involved.values()), **kwargs)
+        for pano_id, estimate in estimates.items():
+            if estimate.ok:
+                self.set_heading(pano_id, estimate.heading_deg)
+        return estimates
+
     def _panorama_rowid(self, pano_id: str) -> int:
         row = self._db.execute("SELECT id FROM panoramas WHERE pano_id = ?", (pano_id,)).fetchone()
         if row is None:
@@ -691,12 +745,16 @@ class PanoramaStore:
 
 
 def import_source(store_path: str | os.PathLike, source_path: str | os.PathLike, *, verify_images: bool = True,
-                  progress: Progress | None = None) -> ImportReport:
+                  progress: Progress | None = None, missing_heading: str = "error") -> ImportReport:
     """Open (or create) the store at ``store_path`` and import ``source_path`` into it.
 
     ``source_path`` is anything :meth:`PanoramaStore.import_folder` takes: a folder with
     ``panoramas.csv`` or one JSON file, a gsvloc dataset folder, or the metadata file
     itself. This is what ``gsvloc import STORE SOURCE`` runs.
+
+    With ``missing_heading="estimate"``, records without a heading are imported with
+    none and then estimated from their neighbours (:meth:`PanoramaStore.estimate_headings`);
+    the report's ``headings`` holds the estimates.
 
     Returns:
         The :class:`ImportReport`.
@@ -708,10 +766,68 @@ def import_source(store_path: str | os.PathLike, source_path: str | os.PathLike,
         As :meth:`PanoramaStore.import_folder`.
     """
     with PanoramaStore(store_path) as store:
-        return store.import_folder(source_path, verify_images=verify_images, progress=progress)
+        report = store.import_folder(source_path, verify_images=verify_images, progress=progress,
+                                     missing_heading=missing_heading)
+        if missing_heading == "estimate":
+            report = replace(report, headings=tuple(store.estimate_headings().values()))
+        return report
 
 
 # --------------------------------------------------------------------------------------- helpers
+
+
+def read_metadata(path: str | os.PathLike, *, missing_heading: str = "error") -> list[_PanoramaFields]:
+    """The panorama records of a folder or metadata file, without a store.
+
+    Reads the same files and formats as :meth:`PanoramaStore.import_folder` and checks
+    them the same way, but neither opens the images nor writes anything.
+
+    Args:
+        path: the folder, or its metadata file.
+        missing_heading: "error" (a record without heading is an error) or "estimate"
+            (it gets ``heading_deg = None``; see :func:`gsvloc.estimate_pano_headings`).
+
+    Raises:
+        InputError: as :meth:`PanoramaStore.import_folder`.
+        ValueError: an unknown ``missing_heading``.
+    """
+    rows, _, _ = _read_rows(Path(path), _headings_required("read_metadata", missing_heading))
+    _check_unique(rows)
+    return [_PanoramaFields(**{f.name: getattr(r, f.name) for f in fields(_PanoramaFields)}) for r in rows]
+
+
+def _read_rows(path: Path, heading_required: bool) -> tuple[list[_Row], str, dict[str, int]]:
+    metadata = _metadata_file(path)
+    if metadata.suffix.lower() == ".csv":
+        return _rows_from_csv(metadata, heading_required), str(metadata), {}
+    rows, skipped = _rows_from_json(metadata, heading_required)
+    return rows, str(metadata), skipped
+
+
+def _headings_required(owner: str, missing_heading: str) -> bool:
+    if missing_heading not in ("error", "estimate"):
+        raise ValueError(f"{owner}: missing_heading must be 'error' or 'estimate' (got {missing_heading!r})")
+    return missing_heading == "error"
+
+
+def _upgrade_from_v1(conn: sqlite3.Connection) -> None:
+    """Version 1 required a heading; version 2 allows none (NULL). SQLite cannot drop a
+    NOT NULL constraint in place, so the table is rebuilt in one transaction (its
+    features and index keep their ids)."""
+    conn.execute("PRAGMA foreign_keys = OFF")
+    try:
+        with _transaction(conn):
+            if _pragma(conn, "user_version") != 1:  # upgraded by another process meanwhile
+                return
+            conn.execute(_PANORAMAS_TABLE.format(name="panoramas_v2"))
+            conn.execute("INSERT INTO panoramas_v2 SELECT * FROM panoramas")
+            conn.execute("DROP TABLE panoramas")
+            conn.execute("ALTER TABLE panoramas_v2 RENAME TO panoramas")
+            if conn.execute("PRAGMA foreign_key_check").fetchone() is not None:
+                raise sqlite3.DatabaseError("foreign key check failed while upgrading the schema")
+            conn.execute("PRAGMA user_version = 2")
+    finally:
+        conn.execute("PRAGMA foreign_keys = ON")
 
 
 @functools.cache
@@ -837,18 +953,28 @@ def _metadata_file(path: Path) -> Path:
     return jsons[0].absolute()
 
 
-def _rows_from_csv(csv_path: Path) -> list[_Row]:
-    """Rows of a panoramas.csv, parsed by the dataset reader (one parser for the format)."""
-    records = parse_panoramas_csv(read_text(csv_path), str(csv_path))
+def _rows_from_csv(csv_path: Path, heading_required: bool = True) -> list[_Row]:
+    """Rows of a panoramas.csv, parsed by the dataset reader (one parser for the format).
+
+    ``alt_m``, ``pitch_deg`` and ``roll_deg`` may be absent or empty (no altitude, level),
+    as may ``captured`` (no date) and, unless headings are required, ``heading_deg``.
+    """
+    optional = ("alt_m", "pitch_deg", "roll_deg") + (() if heading_required else ("heading_deg",))
+    table = parse_panorama_table(read_text(csv_path), str(csv_path), optional)
     folder, source = csv_path.parent, str(csv_path)
     rows = []
-    for line, record in enumerate(records, start=2):
-        raw = {name: (f"column {name!r}", getattr(record, name)) for name in PANORAMA_COLUMNS}
-        rows.append(_make_row(f"{csv_path}: line {line}", raw, lambda _, f=record.file: folder / f, source))
+    for i in range(len(table)):
+        raw = {}
+        for name in PANORAMA_COLUMNS:
+            value = table[name][i]
+            if not (isinstance(value, float) and math.isnan(value)):
+                raw[name] = (f"column {name!r}", value)
+        rows.append(_make_row(f"{csv_path}: line {table.lines[i]}", raw, lambda _, f=table["file"][i]: folder / f,
+                              source, heading_required))
     return rows
 
 
-def _rows_from_json(json_path: Path) -> tuple[list[_Row], dict[str, int]]:
+def _rows_from_json(json_path: Path, heading_required: bool = True) -> tuple[list[_Row], dict[str, int]]:
     folder, source = json_path.parent, str(json_path)
     try:
         document = json.loads(json_path.read_text(encoding="utf-8"))
@@ -872,13 +998,14 @@ def _rows_from_json(json_path: Path) -> tuple[list[_Row], dict[str, int]]:
                     raw[name] = (f"key {key!r}", value)
                     break
             else:
-                if name in ("pano_id", "lat_deg", "lon_deg", "heading_deg"):
+                if name in ("pano_id", "lat_deg", "lon_deg") or (name == "heading_deg" and heading_required):
                     raise InputError(f"{where}: no {name} (looked for keys {', '.join(keys)})")
         label, value = raw.get("pitch_deg", (None, None))
         if label == "key 'tilt'":  # Street View tilt: 90 = level
             raw["pitch_deg"] = ("key 'tilt' (pitch_deg = tilt - 90)",
                                 _parse_number(where, label, value, 0.0, 180.0) - 90.0)
-        rows.append(_make_row(where, raw, lambda pano_id: _json_image(where, raw, pano_id, folder), source))
+        rows.append(_make_row(where, raw, lambda pano_id: _json_image(where, raw, pano_id, folder), source,
+                              heading_required))
     return rows, dict(skipped)
 
 
@@ -905,15 +1032,16 @@ def _json_image(where: str, raw: dict, pano_id: str, folder: Path) -> Path:
                      f"{', '.join(c.name for c in candidates)} is in {folder}")
 
 
-def _make_row(where: str, raw: dict[str, tuple[str, object]], image_of: Callable[[str], Path], source: str
-              ) -> _Row:
+def _make_row(where: str, raw: dict[str, tuple[str, object]], image_of: Callable[[str], Path], source: str,
+              heading_required: bool = True) -> _Row:
     """Validate one record. ``raw`` maps field names to (label for messages, value); a field
     that is absent takes its default (alt_m None, pitch and roll 0, captured empty).
     ``image_of(pano_id)`` gives the image path."""
     def number(name: str, lo: float = -math.inf, hi: float = math.inf, required: bool = True, default=None):
         if name not in raw:
             if required:
-                raise InputError(f"{where}: no {name}")
+                hint = " (pass missing_heading='estimate' to estimate it)" if name == "heading_deg" else ""
+                raise InputError(f"{where}: no {name}{hint}")
             return default
         label, value = raw[name]
         return _parse_number(where, label, value, lo, hi)
@@ -925,7 +1053,8 @@ def _make_row(where: str, raw: dict[str, tuple[str, object]], image_of: Callable
     return _Row(where=f"{where} (pano_id {pano_id!r})", pano_id=pano_id,
                 image_path=Path(os.path.abspath(image_of(pano_id))),
                 lat_deg=number("lat_deg", -90.0, 90.0), lon_deg=number("lon_deg", -180.0, 180.0),
-                alt_m=number("alt_m", required=False), heading_deg=number("heading_deg"),
+                alt_m=number("alt_m", required=False),
+                heading_deg=number("heading_deg", required=heading_required),
                 pitch_deg=number("pitch_deg", -90.0, 90.0, required=False, default=0.0),
                 roll_deg=number("roll_deg", -180.0, 180.0, required=False, default=0.0),
                 captured=_parse_captured(where, *raw.get("captured", ("captured", ""))), source=source)

@@ -42,6 +42,10 @@ struct SiftOptions {
   double contrast_threshold = 0.04; // On the DoG, images scaled to [0, 1] (Lowe).
   double edge_threshold = 10.0;     // Principal-curvature ratio limit (Lowe).
   double sigma = 1.6;               // Base blur of octave 0, pixels.
+  // RootSIFT (Arandjelovic & Zisserman, CVPR 2012): each descriptor is
+  // L1-normalised and square-rooted, so that L2 matching compares them with
+  // the Hellinger kernel. Descriptors are then unit-norm.
+  bool root_sift = false;
   // OpenCV's SIFT always doubles the image first (first octave -1).
   bool Check(std::string* error) const;
 };
