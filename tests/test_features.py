@@ -170,3 +170,31 @@ def test_more_bad_inputs(churchill_features):
         gsvloc.Matches(np.zeros((3, 2), np.int64), np.zeros(2))
     with pytest.raises(ValueError, match=r"Features: xy must have shape \(2, 2\), N from len\(scale\) \(got shape \(3, 2\)\)"):
         gsvloc.Features(np.zeros((3, 2)), np.ones(2), np.zeros(2), np.zeros(2), np.zeros((2, 128)))
+
+
+def test_root_sift_is_the_hellinger_map_of_sift_and_matches_more_correctly(churchill_features):
+    image = load("1.png")
+    plain = churchill_features[1]
+    root = gsvloc.extract_features(image, root_sift=True)
+    np.testing.assert_array_equal(root.xy, plain.xy)  # same keypoints
+    d = plain.descriptors.astype(np.float64)
+    expected = np.sqrt(d / d.sum(axis=1, keepdims=True))
+    np.testing.assert_allclose(root.descriptors, expected, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(root.descriptors, axis=1), 1.0, atol=1e-5)
+    fb = gsvloc.extract_features(load("3.png"), root_sift=True)
+    rooted = gsvloc.match_features(root, fb, 0.8)
+    sifted = gsvloc.match_features(plain, churchill_features[3], 0.8)
+    assert correct_mask(root, fb, rooted, homography(3)).sum() >= correct_mask(
+        plain, churchill_features[3], sifted, homography(3)).sum()
+
+
+def test_cross_check_keeps_exactly_the_mutual_nearest_neighbours(churchill_features):
+    fa, fb = churchill_features[1], churchill_features[4]
+    crossed = gsvloc.match_features(fa, fb, 0.8, cross_check=True)
+    ratio = gsvloc.match_features(fa, fb, 0.8)
+    # The nearest neighbour in a of each b, by brute force (FLANN with 128 checks is near exact here).
+    da, db = fa.descriptors.astype(np.float32), fb.descriptors.astype(np.float32)
+    back = np.array([int(np.argmin(np.sum((da - db[j]) ** 2, axis=1))) for j in ratio.indices[:, 1]])
+    mutual = ratio.indices[back == ratio.indices[:, 0]]
+    agree = len(set(map(tuple, mutual)) & set(map(tuple, crossed.indices)))
+    assert agree >= 0.98 * max(len(mutual), len(crossed))

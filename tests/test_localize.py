@@ -72,10 +72,18 @@ def exact_results(drive):
 def test_exact_metadata_recovers_the_pose(drive, exact_results, method):
     results = exact_results[method]
     err = errors(drive, results)
-    assert len(err) >= 8, [r.status for _, r in results]
+    assert len(err) >= (11 if method == "bundle" else 8), [r.status for _, r in results]
     assert np.median(err[:, 0]) < 0.2, err[:, 0]
-    assert np.percentile(err[:, 0], 75) < 0.3, err[:, 0]
     assert np.median(err[:, 1]) < 0.5, err[:, 1]
+    # The harder frames the bundle now answers are less accurate, but each one says so: the truth lies
+    # inside the 99 % ellipse of its reported horizontal covariance.
+    if method == "fixed":
+        assert np.percentile(err[:, 0], 75) < 0.3, err[:, 0]
+    gt = drive.ground_truth
+    for i, r in results:
+        if r.ok and method == "bundle":
+            d = (r.enu_origin.to_enu(gt.lat_deg[i], gt.lon_deg[i], gt.alt_m[i]) - r.center_enu)[:2]
+            assert d @ np.linalg.solve(r.position_covariance[:2, :2], d) < 9.21, (i, d, r.position_covariance)
     for _, r in results:
         if r.ok:
             assert r.num_inliers >= 8 and r.rms_reprojection_px < 3.0

@@ -365,7 +365,8 @@ def test_missing_columns_are_reported(tmp_path):
     records = make_folder(folder)
     write_csv(folder / "panoramas.csv", records, [c for c in PANORAMA_COLUMNS if c not in ("alt_m", "heading_deg")])
     with PanoramaStore(tmp_path / "store.sqlite") as store:
-        with pytest.raises(InputError, match=r"panoramas\.csv line 1, column alt_m: missing"):
+        # alt_m may be left out (Street View has no altitude); the heading may not, by default.
+        with pytest.raises(InputError, match=r"panoramas\.csv line 1, column heading_deg: missing"):
             store.import_folder(folder)
         (folder / "panoramas.csv").write_text("")
         with pytest.raises(InputError, match=r"panoramas\.csv line 1: the file is empty"):

@@ -16,8 +16,8 @@ heading:
    coplanarity constraints agree with; the pose with the most inliers wins, its
    sign fixed by the points lying in front of both panoramas.
 4. The heading follows from the baseline's azimuth in ENU, or from the
-   neighbour's own heading where it has one. With several neighbours the
-   estimates are combined by the inlier-weighted circular mean.
+   neighbour's own heading where it has one. With several neighbours the largest
+   consensus wins, combined by the inlier-weighted circular mean.
 
 The estimate is a start: ``localize_frame``'s bundle adjustment refines every
 panorama's heading within ``rotation_bound_deg`` of it.
@@ -49,7 +49,7 @@ class HeadingEstimate:
         heading_deg: the estimate (NaN when none was found).
         num_inliers: matches that agree with the relative poses used.
         neighbours: the pano ids it was estimated from.
-        spread_deg: the largest disagreement between those neighbours' estimates.
+        spread_deg: the largest disagreement between the estimates kept.
         message: why there is no estimate ("" when there is one).
     """
 
@@ -183,7 +183,7 @@ def match_bearings(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.85) 
 
 def estimate_pano_headings(panoramas: Sequence[Any], *, radius_m: float = 40.0, max_neighbours: int = 3,
                            num_views: int = 8, max_features: int = 1500, min_inliers: int = 20,
-                           max_spread_deg: float = 10.0) -> dict[str, HeadingEstimate]:
+                           max_spread_deg: float = 10.0, max_passes: int = 3) -> dict[str, HeadingEstimate]:
     """Estimate the heading of every panorama whose ``heading_deg`` is None.
 
     Args:
@@ -195,7 +195,11 @@ def estimate_pano_headings(panoramas: Sequence[Any], *, radius_m: float = 40.0, 
         num_views: pinhole views per panorama for its features.
         max_features: SIFT features per view.
         min_inliers: a neighbour's relative pose needs this many inliers.
-        max_spread_deg: neighbours that disagree by more give no estimate.
+        max_passes: panoramas estimated in one pass serve as neighbours with a heading
+            in the next, for those still without one.
+        max_spread_deg: estimates within this of each other form a consensus; the one
+            with the most inliers wins. Without any consensus (each neighbour alone) the
+            neighbour with twice the inliers of every other wins, else there is no estimate.
 
     Returns:
         pano_id -> :class:`HeadingEstimate` for each panorama without a heading. A
@@ -218,12 +222,11 @@ def estimate_pano_headings(panoramas: Sequence[Any], *, radius_m: float = 40.0, 
             cache[p.pano_id] = _sphere_features(image, num_views, max_features)
         return cache[p.pano_id]
 
-    results = {}
-    for p in unknown:
+    def estimate_one(p, headings: dict[str, float | None]) -> HeadingEstimate:
         i = index[p.pano_id]
         d = np.linalg.norm(enu - enu[i], axis=1)
         order = [j for j in np.argsort(d, kind="stable") if j != i and 1.0 < d[j] <= radius_m]
-        order.sort(key=lambda j: (panoramas[j].heading_deg is None, d[j]))
+        order.sort(key=lambda j: (headings[panoramas[j].pano_id] is None, d[j]))
         estimates, weights, used, rejected, inliers = [], [], [], [], 0
         ba, da = features(p)
         for j in order[:max_neighbours]:
@@ -235,8 +238,8 @@ def estimate_pano_headings(panoramas: Sequence[Any], *, radius_m: float = 40.0, 
                 continue
             baseline = enu[j] - enu[i]
             from_baseline = math.degrees(math.atan2(baseline[0], baseline[1])) - rel.baseline_azimuth_deg
-            if q.heading_deg is not None:
-                from_yaw = float(q.heading_deg) - rel.yaw_deg
+            if headings[q.pano_id] is not None:
+                from_yaw = headings[q.pano_id] - rel.yaw_deg
                 if abs(float(wrap_deg(from_yaw - from_baseline))) > max_spread_deg:
                     rejected.append(q.pano_id)  # the pose disagrees with the metadata: a wrong match set
                     continue
@@ -249,16 +252,35 @@ def estimate_pano_headings(panoramas: Sequence[Any], *, radius_m: float = 40.0, 
             inliers += rel.num_inliers
         if not estimates:
             why = f"; the baseline of {', '.join(rejected)} disagreed with its heading" if rejected else ""
-            results[p.pano_id] = HeadingEstimate(p.pano_id, math.nan, 0, (), math.nan,
-                                                 f"no neighbour within {radius_m:g} m gave {min_inliers} inliers{why}")
-            continue
+            return HeadingEstimate(p.pano_id, math.nan, 0, (), math.nan,
+                                   f"no neighbour within {radius_m:g} m gave {min_inliers} inliers{why}")
+        # The consensus: the estimate whose neighbours within max_spread_deg carry the most inliers, then the
+        # inlier-weighted circular mean of that cluster (a wrong pair, e.g. across years, drops out).
         w = np.asarray(weights, np.float64)
-        a = np.radians(estimates)
-        mean = math.degrees(math.atan2(float(np.sum(w * np.sin(a))), float(np.sum(w * np.cos(a))))) % 360.0
-        spread = float(np.max(np.abs(wrap_deg(np.asarray(estimates) - mean)))) * 2.0
-        if spread > max_spread_deg:
-            results[p.pano_id] = HeadingEstimate(p.pano_id, math.nan, inliers, tuple(used), spread,
-                                                 f"neighbours disagree by {spread:.1f} deg")
-            continue
-        results[p.pano_id] = HeadingEstimate(p.pano_id, mean, inliers, tuple(used), spread)
+        e = np.asarray(estimates, np.float64)
+        close = np.abs(wrap_deg(e[:, None] - e[None, :])) <= max_spread_deg
+        cluster = close[int(np.argmax(close @ w))]
+        a = np.radians(e[cluster])
+        mean = math.degrees(math.atan2(float(np.sum(w[cluster] * np.sin(a))),
+                                       float(np.sum(w[cluster] * np.cos(a))))) % 360.0
+        spread = float(np.ptp(wrap_deg(e[cluster] - mean)))
+        if len(e) > 1 and cluster.sum() == 1 and w[cluster][0] < 2 * np.max(w[~cluster]):
+            return HeadingEstimate(p.pano_id, math.nan, inliers, tuple(used), float(np.ptp(wrap_deg(e - e[0]))),
+                                   "neighbours disagree and none dominates")
+        return HeadingEstimate(p.pano_id, mean, int(w[cluster].sum()), tuple(u for u, c in zip(used, cluster) if c),
+                               spread)
+
+    # Passes: a panorama estimated in one pass is a neighbour with a heading in the next (its relative yaw,
+    # checked by the baseline, is a stronger constraint than a baseline alone).
+    headings = {p.pano_id: (float(p.heading_deg) if p.heading_deg is not None else None) for p in panoramas}
+    results: dict[str, HeadingEstimate] = {}
+    for _ in range(max_passes):
+        todo = [p for p in unknown if p.pano_id not in results or not results[p.pano_id].ok]
+        if not todo:
+            break
+        found = {p.pano_id: estimate_one(p, headings) for p in todo}
+        results.update(found)
+        if not any(e.ok for e in found.values()):
+            break
+        headings.update({pano_id: e.heading_deg for pano_id, e in found.items() if e.ok})
     return results

@@ -4,14 +4,19 @@
 
 1. panoramas near the prior (a :class:`~gsvloc.PanoramaStore` query, or the
    nearest of a list);
-2. a virtual view of each panorama at the prior heading with the phone's
-   intrinsics (``gsvloc.backproject``), and its SIFT features; both are cached
-   per (panorama, view heading, camera, feature settings), in memory and in the
-   store, so that a panorama's view is computed once, not once per frame;
-3. SIFT features of the frame, FLANN matching against every view and K-VLD
-   filtering;
+2. a virtual view of each panorama (``gsvloc.backproject``) with the frame's
+   orientation (the prior heading, rounded) and focal length, over a window
+   shifted to where that panorama sees what the frame sees (:func:`view_window`),
+   so a facade facing the frame looks in the view as in the frame; and its SIFT
+   (RootSIFT) features. Both are cached per (panorama, heading, window, camera,
+   feature settings), in memory and in the store, so that a view is computed
+   once, not once per frame;
+3. SIFT features of the frame, FLANN matching (ratio test, mutual check) against
+   every view and K-VLD filtering;
 4. tracks: each frame feature with the panoramas it was matched in, as unit
-   bearings on the panoramas' spheres;
+   bearings on the panoramas' spheres; n ("min common panoramas") is fixed, or
+   chosen per frame ("auto": the largest n with enough tracks, smaller while the
+   geometry fails) and reported in ``FrameResult.min_common_panoramas``;
 5. the pose, by one of two strategies:
 
    - ``"fixed"``: triangulate the tracks seen in at least ``n`` panoramas with
@@ -20,7 +25,10 @@
      refined, Tukey loss) that also gives the covariance;
    - ``"bundle"``: the full local bundle adjustment in Ceres, panorama poses
      bounded around their metadata with an optional Gaussian prior, phone pose
-     free, points from 8-point essential matrices (see ``gsvloc.LocalBundle``).
+     free, points from 8-point essential matrices (see ``gsvloc.LocalBundle``);
+     where the direct Tukey solve gives no pose, a graduated one (Tukey's c
+     shrinking to 3) is tried. A pose is kept only when half its tracks are
+     inliers and its horizontal 1-sigma is at most ``max_position_sigma_m``.
 
 6. the camera centre converted from the local ENU frame to WGS-84.
 
@@ -164,7 +172,7 @@ class LocalizeOptions(Options):
     # At n = 1 nothing triangulates a point from the panoramas alone: the centre comes from the directions in
     # which at least two panoramas see the frame, so two of them must each have this many inliers.
     min_pano_inliers: int = 8
-    min_inlier_ratio: float = 0.5  # a pose most tracks disagree with is not trusted
+    min_inlier_ratio: float = 0.3  # a pose that most tracks disagree with is not trusted
     max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
     max_position_sigma_m: float = 3.0  # m, a centre whose largest 1-sigma exceeds this is not pinned down
     num_threads: int = 0  # feature and K-VLD threads; 0: OpenMP's default

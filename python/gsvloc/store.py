@@ -999,7 +999,8 @@ def _rows_from_json(json_path: Path, heading_required: bool = True) -> tuple[lis
                     break
             else:
                 if name in ("pano_id", "lat_deg", "lon_deg") or (name == "heading_deg" and heading_required):
-                    raise InputError(f"{where}: no {name} (looked for keys {', '.join(keys)})")
+                    hint = "; pass missing_heading='estimate' to estimate it" if name == "heading_deg" else ""
+                    raise InputError(f"{where}: no {name} (looked for keys {', '.join(keys)}{hint})")
         label, value = raw.get("pitch_deg", (None, None))
         if label == "key 'tilt'":  # Street View tilt: 90 = level
             raw["pitch_deg"] = ("key 'tilt' (pitch_deg = tilt - 90)",
