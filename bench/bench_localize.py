@@ -27,6 +27,13 @@ from gsvloc.sim.trajectory import RouteOptions
 
 STAGES = ("views", "frame_features", "matching", "kvld", "geometry", "total")
 
+# The options that reproduce the pipeline before views followed the frame's content (views at the prior
+# heading with the phone's field of view, plain SIFT, ratio 0.8 without the mutual check, n = 2, one Tukey
+# stage, the tighter pano heading prior): the "bundle, previous" rows put today's defaults beside it.
+PREVIOUS = {"view_near_m": 0.0, "view_margin_deg": 0.0, "root_sift": False, "cross_check": False, "ratio": 0.8,
+            "min_common_panoramas": 2, "tukey_stages": 1, "fallback_tukey_stages": 0, "pano_heading_sigma_deg": 2.0,
+            "rotation_bound_deg": 5.0, "min_inlier_ratio": 0.0, "max_position_sigma_m": 10.0}
+
 
 def truth_and_prior(ds, i, rng):
     """The true ENU position of frame i and a GPS-like prior: 3 m and 3 deg errors, 5 m / 5 deg sigmas."""
@@ -57,7 +64,7 @@ def main() -> None:
               f"threads={args.threads or 'default'}\n")
         print("| method | caches | ok | " + " | ".join(f"{s} ms" for s in STAGES) + " | median error m |")
         print("|---|---|---|" + "---|" * len(STAGES) + "---|")
-        for method in ("fixed", "bundle"):
+        for method, extra in (("fixed", {}), ("bundle", {}), ("bundle, previous", PREVIOUS)):
             gsvloc.clear_view_cache()
             for caches in ("cold", "warm"):
                 rng = np.random.default_rng(0)
@@ -66,7 +73,8 @@ def main() -> None:
                 for i in frames:
                     e, prior = truth_and_prior(ds, i, rng)
                     r = gsvloc.localize_frame(ds.frame_image(i), panoramas, ds.camera, prior,
-                                              {"method": method, "num_threads": args.threads})
+                                              {"method": method.split(",")[0], "num_threads": args.threads,
+                                               **extra})
                     for s in STAGES:
                         timings[s].append(r.timings_ms[s])
                     if r.ok:
