@@ -882,7 +882,7 @@ def _solve_n(m: _Matched, options: LocalizeOptions, n_min: int, note: str = "") 
     # A direct robust solve first; where it gives no pose, graduated robustness (Tukey's c shrinking from
     # fallback_tukey_initial_scale * c), which pulls in a start that is several sigmas off.
     attempts = [(options.tukey_stages, options.tukey_initial_scale)]
-    if options.fallback_tukey_stages > 0:
+    if options.fallback_tukey_stages > 0 and options.solver == "ceres":  # SciPy: the same single solve, compared
         attempts.append((options.fallback_tukey_stages, options.fallback_tukey_initial_scale))
     for stages, scale in attempts:
         bundle_options.num_stages, bundle_options.initial_scale = stages, scale
