@@ -60,7 +60,7 @@ from gsvloc.localize import (  # noqa: E402
 )
 from gsvloc.readers import read_arkit_csv, read_arkit_logger, read_comma2k19, read_kitti_poses  # noqa: E402
 from gsvloc.store import ImportReport, PanoramaStore, StoredPanorama, import_source  # noqa: E402
-from gsvloc import evaluate, ins, plots, report, vo  # noqa: E402  (gsvloc.vo.relative_motion, gsvloc.ins.InsEkf)
+from gsvloc import evaluate, headings, ins, plots, protocol, report, vo  # noqa: E402  (gsvloc.vo.relative_motion, gsvloc.ins.InsEkf)
 from gsvloc.sequence import SequenceOptions, SequenceResult, localize_sequence  # noqa: E402
 
 __version__ = _core.__version__
