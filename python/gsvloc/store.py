@@ -723,7 +723,7 @@ class PanoramaStore:
         """
         from gsvloc.headings import estimate_pano_headings
 
-        unknown = [p for p in self if p.heading_deg is None]
+        unknown = [_stored(row) for row in self._db.execute(f"{_SELECT} WHERE heading_deg IS NULL ORDER BY pano_id")]
         if not unknown:
             return {}
         radius = kwargs.get("radius_m", 40.0)
