@@ -52,7 +52,16 @@ target_compile_options(gsvloc_core PRIVATE -Wall -Wextra -fno-math-errno
 if(GSVLOC_BUILD_PYTHON)
   find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE cpp/bindings/module.cc)
+  pybind11_add_module(_core MODULE
+    cpp/bindings/bind_backproject.cc
+    cpp/bindings/bind_bundle.cc
+    cpp/bindings/bind_camera.cc
+    cpp/bindings/bind_features.cc
+    cpp/bindings/bind_kvld.cc
+    cpp/bindings/bind_render.cc
+    cpp/bindings/helpers.cc
+    cpp/bindings/module.cc
+  )
   target_link_libraries(_core PRIVATE gsvloc_core)
   install(TARGETS _core LIBRARY DESTINATION gsvloc)
 endif()

@@ -1,0 +1,469 @@
+// Python bindings of gsvloc/bundle.h: triangulation, PnP and the local bundle
+// adjustment (gsvloc.BundleOptions, BundleInit, BundleResult, LocalBundle).
+#include "bindings.h"
+
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <algorithm>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include "gsvloc/bundle.h"
+#include "gsvloc/camera.h"
+
+#include "helpers.h"
+
+namespace gsvloc {
+namespace bindings {
+namespace {
+
+// BundleInput from the COO-style arrays of LocalBundle's constructor.
+BundleInput BundleInputFrom(const Camera& camera, const py::object& centers_obj, const py::object& rotations_obj,
+                            const py::object& pixels_obj, const py::object& obs_track_obj,
+                            const py::object& obs_pano_obj, const py::object& obs_bearings_obj,
+                            const py::object& prior_obj, double prior_sigma) {
+  const char* fn = "LocalBundle";
+  const auto centers = RowsArray::ensure(centers_obj);
+  const auto rotations = RowsArray::ensure(rotations_obj);
+  if (!centers || !rotations || centers.ndim() != 2 || centers.shape(1) != 3 || rotations.ndim() != 3 ||
+      rotations.shape(0) != centers.shape(0) || rotations.shape(1) != 3 || rotations.shape(2) != 3) {
+    throw std::invalid_argument(std::string(fn) +
+                                ": pano_centers_enu (P, 3) and enu_from_pano (P, 3, 3) must be float arrays with the "
+                                "same P");
+  }
+  BundleInput input;
+  input.camera = camera;
+  const py::ssize_t num_panos = centers.shape(0);
+  input.panoramas.resize(num_panos);
+  for (py::ssize_t i = 0; i < num_panos; ++i) {
+    const Eigen::Matrix3d r = RotationAt(rotations, i, fn, "enu_from_pano[" + std::to_string(i) + "]");
+    input.panoramas[i].enu_from_pano = Eigen::Quaterniond(r).normalized();
+    input.panoramas[i].center_enu = Eigen::Vector3d(centers.at(i, 0), centers.at(i, 1), centers.at(i, 2));
+  }
+  const auto pixels = RowsArray::ensure(pixels_obj);
+  if (!pixels || pixels.ndim() != 2 || pixels.shape(1) != 2) {
+    throw std::invalid_argument(std::string(fn) + ": pixels must be an (M, 2) float array");
+  }
+  const py::ssize_t num_tracks = pixels.shape(0);
+  const auto obs_bearings = RowsArray::ensure(obs_bearings_obj);
+  if (!obs_bearings || obs_bearings.ndim() != 2 || obs_bearings.shape(1) != 3) {
+    throw std::invalid_argument(std::string(fn) + ": obs_bearings must be a (K, 3) float array");
+  }
+  const py::ssize_t k = obs_bearings.shape(0);
+  const auto obs_track = VectorOf<std::int64_t>(obs_track_obj, fn, "obs_track", k, 0, "obs_bearings");
+  const auto obs_pano = VectorOf<std::int64_t>(obs_pano_obj, fn, "obs_pano", k, 0, "obs_bearings");
+  input.tracks.resize(num_tracks);
+  for (py::ssize_t t = 0; t < num_tracks; ++t) input.tracks[t].pixel = Eigen::Vector2d(pixels.at(t, 0), pixels.at(t, 1));
+  for (py::ssize_t i = 0; i < k; ++i) {
+    if (obs_track[i] < 0 || obs_track[i] >= num_tracks || obs_pano[i] < 0 || obs_pano[i] >= num_panos) {
+      throw std::invalid_argument(std::string(fn) + ": observation " + std::to_string(i) +
+                                  " names a track or panorama out of range");
+    }
+    BundleTrack& track = input.tracks[obs_track[i]];
+    track.panoramas.push_back(static_cast<int>(obs_pano[i]));
+    track.bearings.emplace_back(obs_bearings.at(i, 0), obs_bearings.at(i, 1), obs_bearings.at(i, 2));
+  }
+  input.prior_center_enu = Vector3From(prior_obj, fn, "prior_center_enu");
+  input.prior_position_sigma_m = prior_sigma;
+  input.Check(fn);
+  return input;
+}
+
+}  // namespace
+
+void BindBundle(py::module_& m) {
+  py::class_<gsvloc::Triangulation>(m, "Triangulation", R"doc(
+A point triangulated from panoramas with fixed poses.
+
+Convention:
+    status: "ok", "too_few_rays", "low_parallax", "behind" or "not_converged";
+    point_enu only means something when status is "ok". rms_angle_rad is the
+    RMS angular error of the rays at the point; parallax_deg the largest
+    angle between two rays.
+)doc")
+      .def_property_readonly("status", [](const gsvloc::Triangulation& t) { return gsvloc::ToString(t.status); })
+      .def_readonly("point_enu", &gsvloc::Triangulation::point_enu)
+      .def_readonly("rms_angle_rad", &gsvloc::Triangulation::rms_angle_rad)
+      .def_readonly("parallax_deg", &gsvloc::Triangulation::parallax_deg);
+
+  m.def("triangulate_from_panoramas",
+        [](const py::object& centers_obj, const py::object& rotations_obj, const py::object& bearings_obj,
+           double min_parallax_deg) {
+          const char* fn = "triangulate_from_panoramas";
+          const auto centers = RowsArray::ensure(centers_obj);
+          const auto rotations = RowsArray::ensure(rotations_obj);
+          const auto bearings = RowsArray::ensure(bearings_obj);
+          if (!centers || !rotations || !bearings || centers.ndim() != 2 || centers.shape(1) != 3 ||
+              rotations.ndim() != 3 || rotations.shape(1) != 3 || rotations.shape(2) != 3 ||
+              bearings.ndim() != 2 || bearings.shape(1) != 3 || rotations.shape(0) != centers.shape(0) ||
+              bearings.shape(0) != centers.shape(0)) {
+            throw std::invalid_argument(std::string(fn) +
+                                        ": centers_enu (N, 3), enu_from_pano (N, 3, 3) and bearings (N, 3) "
+                                        "must be float arrays with the same N");
+          }
+          std::vector<gsvloc::PanoPose> poses(centers.shape(0));
+          std::vector<Eigen::Vector3d> rays(centers.shape(0));
+          for (py::ssize_t i = 0; i < centers.shape(0); ++i) {
+            const Eigen::Matrix3d r =
+                RotationAt(rotations, i, fn, "enu_from_pano[" + std::to_string(i) + "]");
+            poses[i].enu_from_pano = Eigen::Quaterniond(r);
+            poses[i].center_enu = Eigen::Vector3d(centers.at(i, 0), centers.at(i, 1), centers.at(i, 2));
+            rays[i] = Eigen::Vector3d(bearings.at(i, 0), bearings.at(i, 1), bearings.at(i, 2));
+          }
+          gsvloc::TriangulationOptions options;
+          options.min_parallax_deg = min_parallax_deg;
+          return gsvloc::TriangulateFromPanoramas(poses, rays, options);
+        },
+        py::arg("centers_enu"), py::arg("enu_from_pano"), py::arg("bearings"), py::arg("min_parallax_deg") = 1.0,
+        R"doc(
+Triangulate one point seen by panoramas whose poses are fixed.
+
+Minimises the angular error on the panoramas' spheres (Ceres), starting from
+the rays' least-squares midpoint.
+
+Args:
+    centers_enu: (N, 3) panorama centres, ENU metres.
+    enu_from_pano: (N, 3, 3) rotations from each panorama's own frame to ENU
+        (gsvloc.enu_from_pano).
+    bearings: (N, 3) unit directions in each panorama's own frame
+        (enu_direction_from_pano_pixel(uv, W, H, 0)).
+    min_parallax_deg: the largest angle between two rays must exceed this.
+
+Returns:
+    gsvloc.Triangulation; bad geometry is a status, never an exception.
+)doc");
+
+  py::class_<gsvloc::PnpResult>(m, "PnpResult", R"doc(
+The phone camera's pose from 3D-2D correspondences.
+
+Convention:
+    status: "ok", "too_few_points", "degenerate" or "too_few_inliers".
+    enu_from_cam: (3, 3) rotation, OpenCV camera axes to ENU; center_enu: the
+    camera centre, metres; inliers: indices into the correspondences;
+    rms_reprojection_px over the inliers after refinement.
+)doc")
+      .def_property_readonly("status", [](const gsvloc::PnpResult& r) { return gsvloc::ToString(r.status); })
+      .def_readonly("enu_from_cam", &gsvloc::PnpResult::enu_from_cam)
+      .def_readonly("center_enu", &gsvloc::PnpResult::center_enu)
+      .def_property_readonly("inliers", [](const gsvloc::PnpResult& r) {
+        return ArrayOf(r.inliers, {static_cast<py::ssize_t>(r.inliers.size())});
+      })
+      .def_readonly("rms_reprojection_px", &gsvloc::PnpResult::rms_reprojection_px);
+
+  m.def("estimate_camera_pose",
+        [](const py::object& points_obj, const py::object& pixels_obj, const Camera& camera,
+           double ransac_threshold_px, double confidence, int max_iterations, int min_inliers) {
+          const auto points = RowsArray::ensure(points_obj);
+          const auto pixels = RowsArray::ensure(pixels_obj);
+          if (!points || !pixels || points.ndim() != 2 || points.shape(1) != 3 || pixels.ndim() != 2 ||
+              pixels.shape(1) != 2 || points.shape(0) != pixels.shape(0)) {
+            throw std::invalid_argument(
+                "estimate_camera_pose: points_enu (N, 3) and pixels (N, 2) must be float arrays with the same N");
+          }
+          std::vector<Eigen::Vector3d> p(points.shape(0));
+          std::vector<Eigen::Vector2d> q(points.shape(0));
+          for (py::ssize_t i = 0; i < points.shape(0); ++i) {
+            p[i] = Eigen::Vector3d(points.at(i, 0), points.at(i, 1), points.at(i, 2));
+            q[i] = Eigen::Vector2d(pixels.at(i, 0), pixels.at(i, 1));
+          }
+          gsvloc::PnpOptions options;
+          options.ransac_threshold_px = ransac_threshold_px;
+          options.confidence = confidence;
+          options.max_iterations = max_iterations;
+          options.min_inliers = min_inliers;
+          py::gil_scoped_release release;
+          return gsvloc::EstimateCameraPose(p, q, camera, options);
+        },
+        py::arg("points_enu"), py::arg("pixels"), py::arg("camera"), py::kw_only(),
+        py::arg("ransac_threshold_px") = 4.0, py::arg("confidence") = 0.999, py::arg("max_iterations") = 1000,
+        py::arg("min_inliers") = 6, R"doc(
+The camera pose from 3D points (ENU) and their pixels: RANSAC (EPnP) and
+Levenberg-Marquardt refinement on the inliers (OpenCV, in C++).
+
+Returns:
+    gsvloc.PnpResult; bad geometry is a status, never an exception.
+)doc");
+
+  py::class_<gsvloc::BundleOptions>(m, "BundleOptions", R"doc(
+Options of the local bundle adjustment (gsvloc.LocalBundle).
+
+Build from keyword arguments or a dict; an unknown key raises TypeError
+naming the closest field; check() raises ValueError on an invalid value.
+
+Fields (units in the names):
+    position_bound_m, rotation_bound_deg: Ceres parameter bounds on each
+        coordinate of a panorama's change from its metadata (ENU metres; ENU
+        rotation-vector components, degrees).
+    pano_position_sigma_m, pano_heading_sigma_deg: Gaussian prior of the
+        panoramas on their metadata; 0 switches a prior off.
+    pano_tilt_sigma_deg: prior on pitch and roll, used when a pano prior is on.
+    pixel_sigma_px: sigma of a phone-frame observation.
+    bearing_sigma_rad: sigma of a panorama observation (angle on the sphere);
+        pixel_sigma_px / f of the virtual view weighs a pixel alike in both.
+    tukey_c: Tukey biweight constant on the whitened residual norm (3).
+    initial_scale, num_stages: graduated robustness; the Tukey constant
+        shrinks geometrically from tukey_c * initial_scale to tukey_c.
+    fix_panoramas: hold panoramas at their metadata (fixed-pose BA).
+    fix_points: hold points at their initial values.
+    linear_solver: "dense_schur", "sparse_schur", "iterative_schur",
+        "dense_qr" or "sparse_normal_cholesky".
+    max_iterations (per stage), num_threads, compute_covariance.
+    min_inliers: fewer inlier tracks is a failure.
+    min_depth_m: points nearer the initial phone pose are dropped.
+    min_spread_ratio, max_position_sigma_m: degeneracy tests (inliers on a
+        line; a centre sigma above this) that give status "degenerate".
+    essential_threshold_px, essential_iterations, min_pair_matches, seed:
+        the 8-point RANSAC of initialize().
+)doc")
+      .def(py::init([](const py::kwargs& kwargs) {
+             gsvloc::BundleOptions options;
+             ApplyKwargs(py::cast(&options, py::return_value_policy::reference), kwargs, "BundleOptions");
+             return options;
+           }))
+      .def_readwrite("position_bound_m", &gsvloc::BundleOptions::position_bound_m)
+      .def_readwrite("rotation_bound_deg", &gsvloc::BundleOptions::rotation_bound_deg)
+      .def_readwrite("pano_position_sigma_m", &gsvloc::BundleOptions::pano_position_sigma_m)
+      .def_readwrite("pano_heading_sigma_deg", &gsvloc::BundleOptions::pano_heading_sigma_deg)
+      .def_readwrite("pano_tilt_sigma_deg", &gsvloc::BundleOptions::pano_tilt_sigma_deg)
+      .def_readwrite("pixel_sigma_px", &gsvloc::BundleOptions::pixel_sigma_px)
+      .def_readwrite("bearing_sigma_rad", &gsvloc::BundleOptions::bearing_sigma_rad)
+      .def_readwrite("tukey_c", &gsvloc::BundleOptions::tukey_c)
+      .def_readwrite("initial_scale", &gsvloc::BundleOptions::initial_scale)
+      .def_readwrite("num_stages", &gsvloc::BundleOptions::num_stages)
+      .def_readwrite("fix_panoramas", &gsvloc::BundleOptions::fix_panoramas)
+      .def_readwrite("fix_points", &gsvloc::BundleOptions::fix_points)
+      .def_property(
+          "linear_solver", [](const gsvloc::BundleOptions& o) { return gsvloc::ToString(o.linear_solver); },
+          [](gsvloc::BundleOptions& o, const std::string& name) {
+            o.linear_solver = gsvloc::BundleLinearSolverFromString(name);
+          })
+      .def_readwrite("max_iterations", &gsvloc::BundleOptions::max_iterations)
+      .def_readwrite("num_threads", &gsvloc::BundleOptions::num_threads)
+      .def_readwrite("compute_covariance", &gsvloc::BundleOptions::compute_covariance)
+      .def_readwrite("min_inliers", &gsvloc::BundleOptions::min_inliers)
+      .def_readwrite("min_depth_m", &gsvloc::BundleOptions::min_depth_m)
+      .def_readwrite("min_spread_ratio", &gsvloc::BundleOptions::min_spread_ratio)
+      .def_readwrite("max_position_sigma_m", &gsvloc::BundleOptions::max_position_sigma_m)
+      .def_readwrite("essential_threshold_px", &gsvloc::BundleOptions::essential_threshold_px)
+      .def_readwrite("essential_iterations", &gsvloc::BundleOptions::essential_iterations)
+      .def_readwrite("min_pair_matches", &gsvloc::BundleOptions::min_pair_matches)
+      .def_readwrite("seed", &gsvloc::BundleOptions::seed)
+      .def("check", [](const gsvloc::BundleOptions& o) { CheckOptions(o, "BundleOptions"); },
+           "Raise ValueError naming the first invalid field.");
+
+  py::class_<gsvloc::BundleInit>(m, "BundleInit", R"doc(
+Initial phone pose and points of a local bundle (LocalBundle.initialize).
+
+Convention:
+    status: "ok", "too_few_tracks" or "initialization_failed".
+    enu_from_cam (3, 3) (OpenCV camera axes) and center_enu (3,), metres.
+    points_enu (M, 3) with valid (M,) bool per track; pair_inliers (P,) the
+    essential-matrix inliers of each (frame, panorama) pair, 0 where it failed.
+    reference_panorama: index of the panorama with the most tracks.
+)doc")
+      .def_property_readonly("status", [](const gsvloc::BundleInit& r) { return gsvloc::ToString(r.status); })
+      .def_readonly("reference_panorama", &gsvloc::BundleInit::reference_panorama)
+      .def_readonly("enu_from_cam", &gsvloc::BundleInit::enu_from_cam)
+      .def_readonly("center_enu", &gsvloc::BundleInit::center_enu)
+      .def_property_readonly("points_enu", [](const gsvloc::BundleInit& r) { return PointsArray(r.points_enu); })
+      .def_property_readonly("valid", [](const gsvloc::BundleInit& r) { return BoolArray(r.valid); })
+      .def_property_readonly("pair_inliers", [](const gsvloc::BundleInit& r) {
+        return ArrayOf(r.pair_inliers, {static_cast<py::ssize_t>(r.pair_inliers.size())});
+      })
+      .def_property_readonly("num_observations_used", [](const gsvloc::BundleInit& r) {
+        size_t n = 0;
+        for (const auto& t : r.observation_used) n += std::count(t.begin(), t.end(), true);
+        return n;
+      });
+
+  py::class_<gsvloc::BundleResult>(m, "BundleResult", R"doc(
+The solved local bundle.
+
+Convention:
+    status: "ok", "too_few_tracks", "solver_failed", "too_few_inliers" or
+    "degenerate"; the
+    pose means something only when it is "ok". enu_from_cam (3, 3), center_enu
+    (3,) ENU metres; center_covariance (3, 3) m^2 (NaN unless covariance_ok;
+    conditional on the panoramas unless a pano prior is on).
+    pano_centers_enu (P, 3), enu_from_pano (P, 3, 3): adjusted panoramas;
+    pano_deltas (P, 6): [ENU rotation vector (rad), centre change (m)].
+    points_enu (M, 3); used, inlier (M,) bool; pano_inliers (P,) int.
+    rms_reprojection_px over the inlier tracks' phone observations;
+    initial_cost, final_cost of the last stage (Ceres' 1/2 sum rho);
+    iterations over all stages.
+)doc")
+      .def_property_readonly("status", [](const gsvloc::BundleResult& r) { return gsvloc::ToString(r.status); })
+      .def_readonly("enu_from_cam", &gsvloc::BundleResult::enu_from_cam)
+      .def_readonly("center_enu", &gsvloc::BundleResult::center_enu)
+      .def_readonly("center_covariance", &gsvloc::BundleResult::center_covariance)
+      .def_readonly("covariance_ok", &gsvloc::BundleResult::covariance_ok)
+      .def_property_readonly("pano_centers_enu", [](const gsvloc::BundleResult& r) {
+        std::vector<Eigen::Vector3d> c;
+        for (const auto& p : r.panoramas) c.push_back(p.center_enu);
+        return PointsArray(c);
+      })
+      .def_property_readonly("enu_from_pano", [](const gsvloc::BundleResult& r) {
+        py::array_t<double> out({static_cast<py::ssize_t>(r.panoramas.size()), py::ssize_t{3}, py::ssize_t{3}});
+        auto o = out.mutable_unchecked<3>();
+        for (size_t i = 0; i < r.panoramas.size(); ++i) {
+          const Eigen::Matrix3d m = r.panoramas[i].enu_from_pano.toRotationMatrix();
+          for (int a = 0; a < 3; ++a) {
+            for (int b = 0; b < 3; ++b) o(i, a, b) = m(a, b);
+          }
+        }
+        return out;
+      })
+      .def_property_readonly("pano_deltas", [](const gsvloc::BundleResult& r) {
+        py::array_t<double> out({static_cast<py::ssize_t>(r.pano_deltas.size()), py::ssize_t{6}});
+        double* d = out.mutable_data();
+        for (const auto& v : r.pano_deltas) {
+          std::copy(v.data(), v.data() + 6, d);
+          d += 6;
+        }
+        return out;
+      })
+      .def_property_readonly("points_enu", [](const gsvloc::BundleResult& r) { return PointsArray(r.points_enu); })
+      .def_property_readonly("used", [](const gsvloc::BundleResult& r) { return BoolArray(r.used); })
+      .def_property_readonly("inlier", [](const gsvloc::BundleResult& r) { return BoolArray(r.inlier); })
+      .def_property_readonly("pano_inliers", [](const gsvloc::BundleResult& r) {
+        return ArrayOf(r.pano_inliers, {static_cast<py::ssize_t>(r.pano_inliers.size())});
+      })
+      .def_readonly("num_inliers", &gsvloc::BundleResult::num_inliers)
+      .def_readonly("rms_reprojection_px", &gsvloc::BundleResult::rms_reprojection_px)
+      .def_readonly("initial_cost", &gsvloc::BundleResult::initial_cost)
+      .def_readonly("final_cost", &gsvloc::BundleResult::final_cost)
+      .def_readonly("iterations", &gsvloc::BundleResult::iterations);
+
+  py::class_<gsvloc::BundleInput>(m, "LocalBundle", R"doc(
+A phone frame's local bundle: its tracks and the panoramas that see them.
+
+Args:
+    camera: the phone camera (gsvloc.Camera).
+    pano_centers_enu: (P, 3) panorama centres from the metadata, ENU metres.
+    enu_from_pano: (P, 3, 3) panorama rotations from the metadata
+        (gsvloc.enu_from_pano of heading, pitch, roll).
+    pixels: (M, 2) phone-frame pixel of each track.
+    obs_track, obs_pano: (K,) integer track and panorama of each panorama
+        observation; obs_bearings: (K, 3) its unit direction in the
+        panorama's own frame (enu_direction_from_pano_pixel(uv, W, H, 0)).
+    prior_center_enu: (3,) the phone's prior centre (EKF or GPS), ENU metres;
+        it sets each pair's scale in initialize().
+    prior_position_sigma_m: > 0 adds a Gaussian prior on the phone's E, N.
+
+Raises:
+    ValueError on shapes, non-finite values, non-unit bearings, indices out
+    of range or a panorama named twice by one track.
+
+Convention:
+    ENU metres about one origin for every input; OpenCV camera axes. See
+    docs/conventions.md and gsvloc/bundle.h for the parameterisation,
+    residual weighting and bounds.
+)doc")
+      .def(py::init(&BundleInputFrom), py::arg("camera"), py::arg("pano_centers_enu"),
+           py::arg("enu_from_pano"), py::arg("pixels"), py::arg("obs_track"), py::arg("obs_pano"),
+           py::arg("obs_bearings"), py::arg("prior_center_enu"), py::arg("prior_position_sigma_m") = 0.0)
+      .def_property_readonly("num_panoramas", [](const gsvloc::BundleInput& b) { return b.panoramas.size(); })
+      .def_property_readonly("num_tracks", [](const gsvloc::BundleInput& b) { return b.tracks.size(); })
+      .def_property_readonly("num_observations", [](const gsvloc::BundleInput& b) {
+        size_t n = 0;
+        for (const auto& t : b.tracks) n += t.panoramas.size();
+        return n;
+      })
+      .def(
+          "initialize",
+          [](const gsvloc::BundleInput& b, const py::object& options_obj) {
+            const auto options =
+                OptionsFrom<gsvloc::BundleOptions>(options_obj, "LocalBundle.initialize", "BundleOptions");
+            py::gil_scoped_release release;
+            return gsvloc::InitializeLocalBundle(b, options);
+          },
+          py::arg("options") = py::none(), R"doc(
+Initial phone pose and points from 8-point essential matrices of each
+(frame, panorama) pair, recoverPose and triangulation; each point keeps its
+estimate with the median distance from the reference panorama.
+
+Returns:
+    gsvloc.BundleInit; failures are a status.
+)doc")
+      .def(
+          "initialize_from_panoramas",
+          [](const gsvloc::BundleInput& b, const py::object& options_obj) {
+            const auto options = OptionsFrom<gsvloc::BundleOptions>(
+                options_obj, "LocalBundle.initialize_from_panoramas", "BundleOptions");
+            py::gil_scoped_release release;
+            return gsvloc::InitializeFromPanoramas(b, options);
+          },
+          py::arg("options") = py::none(), R"doc(
+The fixed-pose strategy's start: tracks seen by two or more panoramas
+triangulated with the panoramas at their metadata, then PnP (RANSAC and
+refinement). ``valid`` marks the PnP inliers.
+
+Returns:
+    gsvloc.BundleInit; "too_few_tracks" or "initialization_failed" on failure.
+)doc")
+      .def(
+          "solve",
+          [](const gsvloc::BundleInput& b, const py::object& enu_from_cam_obj, const py::object& center_obj,
+             const py::object& points_obj, const py::object& valid_obj, const py::object& options_obj) {
+            const char* fn = "LocalBundle.solve";
+            const auto options = OptionsFrom<gsvloc::BundleOptions>(options_obj, fn, "BundleOptions");
+            const Eigen::Matrix3d r = RotationFrom(enu_from_cam_obj, fn, "enu_from_cam");
+            const Eigen::Vector3d c = Vector3From(center_obj, fn, "center_enu");
+            const auto m = static_cast<py::ssize_t>(b.tracks.size());
+            const auto flat = VectorOf<double>(points_obj, fn, "points_enu", m, 3, "pixels");
+            std::vector<Eigen::Vector3d> points(m);
+            for (py::ssize_t i = 0; i < m; ++i) points[i] = Eigen::Vector3d(flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]);
+            std::vector<bool> valid(m, true);
+            if (!valid_obj.is_none()) {
+              const auto v = VectorOf<std::uint8_t>(py::array_t<bool>::ensure(valid_obj), fn, "valid", m, 0,
+                                                            "pixels");
+              for (py::ssize_t i = 0; i < m; ++i) valid[i] = v[i] != 0;
+            }
+            py::gil_scoped_release release;
+            return gsvloc::SolveLocalBundle(b, r, c, points, valid, options);
+          },
+          py::arg("enu_from_cam"), py::arg("center_enu"), py::arg("points_enu"), py::arg("valid") = py::none(),
+          py::arg("options") = py::none(), R"doc(
+Solve the local bundle (Ceres, Tukey loss, bounded panorama poses) from an
+initial phone pose and one point per track.
+
+Args:
+    enu_from_cam: (3, 3) initial phone rotation; center_enu: (3,) centre.
+    points_enu: (M, 3) initial points; valid: (M,) bool, the tracks to use
+        (all when None).
+    options: gsvloc.BundleOptions, a dict of its fields, or None.
+
+Returns:
+    gsvloc.BundleResult; bad geometry or a failed solve is a status.
+)doc")
+      .def(
+          "solve_from",
+          [](const gsvloc::BundleInput& b, const gsvloc::BundleInit& init, const py::object& options_obj) {
+            const char* fn = "LocalBundle.solve_from";
+            const auto options = OptionsFrom<gsvloc::BundleOptions>(options_obj, fn, "BundleOptions");
+            if (init.points_enu.size() != b.tracks.size()) {
+              throw std::invalid_argument(std::string(fn) + ": init belongs to another bundle");
+            }
+            py::gil_scoped_release release;
+            return gsvloc::SolveLocalBundle(b, init.enu_from_cam, init.center_enu, init.points_enu, init.valid,
+                                            options, init.observation_used);
+          },
+          py::arg("init"), py::arg("options") = py::none(), R"doc(
+Solve from initialize()'s result, with only the panorama observations its
+essential matrices agree with (the usual path).
+
+Returns:
+    gsvloc.BundleResult; bad geometry or a failed solve is a status.
+)doc");
+}
+
+}  // namespace bindings
+}  // namespace gsvloc

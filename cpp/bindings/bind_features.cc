@@ -1,0 +1,187 @@
+// Python bindings of gsvloc/features.h: gsvloc.Features, gsvloc.Matches,
+// extract_features and match_features.
+#include "bindings.h"
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <cstdint>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include "gsvloc/features.h"
+
+#include "helpers.h"
+
+namespace gsvloc {
+namespace bindings {
+
+void BindFeatures(py::module_& m) {
+  py::class_<gsvloc::Features>(m, "Features", R"doc(
+Keypoints and descriptors of one image.
+
+Convention:
+    xy: (N, 2) float32 OpenCV pixel coordinates (pixel centres at integers).
+    scale: (N,) float32 SIFT scale in pixels (half of OpenCV's KeyPoint.size).
+    orientation_rad: (N,) float32, OpenCV's KeyPoint.angle in radians (from
+    the x axis towards y, clockwise on screen). response: (N,) float32.
+    descriptors: (N, 128) float32. Arrays are copies.
+)doc")
+      .def(py::init([](const py::object& xy, const py::object& scale, const py::object& orientation_rad,
+                       const py::object& response, const py::object& descriptors) {
+             const py::ssize_t n = py::len(scale);
+             gsvloc::Features f;
+             f.xy = VectorOf<float>(xy, "Features", "xy", n, 2, "len(scale)");
+             f.scale = VectorOf<float>(scale, "Features", "scale", n, 0, "len(scale)");
+             f.orientation_rad =
+                 VectorOf<float>(orientation_rad, "Features", "orientation_rad", n, 0, "len(scale)");
+             f.response = VectorOf<float>(response, "Features", "response", n, 0, "len(scale)");
+             f.descriptors = VectorOf<float>(descriptors, "Features", "descriptors", n, 128, "len(scale)");
+             CheckOptions(f, "Features");
+             return f;
+           }),
+           py::arg("xy"), py::arg("scale"), py::arg("orientation_rad"), py::arg("response"),
+           py::arg("descriptors"), "Features from arrays (N taken from scale).")
+      .def("__len__", &gsvloc::Features::size)
+      .def_property_readonly("xy", [](const gsvloc::Features& f) {
+        return ArrayOf(f.xy, {f.size(), 2});
+      })
+      .def_property_readonly("scale", [](const gsvloc::Features& f) { return ArrayOf(f.scale, {f.size()}); })
+      .def_property_readonly("orientation_rad", [](const gsvloc::Features& f) {
+        return ArrayOf(f.orientation_rad, {f.size()});
+      })
+      .def_property_readonly("response", [](const gsvloc::Features& f) {
+        return ArrayOf(f.response, {f.size()});
+      })
+      .def_property_readonly("descriptors", [](const gsvloc::Features& f) {
+        return ArrayOf(f.descriptors, {f.size(), 128});
+      })
+      .def("serialize", [](const gsvloc::Features& f) { return py::bytes(f.Serialize()); },
+           "A byte string for the panorama store's feature cache (Features.deserialize reads it).")
+      .def_static("deserialize", [](const py::bytes& data) {
+        return gsvloc::Features::Deserialize(std::string(data));
+      }, py::arg("data"))
+      .def(py::pickle([](const gsvloc::Features& f) { return py::bytes(f.Serialize()); },
+                      [](const py::bytes& data) { return gsvloc::Features::Deserialize(std::string(data)); }))
+      .def("__repr__", [](const gsvloc::Features& f) {
+        return "<gsvloc.Features with " + std::to_string(f.size()) + " keypoints>";
+      });
+
+  py::class_<gsvloc::Matches>(m, "Matches", R"doc(
+Putative matches between two feature sets.
+
+Convention:
+    indices: (M, 2) int64, (index into features_a, index into features_b),
+    sorted by the first column. distances: (M,) float32 L2 descriptor
+    distances.
+)doc")
+      .def(py::init([](const py::object& indices_obj, const py::object& distances_obj) {
+             const py::array raw = py::array::ensure(indices_obj);
+             if (!raw || (raw.size() > 0 && raw.dtype().kind() != 'i' && raw.dtype().kind() != 'u')) {
+               throw std::invalid_argument("Matches: indices must be an integer array of shape (M, 2)");
+             }
+             const auto idx = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>::ensure(raw);
+             if (!idx || idx.ndim() != 2 || idx.shape(1) != 2) {
+               throw std::invalid_argument("Matches: indices must have shape (M, 2) (got shape " +
+                                           ShapeString(raw) + ")");
+             }
+             gsvloc::Matches matches;
+             const auto dist =
+                 VectorOf<float>(distances_obj, "Matches", "distances", idx.shape(0), 0, "len(indices)");
+             for (py::ssize_t i = 0; i < idx.shape(0); ++i) {
+               const std::int64_t ia = idx.at(i, 0), ib = idx.at(i, 1);
+               if (ia < 0 || ib < 0 || ia > INT32_MAX || ib > INT32_MAX) {
+                 std::ostringstream msg;
+                 msg << "Matches: indices[" << i << "] = (" << ia << ", " << ib << ") must be in [0, 2**31)";
+                 throw std::invalid_argument(msg.str());
+               }
+               matches.indices.emplace_back(static_cast<int>(ia), static_cast<int>(ib));
+             }
+             matches.distances = dist;
+             return matches;
+           }),
+           py::arg("indices"), py::arg("distances"))
+      .def("__len__", &gsvloc::Matches::size)
+      .def_property_readonly("indices", [](const gsvloc::Matches& mm) {
+        py::array_t<std::int64_t> out({static_cast<py::ssize_t>(mm.size()), py::ssize_t{2}});
+        auto o = out.mutable_unchecked<2>();
+        for (int i = 0; i < mm.size(); ++i) {
+          o(i, 0) = mm.indices[i].first;
+          o(i, 1) = mm.indices[i].second;
+        }
+        return out;
+      })
+      .def_property_readonly("distances", [](const gsvloc::Matches& mm) {
+        return ArrayOf(mm.distances, {mm.size()});
+      });
+
+  m.def("extract_features",
+        [](const py::object& image_obj, int max_features, int num_octave_layers, double contrast_threshold,
+           double edge_threshold, double sigma, bool root_sift) {
+          gsvloc::SiftOptions options;
+          options.root_sift = root_sift;
+          options.max_features = max_features;
+          options.num_octave_layers = num_octave_layers;
+          options.contrast_threshold = contrast_threshold;
+          options.edge_threshold = edge_threshold;
+          options.sigma = sigma;
+          CheckOptions(options, "extract_features");
+          const auto image = PackedImage(image_obj, "extract_features", "image");
+          const auto view = PackedView(image);
+          py::gil_scoped_release release;
+          return gsvloc::ExtractFeatures(view, options);
+        },
+        py::arg("image"), py::kw_only(), py::arg("max_features") = 4000, py::arg("num_octave_layers") = 3,
+        py::arg("contrast_threshold") = 0.04, py::arg("edge_threshold") = 10.0, py::arg("sigma") = 1.6,
+        py::arg("root_sift") = false, R"doc(
+SIFT keypoints and descriptors (OpenCV's SIFT, in C++).
+
+Args:
+    image: HxW or HxWxC (C = 1, 3 BGR, 4 BGRA) uint8 image.
+    max_features: keep the strongest this many (by response); 0 keeps all.
+    num_octave_layers, contrast_threshold, edge_threshold, sigma: SIFT
+        parameters (Lowe's defaults).
+    root_sift: RootSIFT descriptors (L1-normalised, square-rooted; unit
+        L2 norm), which match more reliably under L2 (Arandjelovic and
+        Zisserman, CVPR 2012).
+
+Returns:
+    gsvloc.Features, strongest first; deterministic.
+)doc");
+
+  m.def("match_features",
+        [](const gsvloc::Features& a, const gsvloc::Features& b, double ratio, bool cross_check, int num_trees,
+           int checks, int seed, int num_threads) {
+          gsvloc::MatchOptions options;
+          options.ratio = ratio;
+          options.cross_check = cross_check;
+          options.num_trees = num_trees;
+          options.checks = checks;
+          options.seed = seed;
+          options.num_threads = num_threads;
+          py::gil_scoped_release release;
+          return gsvloc::MatchFeatures(a, b, options);
+        },
+        py::arg("features_a"), py::arg("features_b"), py::arg("ratio") = 0.8, py::kw_only(),
+        py::arg("cross_check") = false, py::arg("num_trees") = 4, py::arg("checks") = 128, py::arg("seed") = 0,
+        py::arg("num_threads") = 0, R"doc(
+Nearest-neighbour matching with a FLANN kd-tree forest and Lowe's ratio test.
+
+Args:
+    features_a, features_b: gsvloc.Features.
+    ratio: keep a match when its distance is below ratio times the second
+        best's.
+    cross_check: also require that the match is b's best in a.
+    num_trees, checks: FLANN forest size and leaves visited per query.
+    seed: seeds the forest's randomisation; results are deterministic for
+        a seed.
+
+Returns:
+    gsvloc.Matches sorted by index into features_a.
+)doc");
+}
+
+}  // namespace bindings
+}  // namespace gsvloc
