@@ -31,7 +31,10 @@ add_library(gsvloc_core STATIC
   cpp/src/camera.cc
   cpp/src/features.cc
   cpp/src/kvld.cc
+  cpp/src/kvld_graph.cc
+  cpp/src/kvld_pyramid.cc
   cpp/src/render.cc
+  cpp/src/vld.cc
 )
 target_include_directories(gsvloc_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>)

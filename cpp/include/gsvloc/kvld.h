@@ -13,11 +13,14 @@
 // sampling here adds that 0.5 internally so that descriptors equal the
 // reference's. Grey values are on the 0..255 scale: the VLD contrast limit
 // (300) depends on that scale.
+//
+// The stage has three parts: the gradient pyramid (kvld_pyramid.h), the
+// virtual line descriptor (vld.h) and the consistency graph that filters the
+// matches (KvldFilter below; cpp/src/kvld_graph.cc). This header includes the
+// other two.
 #ifndef GSVLOC_KVLD_H_
 #define GSVLOC_KVLD_H_
 
-#include <array>
-#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <utility>
@@ -25,60 +28,10 @@
 
 #include "gsvloc/backproject.h"
 #include "gsvloc/features.h"
+#include "gsvloc/kvld_pyramid.h"
+#include "gsvloc/vld.h"
 
 namespace gsvloc {
-
-// The gradient pyramid of one image that K-VLD samples, built once and reused
-// (a panorama view is matched against many frames). Level 0 is the grey image
-// itself; level k >= 1 is the image box-filtered and subsampled by
-// ratio = sqrt(2)^k: pixel (i, j) is the exact mean over
-// [i, i + 1) x [j, j + 1) * ratio (the reference's integral-image boxes),
-// int(W / ratio) x int(H / ratio) pixels. Level 1 is computed separably from
-// level 0 and level k >= 2 as 2 x 2 means of level k - 2. Every level stores
-// central-difference gradients.
-// The number of levels is int(log2(max(W, H) / 5)) + 1, at least 1.
-// Immutable after construction, so one pyramid may serve many threads.
-class KvldPyramid {
- public:
-  struct Level {
-    int width = 0;
-    int height = 0;
-    double ratio = 1.0;  // Original pixels per level pixel, sqrt(2)^k.
-    // Gradient norm hypot(I(x+1)-I(x-1), I(y+1)-I(y-1)), grey levels;
-    // 0 on the one-pixel border. Row-major, width * height.
-    std::vector<float> magnitude;
-    // Gradient direction atan2(gy, gx) in units of 2 pi / 24 (15 deg), in
-    // [0, 24); 0 where the gradient is zero. Row-major, width * height.
-    std::vector<float> angle_bins;
-  };
-
-  // Converts 1-, 3- or 4-channel uint8 (BGR order for 3 and 4; alpha is
-  // ignored) to grey as 0.114 B + 0.587 G + 0.299 R, without rounding and on
-  // the 0..255 scale. num_threads: 0 uses the OpenMP default. Throws
-  // std::invalid_argument on a null or empty view or a channel count not in
-  // {1, 3, 4}.
-  explicit KvldPyramid(const ImageView<std::uint8_t>& image,
-                       int num_threads = 0);
-
-  int width() const { return width_; }
-  int height() const { return height_; }
-  int num_levels() const { return static_cast<int>(levels_.size()); }
-  // Throws std::out_of_range when index is not in [0, num_levels()).
-  const Level& level(int index) const;
-  // The level on which a disk of radius_px (original pixels) is sampled, as
-  // in the reference: 0 up to 5 px, then the level k whose radius range
-  // (5 sqrt(2)^k, 5 sqrt(2)^(k+1)] holds it, capped at the coarsest level.
-  // The disk radius on its level is thus 2 to 7.07 px (more only for
-  // segments too long for the coarsest level).
-  int LevelForRadius(double radius_px) const;
-  // Bytes held by the gradient images.
-  std::size_t memory_bytes() const;
-
- private:
-  int width_ = 0;
-  int height_ = 0;
-  std::vector<Level> levels_;
-};
 
 struct KvldOptions {
   // Expected (minimum) inlier rate, in (0, 1]. Sets the neighbourhood range
@@ -209,38 +162,6 @@ KvldResult KvldFilter(const KvldPyramid& image_a, const KvldPyramid& image_b,
 
 // ---- Building blocks, exposed for tests and diagnostics ---------------------
 
-// The virtual line descriptor of the segment from one keypoint to another:
-// 10 disks centred at (i + 1) / 11 of the segment, radius max(L / 11, 2) px,
-// sampled on the level LevelForRadius(radius). Pixels are weighted by
-// exp(-d^2 / (4.5 r^2)) times the gradient norm, and binned by the gradient
-// direction relative to the segment direction.
-struct VirtualLineDescriptor {
-  static constexpr int kNumDisks = 10;
-  static constexpr int kNumBins = 8;               // Per disk, 45 deg each.
-  static constexpr int kNumOrientationBins = 24;   // 15 deg each.
-  // 8-bin orientation histograms of the 10 disks, L1-normalised together.
-  std::array<float, kNumDisks * kNumBins> descriptor{};
-  // Per disk, the 24-bin orientation i maximising h[i] - h[i + 12].
-  std::array<int, kNumDisks> main_orientation{};
-  // Per disk, that maximum; the 10 L1-normalised.
-  std::array<float, kNumDisks> weight{};
-  // Sum of the raw weights / (L / level ratio); 0 for a zero-length segment.
-  double contrast = 0.0;
-  double length_px = 0.0;  // L, original pixels.
-  int level = 0;           // Pyramid level sampled.
-};
-
-// The VLD from (from_x, from_y) to (to_x, to_y), OpenCV pixel coordinates.
-// Disk pixels outside the image (or on its one-pixel border) are skipped.
-VirtualLineDescriptor ComputeVld(const KvldPyramid& pyramid, double from_x,
-                                 double from_y, double to_x, double to_y);
-
-// 128 when either contrast is > max_contrast or <= 0; otherwise
-// 0.36 * sum |d1 - d2| over the 80 descriptor values
-// + 0.64 / 24 * sum_i min(|p1 - p2|, 24 - |p1 - p2|) * (w1_i + w2_i).
-double VldDistance(const VirtualLineDescriptor& v1,
-                   const VirtualLineDescriptor& v2,
-                   double max_contrast = 300.0);
 
 // Relative geometric error of two matches (index into a, index into b): the
 // vector between their points in a, rotated by a match's orientation
