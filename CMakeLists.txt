@@ -30,6 +30,7 @@ add_library(gsvloc_core STATIC
   cpp/src/bundle.cc
   cpp/src/camera.cc
   cpp/src/features.cc
+  cpp/src/geometry.cc
   cpp/src/kvld.cc
   cpp/src/kvld_graph.cc
   cpp/src/kvld_pyramid.cc

@@ -1,6 +1,6 @@
-// Python bindings of gsvloc/backproject.h and the panorama geometry:
-// backproject, enu_from_pano, enu_from_virtual_cam and the panorama pixel /
-// direction maps.
+// Python bindings of gsvloc/backproject.h and the panorama geometry of
+// gsvloc/geometry.h: backproject, enu_from_pano, enu_from_virtual_cam and the
+// panorama pixel / direction maps.
 #include "bindings.h"
 
 #include <pybind11/eigen.h>
@@ -18,7 +18,7 @@
 
 #include "gsvloc/backproject.h"
 #include "gsvloc/camera.h"
-#include "gsvloc/render.h"
+#include "gsvloc/geometry.h"
 
 #include "helpers.h"
 

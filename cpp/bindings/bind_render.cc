@@ -11,7 +11,7 @@
 #include <Eigen/Core>
 
 #include "gsvloc/camera.h"
-#include "gsvloc/backproject.h"
+#include "gsvloc/image.h"
 #include "gsvloc/render.h"
 
 #include "helpers.h"

@@ -7,6 +7,8 @@
 
 #include <Eigen/LU>  // Matrix::determinant
 
+#include "gsvloc/camera.h"  // kMaxSidePx
+
 namespace gsvloc {
 namespace bindings {
 

@@ -17,7 +17,7 @@
 
 #include <Eigen/Core>
 
-#include "gsvloc/backproject.h"
+#include "gsvloc/image.h"
 
 namespace gsvloc {
 namespace bindings {

@@ -15,10 +15,10 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
+#include "gsvloc/geometry.h"
+
 namespace gsvloc {
 namespace {
-
-constexpr double kRadToDeg = 180.0 / M_PI;
 
 // Angular error of a point seen along `bearing` from a fixed panorama.
 struct FixedPanoBearingCost {
@@ -295,8 +295,6 @@ PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
 // ---------------------------------------------------------------------------
 namespace gsvloc {
 namespace {
-
-constexpr double kDegToRad = M_PI / 180.0;
 
 bool IsUnitQuaternion(const Eigen::Quaterniond& q) {
   return q.coeffs().allFinite() && std::abs(q.norm() - 1.0) <= 1e-6;

@@ -6,10 +6,10 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "gsvloc/geometry.h"
+
 namespace gsvloc {
 namespace {
-
-constexpr double kDegToRad = M_PI / 180.0;
 
 bool Fail(std::string* error, const std::string& message) {
   if (error != nullptr) *error = message;

@@ -622,10 +622,4 @@ void Scene::RenderPanorama(int width, int height,
   }
 }
 
-Eigen::Matrix3d EnuFromPano(double heading_deg, double pitch_deg,
-                            double roll_deg) {
-  return EnuFromVirtualCam(heading_deg, pitch_deg, roll_deg) *
-         EnuFromVirtualCam(0.0, 0.0, 0.0).transpose();
-}
-
 }  // namespace gsvloc

@@ -1,22 +1,15 @@
 // Equirectangular panorama -> rectilinear "virtual camera" view (gnomonic
-// projection), and the geometry that ties panorama pixels to ENU directions.
+// projection).
 //
-// Convention (docs/conventions.md has the figure and a worked example):
-//   World: local ENU, x east, y north, z up. Headings are degrees clockwise
-//   from true north.
-//   Panorama: a world direction with azimuth a (deg clockwise from north) and
-//   elevation e (deg, up positive) lands at the continuous pixel
-//     u = wrap(a - pano_heading_deg) / 360 * W + W / 2 - 0.5
-//     v = (90 - e) / 180 * H - 0.5
-//   with wrap() into [-180, 180) and pixel centres at integer coordinates.
-//   Virtual camera: heading h, pitch p (positive looks up), roll r. A camera
-//   ray is rotated by Rz(r) = [[cos r, -sin r, 0], [sin r, cos r, 0], [0, 0, 1]]
-//   and then mapped to ENU by the matrix with columns
-//     right   = (cos h, -sin h, 0)
-//     down    = -(right x forward)
-//     forward = (sin h cos p, cos h cos p, sin p).
-//   Sampling is bilinear, wraps horizontally across the seam and clamps to the
-//   edge rows vertically.
+// Convention: the panorama and virtual-camera conventions of geometry.h
+// (docs/conventions.md has the figure and a worked example). Output pixel
+// (x, y) samples the panorama (heading pano_heading_deg) along the ENU
+// direction EnuFromVirtualCam(h, p, r) * ((x - cx) / fx, (y - cy) / fy, 1).
+// Sampling is bilinear, wraps horizontally across the seam and clamps to the
+// edge rows vertically.
+//
+// This header also brings in image.h (ImageView) and geometry.h (the
+// panorama pixel <-> ENU direction maps), which the stage is built on.
 #ifndef GSVLOC_BACKPROJECT_H_
 #define GSVLOC_BACKPROJECT_H_
 
@@ -27,34 +20,10 @@
 #include <Eigen/Core>
 
 #include "gsvloc/camera.h"
+#include "gsvloc/geometry.h"
+#include "gsvloc/image.h"
 
 namespace gsvloc {
-
-// A non-owning, strided view of an HxWxC image. Strides are in elements and
-// may be negative.
-template <typename T>
-struct ImageView {
-  const T* data = nullptr;
-  int height = 0;
-  int width = 0;
-  int channels = 1;
-  std::ptrdiff_t row_stride = 0;      // Elements between rows.
-  std::ptrdiff_t col_stride = 0;      // Elements between columns.
-  std::ptrdiff_t channel_stride = 1;  // Elements between channels.
-
-  // A densely packed, row-major HxWxC view.
-  static ImageView Packed(const T* data, int height, int width, int channels) {
-    ImageView view;
-    view.data = data;
-    view.height = height;
-    view.width = width;
-    view.channels = channels;
-    view.row_stride = static_cast<std::ptrdiff_t>(width) * channels;
-    view.col_stride = channels;
-    view.channel_stride = 1;
-    return view;
-  }
-};
 
 // Which gather implementation renders the view. kAuto picks the fastest one
 // this CPU and panorama layout allow; the others exist so that tests and
@@ -89,23 +58,6 @@ struct BackprojectOptions {
   // supported by this CPU.
   bool Check(std::string* error) const;
 };
-
-// The rotation that maps virtual-camera rays (OpenCV axes) to ENU, roll
-// included.
-Eigen::Matrix3d EnuFromVirtualCam(double heading_deg, double pitch_deg,
-                                  double roll_deg);
-
-// Continuous panorama pixel (u, v) of an ENU direction (need not be unit).
-// u is in [-0.5, W - 0.5) and v in [-0.5, H - 0.5].
-Eigen::Vector2d PanoPixelFromEnuDirection(const Eigen::Vector3d& dir_enu,
-                                          int pano_width, int pano_height,
-                                          double pano_heading_deg);
-
-// Unit ENU direction of the continuous panorama pixel (u, v); the inverse of
-// PanoPixelFromEnuDirection.
-Eigen::Vector3d EnuDirectionFromPanoPixel(const Eigen::Vector2d& uv,
-                                          int pano_width, int pano_height,
-                                          double pano_heading_deg);
 
 // Renders the view of `camera` into `out`, a packed row-major buffer of
 // camera.height x camera.width x pano.channels elements. uint8 output is

@@ -4,7 +4,7 @@
 // against nearby panoramas.
 //
 // Convention: ENU world, metres. A panorama's pose is enu_from_pano (its own
-// frame: centre column north, row 0 zenith; see EnuFromPano in render.h)
+// frame: centre column north, row 0 zenith; see EnuFromPano in geometry.h)
 // and its centre in ENU. Bearings are unit directions in the panorama's own
 // frame, as EnuDirectionFromPanoPixel(uv, W, H, 0) gives them.
 #ifndef GSVLOC_BUNDLE_H_

@@ -13,7 +13,7 @@
 #include <utility>
 #include <vector>
 
-#include "gsvloc/backproject.h"
+#include "gsvloc/image.h"
 
 namespace gsvloc {
 

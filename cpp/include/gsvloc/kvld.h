@@ -26,7 +26,6 @@
 #include <utility>
 #include <vector>
 
-#include "gsvloc/backproject.h"
 #include "gsvloc/features.h"
 #include "gsvloc/kvld_pyramid.h"
 #include "gsvloc/vld.h"

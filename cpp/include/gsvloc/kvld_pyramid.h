@@ -6,7 +6,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "gsvloc/backproject.h"
+#include "gsvloc/image.h"
 
 namespace gsvloc {
 

@@ -4,8 +4,8 @@
 // from it, so they agree geometrically by construction.
 //
 // Convention: ENU world (x east, y north, z up), metres. Pinhole cameras use
-// OpenCV axes and enu_from_cam as in backproject.h; panoramas use the
-// panorama convention of backproject.h. Images are 3-channel uint8 in the
+// OpenCV axes and enu_from_cam as in geometry.h; panoramas use the
+// panorama convention of geometry.h. Images are 3-channel uint8 in the
 // channel order of the textures (BGR when textures come from OpenCV).
 #ifndef GSVLOC_RENDER_H_
 #define GSVLOC_RENDER_H_
@@ -17,8 +17,9 @@
 
 #include <Eigen/Core>
 
-#include "gsvloc/backproject.h"
 #include "gsvloc/camera.h"
+#include "gsvloc/geometry.h"
+#include "gsvloc/image.h"
 
 namespace gsvloc {
 
@@ -96,15 +97,6 @@ class Scene {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-// Rotation from a panorama's own frame to ENU. In the panorama's frame the
-// centre column looks north and row 0 is the zenith; heading, pitch and roll
-// rotate that sphere as they rotate the virtual camera of backproject.h:
-// EnuFromPano(h, p, r) = EnuFromVirtualCam(h, p, r) * EnuFromVirtualCam(0, 0, 0)^T.
-// A panorama pixel's ENU direction is EnuFromPano(...) times
-// EnuDirectionFromPanoPixel(uv, W, H, 0).
-Eigen::Matrix3d EnuFromPano(double heading_deg, double pitch_deg,
-                            double roll_deg);
 
 }  // namespace gsvloc
 
