@@ -52,7 +52,7 @@ def run(queries, options, verbose: bool) -> list:
             r = o.result
             print(f"  {q.pano_id} {q.offset_deg:5.0f}  {o.status:22s} err {o.error_m:6.2f} m  n {r.min_common_panoramas}"
                   f"  tracks {r.num_tracks:4d} inl {r.num_inliers:4d}  "
-                  + " ".join(f"{u.num_matches}/{u.num_kvld}/{u.num_tracks}" for u in r.panoramas)
+                  + " ".join(f"{u.num_matches}/{u.num_kvld}/{u.num_verified}/{u.num_tracks}" for u in r.panoramas)
                   + (f"  {r.message}" if not o.result.ok else ""), flush=True)
     return outcomes
 

@@ -195,6 +195,38 @@ def test_bad_arguments_raise(drive):
         gsvloc.localize_frame(frame, panoramas, None, prior)
 
 
+def test_pair_check_keeps_the_matches_of_one_pose_at_the_prior_rotation():
+    # A frame and a view 8 m apart, both level, seeing points 10 to 30 m ahead; 40 % of
+    # the matches are random. The check keeps the true matches and hardly any random one, and
+    # drops the whole pair when the prior heading is far from the frame's.
+    from types import SimpleNamespace
+
+    from gsvloc.localize import LocalizeOptions, _pair_inliers
+
+    rng = np.random.default_rng(3)
+    camera = gsvloc.Camera.from_fov(60.0, 640, 480)
+    view = SimpleNamespace(heading_deg=10.0, camera=gsvloc.Camera(554.0, 554.0, 250.0, 260.0, 700, 520))
+    enu_from_frame = gsvloc.enu_from_virtual_cam(20.0, 0.0, 0.0)
+    enu_from_view = gsvloc.enu_from_virtual_cam(view.heading_deg, 0.0, 0.0)
+    frame_center, view_center = np.zeros(3), np.array([3.0, -7.4, 0.2])
+    points = (enu_from_frame @ np.c_[rng.uniform(-8, 8, 150), rng.uniform(-3, 3, 150), rng.uniform(10, 30, 150)].T).T
+
+    def project(cam, enu_from_cam, center):
+        x = (points - center) @ enu_from_cam
+        return np.c_[cam.fx * x[:, 0] / x[:, 2] + cam.cx, cam.fy * x[:, 1] / x[:, 2] + cam.cy]
+
+    frame_xy = project(camera, enu_from_frame, frame_center) + rng.normal(0, 0.5, (150, 2))
+    view_xy = project(view.camera, enu_from_view, view_center) + rng.normal(0, 0.5, (150, 2))
+    wrong = rng.random(150) < 0.4
+    view_xy[wrong] = rng.uniform([0, 0], [700, 520], (int(wrong.sum()), 2))
+    options = LocalizeOptions()
+    kept = _pair_inliers(camera, frame_xy, view, view_xy, enu_from_frame, 15.0, options)
+    assert kept[~wrong].mean() > 0.9 and kept[wrong].mean() < 0.05
+    prior_wrong = gsvloc.enu_from_virtual_cam(60.0, 0.0, 0.0)  # the prior 40 deg off the frame's heading
+    assert not _pair_inliers(camera, frame_xy, view, view_xy, prior_wrong, 15.0, options).any()
+    assert not _pair_inliers(camera, frame_xy[:6], view, view_xy[:6], enu_from_frame, 15.0, options).any()
+
+
 def test_virtual_cam_angles_invert_enu_from_virtual_cam():
     rng = np.random.default_rng(0)
     for h, p, r in zip(rng.uniform(0, 360, 50), rng.uniform(-80, 80, 50), rng.uniform(-170, 170, 50)):

@@ -154,6 +154,17 @@ class LocalizeOptions(Options):
     cross_check: bool = True  # keep only mutual nearest neighbours
     kvld: Mapping[str, Any] | None = None  # gsvloc.KvldOptions fields; None: the reference defaults
     min_matches: int = 8  # K-VLD matches a panorama needs to be used
+    # pair_check: each panorama's K-VLD matches are checked against one relative pose (5-point RANSAC on the
+    # frame and the view, see _pair_inliers): only the matches that fit it are kept, and a panorama whose pose
+    # turns the view more than pair_max_rotation_deg plus the prior heading's uncertainty (3 sigma, or half the
+    # search step) away from the expected is dropped. Off by default: on the Frankfurt forward and backward
+    # queries it gave 54 of 70 ok (52 without), median 0.26 m (0.30), but p90 1.21 m (0.87), and on the
+    # simulated drive the fixed-pose strategy's 75th percentile rose from 0.28 to 0.34 m; it does not make n = 1
+    # safe on repeated facades either.
+    pair_check: bool = False
+    pair_threshold_px: float = 2.0  # px in the frame, Sampson distance of the pair's RANSAC
+    pair_keep_px: float = 4.0  # px in the frame, Sampson distance of the matches kept
+    pair_max_rotation_deg: float = 10.0  # deg, on top of the heading's uncertainty (tilt, pano heading error)
     # Geometry.
     pixel_sigma_px: float = 1.5  # px, observation sigma in the frame and in the views
     position_bound_m: float = 5.0  # m, bound on each coordinate of a panorama's centre change ("bundle")
@@ -209,6 +220,11 @@ class LocalizeOptions(Options):
         if self.kvld is not None and not isinstance(self.kvld, (Mapping, _core.KvldOptions)):
             fail(self, "kvld", "must be a mapping of gsvloc.KvldOptions fields, a KvldOptions or None")
         check_number(self, "min_matches", low=8, integer=True)
+        if not isinstance(self.pair_check, bool):
+            fail(self, "pair_check", "must be a bool")
+        check_number(self, "pair_threshold_px", low=0.0, low_open=True)
+        check_number(self, "pair_keep_px", low=0.0, low_open=True)
+        check_number(self, "pair_max_rotation_deg", low=0.0, high=180.0)
         check_number(self, "pixel_sigma_px", low=0.0, low_open=True)
         check_number(self, "position_bound_m", low=0.0)
         check_number(self, "rotation_bound_deg", low=0.0, high=90.0)
@@ -250,6 +266,7 @@ class PanoramaUse:
     num_kvld: int  # matches K-VLD kept
     num_tracks: int  # tracks of the geometry that it observes
     num_inliers: int  # of those, inliers of the final pose
+    num_verified: int = 0  # K-VLD matches that its pair's relative pose kept (all of them without pair_check)
 
 
 @dataclass(frozen=True)
@@ -599,7 +616,8 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
 MATCHING_FIELDS = ("num_panoramas", "search_radius_m", "heading_step_deg", "view_near_m", "view_margin_deg",
                    "view_hfov_deg", "max_view_off_axis_deg", "max_view_width_px", "view_focal_scale",
                    "heading_search_step_deg", "max_heading_sigma_deg", "max_features", "root_sift", "ratio",
-                   "cross_check", "kvld", "min_matches", "num_threads", "seed",
+                   "cross_check", "kvld", "min_matches", "pair_check", "pair_threshold_px", "pair_keep_px",
+                   "pair_max_rotation_deg", "num_threads", "seed",
                    "cache_views")
 
 
@@ -735,17 +753,24 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
             window = view_window(camera, pano_centers[i], view_heading, options)
             view, num_matches, kept = match(pano, view_heading, window)
         per_pano.append((view, kept))
-        uses.append([pano.pano_id, float(distance), view_heading, num_matches, len(kept), 0, 0])
+        uses.append([pano.pano_id, float(distance), view_heading, num_matches, len(kept), 0, 0, len(kept)])
 
     # 4. Tracks: frame feature -> (panorama, bearing in its own frame).
     obs_frame, obs_pano, obs_bearing = [], [], []
     # SIFT repeats a keypoint once per dominant orientation: one track per frame
     # location, one frame feature per view location.
     frame_first = _first_of_each_location(frame_features.xy)
+    # The heading's uncertainty that a pair's rotation may show, on top of pair_max_rotation_deg.
+    heading_slack = 0.5 * options.heading_search_step_deg if searched else 3.0 * prior.heading_sigma_deg
+    enu_from_frame = _core.enu_from_virtual_cam(float(heading), 0.0, 0.0)
     for p, (view, kept) in enumerate(per_pano):
         if len(kept):
             kept = kept[frame_first[kept[:, 0]] == kept[:, 0]]
             kept = kept[np.unique(view.first_of_location[kept[:, 1]], return_index=True)[1]]
+        if options.pair_check and len(kept) >= options.min_matches:
+            kept = kept[_pair_inliers(camera, frame_features.xy[kept[:, 0]], view, view.xy[kept[:, 1]],
+                                      enu_from_frame, options.pair_max_rotation_deg + heading_slack, options)]
+        uses[p][7] = len(kept)
         if len(kept) < options.min_matches:
             continue
         xy, vc = view.xy[kept[:, 1]], view.camera
@@ -768,6 +793,49 @@ def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, 
     matched = _Matched(camera, prior, radius, origin, bool(known_alt), pano_centers, pano_rotations, len(nearby),
                        uses, frame_features, obs_frame, obs_pano, obs_bearing, timings, t_start)
     return [_solve(matched, o) for o in all_options]
+
+
+def _pair_inliers(camera: _core.Camera, frame_xy: np.ndarray, view: _View, view_xy: np.ndarray,
+                  enu_from_frame: np.ndarray, max_rotation_deg: float, options: LocalizeOptions) -> np.ndarray:
+    """The matches of one frame-view pair that agree on one relative pose (a boolean mask).
+
+    5-point RANSAC (OpenCV) on normalised coordinates at ``pair_threshold_px`` in the
+    frame and ``recoverPose`` give the pose; the matches kept are those within
+    ``pair_keep_px`` (Sampson distance, frame pixels) of it. On planar facades a
+    minimal-sample model fits the dominant plane best, so the model is found at the
+    strict threshold and the matches are judged at the loose one (the bundle's robust
+    loss then weighs them). All False when fewer than ``min_matches`` agree, or when the
+    pose turns the view more than ``max_rotation_deg`` away from the rotation that the
+    prior heading (``enu_from_frame``, level) and the view's heading imply: on repeated
+    facades K-VLD passes whole groups of matches one window over, whose consensus is
+    small or rotated.
+    """
+    none = np.zeros(len(frame_xy), bool)
+    if len(frame_xy) < max(options.min_matches, 5):
+        return none
+    vc = view.camera
+    a = np.c_[(frame_xy[:, 0] - camera.cx) / camera.fx, (frame_xy[:, 1] - camera.cy) / camera.fy]
+    b = np.c_[(view_xy[:, 0] - vc.cx) / vc.fx, (view_xy[:, 1] - vc.cy) / vc.fy]
+    essential, inliers = cv2.findEssentialMat(a, b, np.eye(3), method=cv2.RANSAC, prob=0.999,
+                                              threshold=options.pair_threshold_px / camera.fx, maxIters=2000)
+    if essential is None or inliers is None or inliers.sum() < options.min_matches:
+        return none
+    # Several solutions come stacked: the first is the one with the most inliers.
+    good, view_from_cam, t, _ = cv2.recoverPose(essential[:3], a, b, np.eye(3), mask=inliers.copy())
+    if good < options.min_matches:
+        return none
+    # x_view = R x_frame + t. Expected R: the view's camera from the frame's, both level.
+    expected = _core.enu_from_virtual_cam(view.heading_deg, 0.0, 0.0).T @ enu_from_frame
+    cos_angle = (np.trace(view_from_cam.T @ expected) - 1.0) / 2.0
+    if math.degrees(math.acos(float(np.clip(cos_angle, -1.0, 1.0)))) > max_rotation_deg:
+        return none
+    t = t.reshape(3)
+    e = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]) @ view_from_cam
+    x1, x2 = np.c_[a, np.ones(len(a))], np.c_[b, np.ones(len(b))]
+    e1, et2 = x1 @ e.T, x2 @ e  # E x1 and E^T x2, per row
+    sampson = np.sum(x2 * e1, axis=1) ** 2 / (e1[:, 0] ** 2 + e1[:, 1] ** 2 + et2[:, 0] ** 2 + et2[:, 1] ** 2)
+    kept = np.sqrt(sampson) * camera.fx < options.pair_keep_px
+    return kept if kept.sum() >= options.min_matches else none
 
 
 @dataclass(frozen=True, eq=False)
