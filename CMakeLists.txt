@@ -25,16 +25,19 @@ pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
 
 # --- Core library (no pybind11 here) -----------------------------------------
 add_library(gsvloc_core STATIC
+  cpp/src/absolute_pose.cc
   cpp/src/backproject.cc
   cpp/src/build_info.cc
-  cpp/src/bundle.cc
   cpp/src/camera.cc
   cpp/src/features.cc
   cpp/src/geometry.cc
   cpp/src/kvld.cc
   cpp/src/kvld_graph.cc
   cpp/src/kvld_pyramid.cc
+  cpp/src/local_bundle.cc
+  cpp/src/relative_pose.cc
   cpp/src/render.cc
+  cpp/src/triangulation.cc
   cpp/src/vld.cc
 )
 target_include_directories(gsvloc_core PUBLIC

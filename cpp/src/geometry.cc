@@ -57,4 +57,17 @@ Eigen::Matrix3d EnuFromPano(double heading_deg, double pitch_deg,
          EnuFromVirtualCam(0.0, 0.0, 0.0).transpose();
 }
 
+Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& bearing) {
+  // Cross with the axis least aligned with the bearing for a stable basis.
+  Eigen::Vector3d axis = Eigen::Vector3d::Zero();
+  int smallest = 0;
+  bearing.cwiseAbs().minCoeff(&smallest);
+  axis[smallest] = 1.0;
+  const Eigen::Vector3d e1 = bearing.cross(axis).normalized();
+  const Eigen::Vector3d e2 = bearing.cross(e1);
+  Eigen::Matrix<double, 3, 2> basis;
+  basis << e1, e2;
+  return basis;
+}
+
 }  // namespace gsvloc

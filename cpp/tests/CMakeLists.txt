@@ -7,6 +7,7 @@ add_executable(gsvloc_tests
   backproject_test.cc
   bundle_test.cc
   camera_test.cc
+  cost_functions_test.cc
   features_test.cc
   kvld_test.cc
   render_test.cc

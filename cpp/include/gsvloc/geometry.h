@@ -1,6 +1,7 @@
 // Angle units and the panorama geometry shared by the stages: the rotation
-// of a virtual pinhole camera, the panorama pixel <-> ENU direction maps and
-// the rotation from a panorama's own frame to ENU.
+// of a virtual pinhole camera, the panorama pixel <-> ENU direction maps, the
+// rotation from a panorama's own frame to ENU, a panorama's pose, and the
+// tangent basis of a bearing.
 //
 // Convention (docs/conventions.md has the figure and a worked example):
 //   World: local ENU, x east, y north, z up. Headings are degrees clockwise
@@ -22,6 +23,7 @@
 #include <cmath>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 namespace gsvloc {
 
@@ -54,6 +56,16 @@ Eigen::Vector3d EnuDirectionFromPanoPixel(const Eigen::Vector2d& uv,
 // EnuDirectionFromPanoPixel(uv, W, H, 0).
 Eigen::Matrix3d EnuFromPano(double heading_deg, double pitch_deg,
                             double roll_deg);
+
+// A panorama's pose: the rotation from its own frame (EnuFromPano) to ENU
+// and its centre in ENU, metres.
+struct PanoPose {
+  Eigen::Quaterniond enu_from_pano = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d center_enu = Eigen::Vector3d::Zero();
+};
+
+// Two unit vectors orthogonal to the unit vector `bearing` and to each other.
+Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& bearing);
 
 }  // namespace gsvloc
 
