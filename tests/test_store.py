@@ -19,10 +19,10 @@ import pymap3d
 import pytest
 from pymap3d.vincenty import vdist
 
-from gsvloc import store as store_module
 from gsvloc.geo import LocalFrame
 from gsvloc.io import InputError
 from gsvloc.store import APPLICATION_ID, SCHEMA_VERSION, PanoramaStore, import_source
+from gsvloc.store import database as store_database
 from gsvloc.types import PANORAMA_COLUMNS, PanoramaRecord
 
 TAIPEI = (25.0478, 121.5170)
@@ -562,7 +562,7 @@ def test_store_without_rtree_module_falls_back_and_heals(tmp_path, monkeypatch):
         finally:
             conn.close()
 
-    monkeypatch.setattr(store_module, "_rtree_available", lambda: False)
+    monkeypatch.setattr(store_database, "_rtree_available", lambda: False)
     with PanoramaStore(path) as store:  # created where SQLite lacks the module
         store.import_dataset(fake_dataset(tmp_path, lat_a, lon_a, "a"), verify_images=False)
         check(store, lat_a, lon_a, [f"a{i}" for i in range(600)])
@@ -574,7 +574,7 @@ def test_store_without_rtree_module_falls_back_and_heals(tmp_path, monkeypatch):
         check(store, lat_a, lon_a, [f"a{i}" for i in range(600)])
     assert has_rtree_table()
 
-    monkeypatch.setattr(store_module, "_rtree_available", lambda: False)
+    monkeypatch.setattr(store_database, "_rtree_available", lambda: False)
     moved = fake_dataset(tmp_path, lat_b, lon_b, "a")  # moves a0..a299, which leaves the R*Tree stale
     with PanoramaStore(path) as store:
         assert store.import_dataset(moved, verify_images=False).updated == 300
@@ -710,6 +710,24 @@ def test_feature_cache_round_trip(tmp_path):
             store.put_features("p0", key, {"labels": np.array(["a", None], dtype=object)})
         with pytest.raises(ValueError, match="got list"):
             store.put_features("p0", key, [1, 2, 3])
+
+
+def test_cache_names_and_the_old_feature_names_share_one_cache(tmp_path):
+    folder = tmp_path / "panos"
+    make_folder(folder)
+    view = {"image": np.arange(12, dtype=np.uint8).reshape(3, 4), "xy": np.zeros((0, 2), np.float32)}
+    with PanoramaStore(tmp_path / "store.sqlite") as store:
+        store.import_folder(folder)
+        assert not store.has_cached("p0", "view") and store.get_cached("p0", "view") is None
+        store.put_cached("p0", "view", view)
+        store.put_features("p1", "raw", b"old name")
+        assert store.has_features("p0", "view") and store.has_cached("p1", "raw")
+        np.testing.assert_array_equal(store.get_features("p0", "view")["image"], view["image"])
+        assert store.get_cached("p1", "raw") == b"old name"
+        with pytest.raises(ValueError, match="put_cached: key must be a non-empty string"):
+            store.put_features("p0", "", b"x")
+        with pytest.raises(KeyError, match="nope"):
+            store.get_cached("nope", "view")
 
 
 def test_features_are_dropped_when_the_image_changes(tmp_path):

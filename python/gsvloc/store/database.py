@@ -1,149 +1,41 @@
-"""The panorama store: one embedded SQLite file of panoramas that the localizer queries.
+"""The panorama store itself: :class:`PanoramaStore` and the records it returns.
 
-A store keeps, per panorama, its metadata, the absolute path of its image (images stay
-on disk and are read only on demand), a spatial index for ``near`` queries and a cache
-of features that later stages compute once per panorama. The file needs no server;
-it uses SQLite's write-ahead log, so readers keep working while an import writes, and
-each import is one transaction, so an interrupted import leaves the store as it was.
-
-Convention:
-    Geodetic order is (lat_deg, lon_deg, alt_m) on WGS-84; ``heading_deg`` is the
-    heading of the panorama's centre column, degrees clockwise from true north;
-    ``pitch_deg`` and ``roll_deg`` tilt the panorama sphere as documented in
-    docs/dataset-format.md (0 and 0 = level). Street View's ``tilt`` (90 = level) maps
-    to ``pitch_deg = tilt - 90``. The spatial index works on Earth-centred, Earth-fixed
-    (ECEF) coordinates in metres of each position projected to zero ellipsoidal height,
-    so it is exact everywhere, across the antimeridian and at the poles. ``distance_m``
-    is the straight-line (chord) distance between two such ground points, altitude
-    ignored; it is below the WGS-84 geodesic distance by s**3 / (24 R**2), i.e. by
-    1e-6 m at 1 km and 1e-3 m at 10 km.
+The schema and its SQL are in :mod:`gsvloc.store.schema`, the spatial look-ups in
+:mod:`gsvloc.store.spatial`, the metadata readers in :mod:`gsvloc.store.importers` and
+the image checks in :mod:`gsvloc.store.images`; this module opens the file, writes
+imports in one transaction, answers queries and keeps the per-panorama cache.
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
-import json
 import math
 import os
 import sqlite3
-import struct
 import warnings
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
-from dataclasses import dataclass, field, fields, replace
-from datetime import date, datetime
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, replace
 from io import BytesIO
 from pathlib import Path
 
-import cv2
 import numpy as np
-import pymap3d
 
 from gsvloc.io import InputError, read_image
-from gsvloc.readers import parse_panorama_table, read_text
+from gsvloc.store.images import _ImageFacts, _inspect_images
+from gsvloc.store.importers import (Progress, _check_unique, _headings_required, _make_row, _PanoramaFields,
+                                    _read_rows, _Row)
+from gsvloc.store.schema import (_COMPARED, _READ_COLUMNS, _RTREE_FILL, _RTREE_SCHEMA, _SCHEMA, _SELECT, _UPSERT,
+                                 _WRITE_COLUMNS, APPLICATION_ID, SCHEMA_VERSION, _is_blank, _pragma,
+                                 _rtree_available, _rtree_needs_rebuild, _table_exists, _transaction,
+                                 _upgrade_from_v1)
+from gsvloc.store.spatial import (_CANDIDATE_MARGIN_M, _FIRST_RADIUS_M, _MAX_CHORD_M, _RADIUS_GROWTH,
+                                  _build_kdtree, _check_query_number, _ecef_ground, _kdtree_candidates,
+                                  _keep_within, _nearest_first, _rtree_candidates)
 from gsvloc.types import PANORAMA_COLUMNS
-
-SCHEMA_VERSION = 2
-"""The ``PRAGMA user_version`` this module writes and reads (version 1 stores are upgraded on open)."""
-
-APPLICATION_ID = 0x67737673
-"""``PRAGMA application_id`` of a gsvloc panorama store (ASCII "gsvs")."""
-
-Progress = Callable[[str, int, int], None]
-"""``progress(phase, done, total)``; phase is "verify" (images checked) or "write" (records written)."""
 
 _BUSY_TIMEOUT_S = 60.0  # how long a writer waits for another writer's transaction to end
 _WRITE_CHUNK = 1000  # records per executemany batch and per "write" progress call
 _SQL_CHUNK = 500  # host parameters per IN (...) list; below every SQLite build's limit
-_FIRST_RADIUS_M = 64.0  # first radius of the expanding k-nearest search
-_RADIUS_GROWTH = 4.0
-_MAX_CHORD_M = 2.0 * 6378137.0 + 1.0  # above the largest chord between two ground points
-_CANDIDATE_MARGIN_M = 1e-3  # widens index look-ups beyond the exact radius against rounding
-_TIE_RESOLUTION_M = 1e-6  # distances equal to this resolution are ties, ordered by pano_id
-_IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
-_JPEG_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
-
-_PANORAMAS_TABLE = """CREATE TABLE {name} (
-        id INTEGER PRIMARY KEY,
-        pano_id TEXT NOT NULL UNIQUE,
-        image_path TEXT NOT NULL,
-        lat_deg REAL NOT NULL,
-        lon_deg REAL NOT NULL,
-        alt_m REAL,
-        heading_deg REAL,
-        pitch_deg REAL NOT NULL,
-        roll_deg REAL NOT NULL,
-        captured TEXT NOT NULL,
-        source TEXT NOT NULL,
-        width_px INTEGER,
-        height_px INTEGER,
-        image_sha256 TEXT,
-        ecef_x_m REAL NOT NULL,
-        ecef_y_m REAL NOT NULL,
-        ecef_z_m REAL NOT NULL)"""
-_SCHEMA = (
-    _PANORAMAS_TABLE.format(name="panoramas"),
-    """CREATE TABLE features (
-        panorama INTEGER NOT NULL REFERENCES panoramas(id) ON DELETE CASCADE,
-        key TEXT NOT NULL,
-        encoding TEXT NOT NULL CHECK (encoding IN ('bytes', 'npz')),
-        data BLOB NOT NULL,
-        PRIMARY KEY (panorama, key)) WITHOUT ROWID""",
-    "CREATE TABLE store_state (name TEXT PRIMARY KEY, value TEXT NOT NULL)",
-)
-_RTREE_SCHEMA = ("CREATE VIRTUAL TABLE panorama_rtree USING rtree("
-                 "id, min_x_m, max_x_m, min_y_m, max_y_m, min_z_m, max_z_m)")
-_RTREE_FILL = ("INSERT OR REPLACE INTO panorama_rtree SELECT id, ecef_x_m, ecef_x_m, ecef_y_m, ecef_y_m, "
-               "ecef_z_m, ecef_z_m FROM panoramas")
-_RTREE_CANDIDATES = (
-    "SELECT r.id, p.pano_id, p.ecef_x_m, p.ecef_y_m, p.ecef_z_m FROM panorama_rtree AS r "
-    "CROSS JOIN panoramas AS p ON p.id = r.id WHERE r.min_x_m <= ? AND r.max_x_m >= ? "
-    "AND r.min_y_m <= ? AND r.max_y_m >= ? AND r.min_z_m <= ? AND r.max_z_m >= ?")
-
-# Columns as stored, in the order of _Row.values(); the first is the conflict key.
-_WRITE_COLUMNS = ("pano_id", "image_path", "lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg",
-                  "captured", "source", "width_px", "height_px", "image_sha256", "ecef_x_m", "ecef_y_m", "ecef_z_m")
-_UPSERT = (f"INSERT INTO panoramas ({', '.join(_WRITE_COLUMNS)}) VALUES ({', '.join('?' * len(_WRITE_COLUMNS))}) "
-           f"ON CONFLICT(pano_id) DO UPDATE SET "
-           + ", ".join(f"{c} = excluded.{c}" for c in _WRITE_COLUMNS[1:]))
-_READ_COLUMNS = ("pano_id", "image_path", "lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg",
-                 "captured", "source", "width_px", "height_px")
-_SELECT = f"SELECT {', '.join(_READ_COLUMNS)} FROM panoramas"
-_COMPARED = _WRITE_COLUMNS.index("ecef_x_m")  # a re-import compares the columns before the derived ECEF ones
-
-# Street View JSON: for each field, the keys tried in order (dots descend into objects).
-_JSON_KEYS = {
-    "pano_id": ("pano_id", "panoId", "panoid", "location.pano", "photoId.id"),
-    "lat_deg": ("lat_deg", "location.lat", "lat", "location.latLng.lat", "pose.latLngPair.latitude"),
-    "lon_deg": ("lon_deg", "location.lng", "location.lon", "lng", "lon", "location.latLng.lng",
-                "pose.latLngPair.longitude"),
-    "alt_m": ("alt_m", "altitude", "pose.altitude"),
-    "heading_deg": ("heading_deg", "heading", "tiles.centerHeading", "tiles.originHeading", "originHeading",
-                    "pose.heading"),
-    "pitch_deg": ("pitch_deg", "tilt", "tiles.originPitch", "originPitch", "pose.pitch"),
-    "roll_deg": ("roll_deg", "roll", "tiles.originRoll", "originRoll", "pose.roll"),
-    "captured": ("captured", "date", "imageDate", "captureTime"),
-    "file": ("file",),
-}
-
-
-@dataclass(frozen=True)
-class _PanoramaFields:
-    """The fields a panorama has both when imported and when stored."""
-
-    pano_id: str
-    image_path: Path
-    lat_deg: float
-    lon_deg: float
-    alt_m: float | None
-    heading_deg: float
-    pitch_deg: float
-    roll_deg: float
-    captured: str
-    source: str
 
 
 @dataclass(frozen=True)
@@ -158,7 +50,7 @@ class StoredPanorama(_PanoramaFields):
         WGS-84 degrees and metres; ``heading_deg`` is the heading of the centre column,
         clockwise from true north; ``pitch_deg``/``roll_deg`` as in docs/dataset-format.md.
         ``distance_m`` is the ECEF chord between the query and the panorama at zero
-        ellipsoidal height (see the module docstring). ``image_path`` is absolute.
+        ellipsoidal height (see :mod:`gsvloc.store`). ``image_path`` is absolute.
     """
 
     width_px: int | None
@@ -174,8 +66,9 @@ class ImportReport:
     record changed (re-importing a pano id replaces its record), ``unchanged`` known ones
     imported again as they were. ``skipped`` maps a reason (e.g. "status ZERO_RESULTS")
     to the number of source records skipped for it. ``features_dropped`` counts the
-    feature-cache entries dropped because their panorama's image changed, and
-    ``not_2to1`` lists the pano ids whose image is not 2:1 (kept, with a warning).
+    cache entries (rendered views and their features) dropped because their panorama's
+    image changed, and ``not_2to1`` lists the pano ids whose image is not 2:1 (kept,
+    with a warning).
 
     Convention:
         Counts are records; ``source`` is the absolute path of the metadata file or dataset.
@@ -202,22 +95,8 @@ class ImportReport:
         return text
 
 
-@dataclass(frozen=True)
-class _Row(_PanoramaFields):
-    """One validated source record, before it is written; ``where`` names it in errors."""
-
-    where: str
-
-
-@dataclass(frozen=True)
-class _ImageFacts:
-    width_px: int
-    height_px: int
-    sha256: str
-
-
 class PanoramaStore:
-    """A panorama database in one SQLite file: metadata, image paths, spatial index, feature cache.
+    """A panorama database in one SQLite file: metadata, image paths, spatial index, cache of views.
 
     ``PanoramaStore(path)`` opens the store at ``path`` or creates it when the file is
     missing or empty. Use it as a context manager or call :meth:`close`. One object is
@@ -240,7 +119,7 @@ class PanoramaStore:
 
     Convention:
         Geodetic (lat_deg, lon_deg, alt_m) on WGS-84; headings clockwise from north;
-        the index holds ECEF metres at zero ellipsoidal height (module docstring).
+        the index holds ECEF metres at zero ellipsoidal height (see :mod:`gsvloc.store`).
     """
 
     def __init__(self, path: str | os.PathLike, *, index: str = "auto") -> None:
@@ -319,20 +198,14 @@ class PanoramaStore:
             conn.execute("PRAGMA journal_mode = WAL")
         conn.execute("PRAGMA foreign_keys = ON")
         conn.execute("PRAGMA synchronous = NORMAL")  # with WAL: consistent after a crash, no fsync per commit
-        if self._rtree_module and self._rtree_needs_rebuild(conn):
+        if self._rtree_module and _rtree_needs_rebuild(conn):
             with _transaction(conn):
-                if self._rtree_needs_rebuild(conn):
+                if _rtree_needs_rebuild(conn):
                     if not _table_exists(conn, "panorama_rtree"):
                         conn.execute(_RTREE_SCHEMA)
                     conn.execute("DELETE FROM panorama_rtree")
                     conn.execute(_RTREE_FILL)
                     conn.execute("DELETE FROM store_state WHERE name = 'rtree_stale'")
-
-    @staticmethod
-    def _rtree_needs_rebuild(conn: sqlite3.Connection) -> bool:
-        """True where the file has no R*Tree, or one that a connection without the module left stale."""
-        stale = conn.execute("SELECT 1 FROM store_state WHERE name = 'rtree_stale'").fetchone()
-        return stale is not None or not _table_exists(conn, "panorama_rtree")
 
     def _table_exists(self, name: str) -> bool:
         return _table_exists(self._db, name)
@@ -415,9 +288,9 @@ class PanoramaStore:
         ``file`` key (relative to the folder) or the first of ``<pano_id>.jpg``,
         ``.jpeg``, ``.png`` in the folder.
 
-        Re-importing a pano id updates its record; its cached features are dropped when
-        its image changed (another path, or, where both imports verified it, another
-        SHA-256).
+        Re-importing a pano id updates its record; its cached views and features are
+        dropped when its image changed (another path, or, where both imports verified it,
+        another SHA-256).
 
         Args:
             path: the folder, or its metadata file.
@@ -574,7 +447,7 @@ class PanoramaStore:
 
         Convention:
             WGS-84 degrees; ``distance_m`` is the ECEF chord at zero ellipsoidal height
-            (module docstring), within 1e-6 m of the geodesic distance up to 1 km.
+            (see :mod:`gsvloc.store`), within 1e-6 m of the geodesic distance up to 1 km.
         """
         lat = _check_query_number("lat_deg", lat_deg, -90.0, 90.0)
         lon = _check_query_number("lon_deg", lon_deg, -180.0, 180.0)
@@ -594,38 +467,23 @@ class PanoramaStore:
                 while len(ids) < k and reach < _MAX_CHORD_M:
                     reach = min(reach * _RADIUS_GROWTH, _MAX_CHORD_M)
                     ids, pano_ids, distance_m = self._within(query, reach)
-            order = np.lexsort((pano_ids, np.round(distance_m / _TIE_RESOLUTION_M)))[:k]
+            order = _nearest_first(pano_ids, distance_m, k)
             panoramas = self._by_id(ids[order].tolist())
         return [replace(p, distance_m=float(d)) for p, d in zip(panoramas, distance_m[order])]
 
     def _within(self, query: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(ids, pano_ids, distance_m) of the panoramas within ``radius_m`` of ECEF point ``query``."""
         reach = radius_m + _CANDIDATE_MARGIN_M
-        ids, pano_ids, ecef = self._rtree_candidates(query, reach) if self._query_rtree else \
-            self._kdtree_candidates(query, reach)
-        distance_m = np.sqrt(np.sum((ecef - query) ** 2, axis=1))
-        keep = distance_m <= radius_m
-        return ids[keep], pano_ids[keep], distance_m[keep]
+        candidates = _rtree_candidates(self._db, query, reach) if self._query_rtree else \
+            _kdtree_candidates(self._kdtree(), query, reach)
+        return _keep_within(candidates, query, radius_m)
 
-    def _rtree_candidates(self, query: np.ndarray, reach: float):
-        bounds = [v for q in query for v in (q + reach, q - reach)]
-        rows = self._db.execute(_RTREE_CANDIDATES, bounds).fetchall()
-        return _candidate_arrays(rows)
-
-    def _kdtree_candidates(self, query: np.ndarray, reach: float):
+    def _kdtree(self) -> tuple:
+        """The k-d tree of the stored panoramas, rebuilt when the file changed since it was built."""
         version = (_pragma(self._db, "data_version"), self._own_writes)
         if self._kdtree_cache is None or self._kdtree_cache[0] != version:
-            try:
-                from scipy.spatial import cKDTree
-            except ImportError:
-                raise ImportError("PanoramaStore: this SQLite has no R*Tree module and SciPy, the fallback "
-                                  "spatial index, is not installed (pip install scipy)") from None
-            ids, pano_ids, ecef = _candidate_arrays(self._db.execute(
-                "SELECT id, pano_id, ecef_x_m, ecef_y_m, ecef_z_m FROM panoramas").fetchall())
-            self._kdtree_cache = (version, cKDTree(ecef) if len(ids) else None, ids, pano_ids, ecef)
-        _, tree, ids, pano_ids, ecef = self._kdtree_cache
-        hits = np.asarray(tree.query_ball_point(query, reach) if tree is not None else [], dtype=np.int64)
-        return ids[hits], pano_ids[hits], ecef[hits]
+            self._kdtree_cache = (version, _build_kdtree(self._db))
+        return self._kdtree_cache[1]
 
     def _by_id(self, ids: list[int]) -> list[StoredPanorama]:
         found = {}
@@ -636,11 +494,16 @@ class PanoramaStore:
                 found[row[0]] = _stored(row[1:])
         return [found[i] for i in ids]
 
-    # ----------------------------------------------------------------------------- feature cache
+    # ------------------------------------------------------------------------------------- cache
 
-    def put_features(self, pano_id: str, key: str, data: bytes | bytearray | memoryview | Mapping[str, np.ndarray]
-                     ) -> None:
-        """Cache features of ``pano_id`` under ``key``, replacing what was there.
+    def put_cached(self, pano_id: str, key: str, data: bytes | bytearray | memoryview | Mapping[str, np.ndarray]
+                   ) -> None:
+        """Cache data derived from ``pano_id`` under ``key``, replacing what was there.
+
+        The cache holds per-panorama derived data that later stages compute once: rendered
+        views and their features (e.g. a grey virtual view with its SIFT keypoints and
+        descriptors), keyed by a string that names what was derived and how. It lives in
+        the store file's table ``features`` (named before it held views too).
 
         Args:
             pano_id: a stored panorama.
@@ -654,22 +517,22 @@ class PanoramaStore:
 
         Convention:
             The cache entry lives until replaced, or until the panorama is re-imported
-            with another image.
+            with another image or its heading is set.
         """
         if not isinstance(key, str) or not key:
-            raise ValueError(f"PanoramaStore.put_features: key must be a non-empty string (got {key!r})")
+            raise ValueError(f"PanoramaStore.put_cached: key must be a non-empty string (got {key!r})")
         if isinstance(data, (bytes, bytearray, memoryview)):
             encoding, blob = "bytes", bytes(data)
         elif isinstance(data, Mapping):
             encoding, blob = "npz", _encode_arrays(data)
         else:
-            raise ValueError("PanoramaStore.put_features: data must be bytes or a mapping of names to arrays "
+            raise ValueError("PanoramaStore.put_cached: data must be bytes or a mapping of names to arrays "
                              f"(got {type(data).__name__})")
         panorama = self._panorama_rowid(pano_id)
         self._db.execute("INSERT OR REPLACE INTO features VALUES (?, ?, ?, ?)", (panorama, key, encoding, blob))
 
-    def get_features(self, pano_id: str, key: str) -> bytes | dict[str, np.ndarray] | None:
-        """The features cached for ``pano_id`` under ``key``, or None when there are none.
+    def get_cached(self, pano_id: str, key: str) -> bytes | dict[str, np.ndarray] | None:
+        """The data cached for ``pano_id`` under ``key`` (see :meth:`put_cached`), or None when there is none.
 
         Returns:
             bytes where bytes were stored, a dict of arrays where a mapping was stored.
@@ -687,10 +550,23 @@ class PanoramaStore:
         with np.load(BytesIO(blob), allow_pickle=False) as npz:
             return {name: npz[name] for name in npz.files}
 
-    def has_features(self, pano_id: str, key: str) -> bool:
-        """Whether features of ``pano_id`` are cached under ``key`` (False for an unknown pano id)."""
+    def has_cached(self, pano_id: str, key: str) -> bool:
+        """Whether data of ``pano_id`` is cached under ``key`` (False for an unknown pano id)."""
         return self._db.execute("SELECT 1 FROM features JOIN panoramas ON panoramas.id = features.panorama "
                                 "WHERE pano_id = ? AND key = ?", (pano_id, key)).fetchone() is not None
+
+    def put_features(self, pano_id: str, key: str, data: bytes | bytearray | memoryview | Mapping[str, np.ndarray]
+                     ) -> None:
+        """The old name of :meth:`put_cached`."""
+        self.put_cached(pano_id, key, data)
+
+    def get_features(self, pano_id: str, key: str) -> bytes | dict[str, np.ndarray] | None:
+        """The old name of :meth:`get_cached`."""
+        return self.get_cached(pano_id, key)
+
+    def has_features(self, pano_id: str, key: str) -> bool:
+        """The old name of :meth:`has_cached`."""
+        return self.has_cached(pano_id, key)
 
     def set_heading(self, pano_id: str, heading_deg: float | None) -> None:
         """Set (or, with None, clear) a panorama's heading; its cached views are dropped.
@@ -773,129 +649,11 @@ def import_source(store_path: str | os.PathLike, source_path: str | os.PathLike,
         return report
 
 
-# --------------------------------------------------------------------------------------- helpers
-
-
-def read_metadata(path: str | os.PathLike, *, missing_heading: str = "error") -> list[_PanoramaFields]:
-    """The panorama records of a folder or metadata file, without a store.
-
-    Reads the same files and formats as :meth:`PanoramaStore.import_folder` and checks
-    them the same way, but neither opens the images nor writes anything.
-
-    Args:
-        path: the folder, or its metadata file.
-        missing_heading: "error" (a record without heading is an error) or "estimate"
-            (it gets ``heading_deg = None``; see :func:`gsvloc.estimate_pano_headings`).
-
-    Raises:
-        InputError: as :meth:`PanoramaStore.import_folder`.
-        ValueError: an unknown ``missing_heading``.
-    """
-    rows, _, _ = _read_rows(Path(path), _headings_required("read_metadata", missing_heading))
-    _check_unique(rows)
-    return [_PanoramaFields(**{f.name: getattr(r, f.name) for f in fields(_PanoramaFields)}) for r in rows]
-
-
-def _read_rows(path: Path, heading_required: bool) -> tuple[list[_Row], str, dict[str, int]]:
-    metadata = _metadata_file(path)
-    if metadata.suffix.lower() == ".csv":
-        return _rows_from_csv(metadata, heading_required), str(metadata), {}
-    rows, skipped = _rows_from_json(metadata, heading_required)
-    return rows, str(metadata), skipped
-
-
-def _headings_required(owner: str, missing_heading: str) -> bool:
-    if missing_heading not in ("error", "estimate"):
-        raise ValueError(f"{owner}: missing_heading must be 'error' or 'estimate' (got {missing_heading!r})")
-    return missing_heading == "error"
-
-
-def _upgrade_from_v1(conn: sqlite3.Connection) -> None:
-    """Version 1 required a heading; version 2 allows none (NULL). SQLite cannot drop a
-    NOT NULL constraint in place, so the table is rebuilt in one transaction (its
-    features and index keep their ids)."""
-    conn.execute("PRAGMA foreign_keys = OFF")
-    try:
-        with _transaction(conn):
-            if _pragma(conn, "user_version") != 1:  # upgraded by another process meanwhile
-                return
-            conn.execute(_PANORAMAS_TABLE.format(name="panoramas_v2"))
-            conn.execute("INSERT INTO panoramas_v2 SELECT * FROM panoramas")
-            conn.execute("DROP TABLE panoramas")
-            conn.execute("ALTER TABLE panoramas_v2 RENAME TO panoramas")
-            if conn.execute("PRAGMA foreign_key_check").fetchone() is not None:
-                raise sqlite3.DatabaseError("foreign key check failed while upgrading the schema")
-            conn.execute("PRAGMA user_version = 2")
-    finally:
-        conn.execute("PRAGMA foreign_keys = ON")
-
-
-@functools.cache
-def _rtree_available() -> bool:
-    """Whether this SQLite library has the R*Tree module."""
-    conn = sqlite3.connect(":memory:")
-    try:
-        conn.execute("CREATE VIRTUAL TABLE probe USING rtree(id, lo, hi)")
-        return True
-    except sqlite3.OperationalError:
-        return False
-    finally:
-        conn.close()
-
-
-@contextmanager
-def _transaction(conn: sqlite3.Connection, mode: str = "IMMEDIATE") -> Iterator[None]:
-    """BEGIN ``mode`` ... COMMIT, or ROLLBACK on any exception (KeyboardInterrupt included)."""
-    conn.execute(f"BEGIN {mode}")
-    try:
-        yield
-    except BaseException:
-        if conn.in_transaction:
-            conn.execute("ROLLBACK")
-        raise
-    conn.execute("COMMIT")
-
-
-def _pragma(conn: sqlite3.Connection, name: str):
-    return conn.execute(f"PRAGMA {name}").fetchone()[0]
-
-
-def _table_exists(conn: sqlite3.Connection, name: str) -> bool:
-    return conn.execute("SELECT 1 FROM sqlite_master WHERE name = ?", (name,)).fetchone() is not None
-
-
-def _is_blank(conn: sqlite3.Connection) -> bool:
-    """An empty database: a new or zero-length file."""
-    return (_pragma(conn, "application_id") == 0 and _pragma(conn, "user_version") == 0
-            and conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0)
-
-
-def _ecef_ground(lat_deg, lon_deg) -> np.ndarray:
-    """ECEF coordinates in metres, shape (..., 3), of positions at zero ellipsoidal height."""
-    lat = np.asarray(lat_deg, dtype=np.float64)
-    x, y, z = pymap3d.geodetic2ecef(lat, np.asarray(lon_deg, dtype=np.float64), np.zeros_like(lat), deg=True)
-    return np.stack(np.broadcast_arrays(x, y, z), axis=-1)
-
-
-def _candidate_arrays(rows: list[tuple]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if not rows:
-        return np.zeros(0, np.int64), np.zeros(0, dtype=str), np.zeros((0, 3))
-    ids, pano_ids, x, y, z = zip(*rows)
-    return np.array(ids, np.int64), np.array(pano_ids, dtype=str), np.column_stack((x, y, z))
-
 
 def _stored(row: tuple) -> StoredPanorama:
     values = dict(zip(_READ_COLUMNS, row))
     values["image_path"] = Path(values["image_path"])
     return StoredPanorama(**values)
-
-
-def _check_query_number(name: str, value, lo: float, hi: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not lo <= float(value) <= hi:  # NaN fails the comparison too
-        span = f">= {lo:g}" if hi == math.inf else f"in [{lo:g}, {hi:g}]"
-        raise ValueError(f"PanoramaStore.near: {name} must be a number {span} (got {value!r})")
-    return float(value)
 
 
 def _row_values(row: _Row, facts: _ImageFacts | None, ecef: np.ndarray, old: tuple | None) -> tuple:
@@ -923,232 +681,9 @@ def _encode_arrays(arrays: Mapping[str, np.ndarray]) -> bytes:
     for name, value in arrays.items():
         array = np.asarray(value)
         if not isinstance(name, str) or array.dtype.hasobject:
-            raise ValueError(f"PanoramaStore.put_features: entry {name!r} must map a string to a numeric array "
+            raise ValueError(f"PanoramaStore.put_cached: entry {name!r} must map a string to a numeric array "
                              f"(got {type(name).__name__} -> {array.dtype})")
         converted[name] = array
     buffer = BytesIO()
     np.savez(buffer, **converted)
     return buffer.getvalue()
-
-
-# ------------------------------------------------------------------------------- source readers
-
-
-def _metadata_file(path: Path) -> Path:
-    """The metadata file to import for ``path`` (see PanoramaStore.import_folder)."""
-    if path.is_file():
-        if path.suffix.lower() not in (".csv", ".json"):
-            raise InputError(f"import_folder: {path} is neither a .csv nor a .json metadata file")
-        return path.absolute()
-    if not path.is_dir():
-        raise InputError(f"import_folder: no such folder or file: {path}")
-    for candidate in (path / "panoramas.csv", path / "panoramas" / "panoramas.csv"):
-        if candidate.is_file():
-            return candidate.absolute()
-    jsons = sorted(path.glob("*.json"))
-    if len(jsons) != 1:
-        found = ", ".join(p.name for p in jsons) or "none"
-        raise InputError(f"import_folder: {path} has no panoramas.csv and not exactly one .json metadata file "
-                         f"(found: {found}); pass the metadata file itself")
-    return jsons[0].absolute()
-
-
-def _rows_from_csv(csv_path: Path, heading_required: bool = True) -> list[_Row]:
-    """Rows of a panoramas.csv, parsed by the dataset reader (one parser for the format).
-
-    ``alt_m``, ``pitch_deg`` and ``roll_deg`` may be absent or empty (no altitude, level),
-    as may ``captured`` (no date) and, unless headings are required, ``heading_deg``.
-    """
-    optional = ("alt_m", "pitch_deg", "roll_deg") + (() if heading_required else ("heading_deg",))
-    table = parse_panorama_table(read_text(csv_path), str(csv_path), optional)
-    folder, source = csv_path.parent, str(csv_path)
-    rows = []
-    for i in range(len(table)):
-        raw = {}
-        for name in PANORAMA_COLUMNS:
-            value = table[name][i]
-            if not (isinstance(value, float) and math.isnan(value)):
-                raw[name] = (f"column {name!r}", value)
-        rows.append(_make_row(f"{csv_path}: line {table.lines[i]}", raw, lambda _, f=table["file"][i]: folder / f,
-                              source, heading_required))
-    return rows
-
-
-def _rows_from_json(json_path: Path, heading_required: bool = True) -> tuple[list[_Row], dict[str, int]]:
-    folder, source = json_path.parent, str(json_path)
-    try:
-        document = json.loads(json_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{json_path}: line {exc.lineno}, column {exc.colno}: invalid JSON ({exc.msg})") from None
-    records = document if isinstance(document, list) else [document]
-    rows, skipped = [], Counter()
-    for n, record in enumerate(records, start=1):
-        where = f"{json_path}: record {n}"
-        if not isinstance(record, dict):
-            raise InputError(f"{where}: expected an object (got {type(record).__name__})")
-        status = record.get("status", "OK")
-        if status != "OK":
-            skipped[f"status {status}"] += 1
-            continue
-        raw = {}
-        for name, keys in _JSON_KEYS.items():
-            for key in keys:
-                value = _lookup(record, key)
-                if value is not None:
-                    raw[name] = (f"key {key!r}", value)
-                    break
-            else:
-                if name in ("pano_id", "lat_deg", "lon_deg") or (name == "heading_deg" and heading_required):
-                    hint = "; pass missing_heading='estimate' to estimate it" if name == "heading_deg" else ""
-                    raise InputError(f"{where}: no {name} (looked for keys {', '.join(keys)}{hint})")
-        label, value = raw.get("pitch_deg", (None, None))
-        if label == "key 'tilt'":  # Street View tilt: 90 = level
-            raw["pitch_deg"] = ("key 'tilt' (pitch_deg = tilt - 90)",
-                                _parse_number(where, label, value, 0.0, 180.0) - 90.0)
-        rows.append(_make_row(where, raw, lambda pano_id: _json_image(where, raw, pano_id, folder), source,
-                              heading_required))
-    return rows, dict(skipped)
-
-
-def _lookup(record: dict, dotted_key: str):
-    value = record
-    for part in dotted_key.split("."):
-        if not isinstance(value, dict) or part not in value:
-            return None
-        value = value[part]
-    return value
-
-
-def _json_image(where: str, raw: dict, pano_id: str, folder: Path) -> Path:
-    if "file" in raw:
-        label, value = raw["file"]
-        if not isinstance(value, str) or not value:
-            raise InputError(f"{where}, {label}: expected a file name (got {value!r})")
-        return folder / value
-    candidates = [folder / f"{pano_id}{suffix}" for suffix in _IMAGE_SUFFIXES]
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
-    raise InputError(f"{where} (pano_id {pano_id!r}): no image: the record has no 'file' key and none of "
-                     f"{', '.join(c.name for c in candidates)} is in {folder}")
-
-
-def _make_row(where: str, raw: dict[str, tuple[str, object]], image_of: Callable[[str], Path], source: str,
-              heading_required: bool = True) -> _Row:
-    """Validate one record. ``raw`` maps field names to (label for messages, value); a field
-    that is absent takes its default (alt_m None, pitch and roll 0, captured empty).
-    ``image_of(pano_id)`` gives the image path."""
-    def number(name: str, lo: float = -math.inf, hi: float = math.inf, required: bool = True, default=None):
-        if name not in raw:
-            if required:
-                hint = " (pass missing_heading='estimate' to estimate it)" if name == "heading_deg" else ""
-                raise InputError(f"{where}: no {name}{hint}")
-            return default
-        label, value = raw[name]
-        return _parse_number(where, label, value, lo, hi)
-
-    label, pano_id = raw.get("pano_id", ("pano_id", None))
-    if not isinstance(pano_id, str) or not pano_id or any(c in pano_id for c in ",\r\n"):
-        raise InputError(f"{where}, {label}: pano_id must be a non-empty string without commas or newlines "
-                         f"(got {pano_id!r})")
-    return _Row(where=f"{where} (pano_id {pano_id!r})", pano_id=pano_id,
-                image_path=Path(os.path.abspath(image_of(pano_id))),
-                lat_deg=number("lat_deg", -90.0, 90.0), lon_deg=number("lon_deg", -180.0, 180.0),
-                alt_m=number("alt_m", required=False),
-                heading_deg=number("heading_deg", required=heading_required),
-                pitch_deg=number("pitch_deg", -90.0, 90.0, required=False, default=0.0),
-                roll_deg=number("roll_deg", -180.0, 180.0, required=False, default=0.0),
-                captured=_parse_captured(where, *raw.get("captured", ("captured", ""))), source=source)
-
-
-def _parse_number(where: str, label: str, value, lo: float, hi: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, str, np.integer, np.floating)):
-        raise InputError(f"{where}, {label}: expected a number (got {value!r})")
-    if isinstance(value, str) and not value.strip():
-        raise InputError(f"{where}, {label}: missing value")
-    try:
-        number = float(value)
-    except ValueError:
-        raise InputError(f"{where}, {label}: expected a number (got {value!r})") from None
-    if not math.isfinite(number):
-        raise InputError(f"{where}, {label}: must be finite (got {value!r})")
-    if not lo <= number <= hi:
-        raise InputError(f"{where}, {label}: must be in [{lo:g}, {hi:g}] (got {value!r})")
-    return number
-
-
-def _parse_captured(where: str, label: str, value) -> str:
-    """An ISO 8601 date: "2024-05", "2024-05-17" or a full timestamp; empty for unknown."""
-    if not isinstance(value, str):
-        raise InputError(f"{where}, {label}: expected an ISO 8601 date string (got {value!r})")
-    if not value:
-        return value
-    for parse in (lambda s: date.fromisoformat(s + "-01"), date.fromisoformat, datetime.fromisoformat):
-        try:
-            parse(value)
-            return value
-        except ValueError:
-            pass
-    raise InputError(f"{where}, {label}: expected an ISO 8601 date such as 2024-05 or 2024-05-17 (got {value!r})")
-
-
-def _check_unique(rows: list[_Row]) -> None:
-    first: dict[str, str] = {}
-    for row in rows:
-        if row.pano_id in first:
-            raise InputError(f"{row.where}: duplicate pano_id, first seen at {first[row.pano_id]}")
-        first[row.pano_id] = row.where
-
-
-def _inspect_images(rows: list[_Row], progress: Progress | None) -> list[_ImageFacts]:
-    """Check every image (in threads: decoding releases the GIL); raise for the first bad one in order."""
-    executor = ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 1))
-    facts = []
-    try:
-        for fact in executor.map(lambda row: _inspect_image(row.where, row.image_path), rows):
-            facts.append(fact)
-            if progress is not None:
-                progress("verify", len(facts), len(rows))
-    finally:
-        executor.shutdown(wait=True, cancel_futures=True)
-    return facts
-
-
-def _inspect_image(where: str, path: Path) -> _ImageFacts:
-    """Size (from the header), decodability (a reduced decode of the whole stream) and SHA-256."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{where}: image file not found: {path}") from None
-    except OSError as exc:
-        raise InputError(f"{where}: cannot read image {path} ({exc.strerror})") from None
-    size = _header_size(data)
-    buffer = np.frombuffer(data, np.uint8)
-    decoded = None
-    if data:
-        decoded = cv2.imdecode(buffer, cv2.IMREAD_REDUCED_GRAYSCALE_8 if size else cv2.IMREAD_UNCHANGED)
-    if decoded is None or decoded.size == 0:
-        raise InputError(f"{where}: image {path} does not decode (corrupt, truncated or not an image)")
-    width, height = size if size else (decoded.shape[1], decoded.shape[0])
-    return _ImageFacts(width_px=int(width), height_px=int(height), sha256=hashlib.sha256(data).hexdigest())
-
-
-def _header_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a PNG or JPEG header, None for other or unreadable headers."""
-    if data.startswith(b"\x89PNG\r\n\x1a\n") and data[12:16] == b"IHDR" and len(data) >= 24:
-        return struct.unpack(">II", data[16:24])
-    if not data.startswith(b"\xff\xd8"):
-        return None
-    i = 2
-    while i + 9 <= len(data) and data[i] == 0xFF:
-        marker = data[i + 1]
-        if marker == 0xFF:  # fill byte
-            i += 1
-        elif marker in _JPEG_SOF_MARKERS:
-            height, width = struct.unpack(">HH", data[i + 5:i + 9])
-            return (width, height) if width and height else None
-        elif marker == 0x01 or 0xD0 <= marker <= 0xD7:  # markers without a length
-            i += 2
-        else:
-            i += 2 + struct.unpack(">H", data[i + 2:i + 4])[0]
-    return None
