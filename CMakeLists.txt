@@ -23,6 +23,16 @@ find_package(PkgConfig REQUIRED)
 # GeographicLib ships no CMake package config on Debian; pkg-config does.
 pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
 
+# FLANN must be 1.9.x: cpp/src/features.cc specialises a private member of its
+# KDTreeIndex (see cmake/FlannVersion.cmake). The header's FLANN_VERSION_ is
+# what the core compiles against; pkg-config's version, when it has one, must
+# agree.
+include(cmake/FlannVersion.cmake)
+get_target_property(GSVLOC_FLANN_TARGET_INCLUDE_DIRS flann::flann_cpp INTERFACE_INCLUDE_DIRECTORIES)
+find_path(GSVLOC_FLANN_INCLUDE_DIR flann/config.h HINTS ${GSVLOC_FLANN_TARGET_INCLUDE_DIRS})
+pkg_check_modules(GSVLOC_FLANN_PC QUIET flann)
+gsvloc_check_flann_version("${GSVLOC_FLANN_INCLUDE_DIR}" PKG_CONFIG_VERSION "${GSVLOC_FLANN_PC_VERSION}")
+
 # --- Core library (no pybind11 here) -----------------------------------------
 add_library(gsvloc_core STATIC
   cpp/src/absolute_pose.cc

@@ -1,6 +1,8 @@
 #include "gsvloc/features.h"
 #include "gsvloc/threads.h"
 
+#include "flann_version.h"  // Stops the build unless FLANN is 1.9.
+
 #include <flann/flann.hpp>
 
 #include <algorithm>
@@ -34,7 +36,9 @@ thread_local unsigned int flann_forest_seed = 0;
 // std::random_device, so its forests differ from run to run. This
 // specialisation builds the same forest with the shuffle drawn from a seeded
 // generator; the split choices already draw from std::rand, which
-// flann::seed_random seeds.
+// flann::seed_random seeds. Its body follows FLANN 1.9's and uses that
+// version's private fields: flann_version.h and cmake/FlannVersion.cmake stop
+// the build on any other version.
 template <>
 void flann::KDTreeIndex<gsvloc::SeededL2>::buildIndexImpl() {
   std::vector<int> ind(size_);

@@ -14,3 +14,27 @@ add_executable(gsvloc_tests
 )
 target_link_libraries(gsvloc_tests PRIVATE gsvloc_core opencv_imgcodecs GTest::gtest_main)
 gtest_discover_tests(gsvloc_tests DISCOVERY_TIMEOUT 60)
+
+# The FLANN version guard (cmake/FlannVersion.cmake, cpp/src/flann_version.h)
+# accepts the FLANN this build uses and rejects another version, both at
+# configure time and at compile time, naming the found and the required one.
+set(GSVLOC_FAKE_FLANN_DIR "${CMAKE_CURRENT_BINARY_DIR}/fake_flann_1_10")
+file(WRITE "${GSVLOC_FAKE_FLANN_DIR}/flann/config.h"
+  "#define FLANN_VERSION_ \"1.10.0\"\n#define FLANN_VERSION_MAJOR_ 1\n#define FLANN_VERSION_MINOR_ 10\n"
+  "#define FLANN_VERSION_PATCH_ 0\n")
+add_test(NAME FlannVersion.ConfigureAcceptsTheInstalledFlann
+  COMMAND ${CMAKE_COMMAND} -DGSVLOC_FLANN_INCLUDE_DIR=${GSVLOC_FLANN_INCLUDE_DIR}
+          -P ${PROJECT_SOURCE_DIR}/cmake/FlannVersion.cmake)
+add_test(NAME FlannVersion.ConfigureRejectsAnotherVersion
+  COMMAND ${CMAKE_COMMAND} -DGSVLOC_FLANN_INCLUDE_DIR=${GSVLOC_FAKE_FLANN_DIR}
+          -P ${PROJECT_SOURCE_DIR}/cmake/FlannVersion.cmake)
+set_tests_properties(FlannVersion.ConfigureRejectsAnotherVersion PROPERTIES
+  PASS_REGULAR_EXPRESSION "gsvloc needs FLANN 1\\.9\\.x .*found FLANN 1\\.10\\.0")
+add_test(NAME FlannVersion.CompileAcceptsTheInstalledFlann
+  COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -I${GSVLOC_FLANN_INCLUDE_DIR}
+          -x c++ ${PROJECT_SOURCE_DIR}/cpp/src/flann_version.h)
+add_test(NAME FlannVersion.CompileRejectsAnotherVersion
+  COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -I${GSVLOC_FAKE_FLANN_DIR}
+          -x c++ ${PROJECT_SOURCE_DIR}/cpp/src/flann_version.h)
+set_tests_properties(FlannVersion.CompileRejectsAnotherVersion PROPERTIES
+  PASS_REGULAR_EXPRESSION "gsvloc needs FLANN 1\\.9\\.x .*found FLANN 1\\.10\\.0")
