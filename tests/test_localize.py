@@ -201,7 +201,8 @@ def test_pair_check_keeps_the_matches_of_one_pose_at_the_prior_rotation():
     # drops the whole pair when the prior heading is far from the frame's.
     from types import SimpleNamespace
 
-    from gsvloc.localize import LocalizeOptions, _pair_inliers
+    from gsvloc.localize import LocalizeOptions
+    from gsvloc.localize.matching import pair_inliers
 
     rng = np.random.default_rng(3)
     camera = gsvloc.Camera.from_fov(60.0, 640, 480)
@@ -220,11 +221,11 @@ def test_pair_check_keeps_the_matches_of_one_pose_at_the_prior_rotation():
     wrong = rng.random(150) < 0.4
     view_xy[wrong] = rng.uniform([0, 0], [700, 520], (int(wrong.sum()), 2))
     options = LocalizeOptions()
-    kept = _pair_inliers(camera, frame_xy, view, view_xy, enu_from_frame, 15.0, options)
+    kept = pair_inliers(camera, frame_xy, view, view_xy, enu_from_frame, 15.0, options)
     assert kept[~wrong].mean() > 0.9 and kept[wrong].mean() < 0.05
     prior_wrong = gsvloc.enu_from_virtual_cam(60.0, 0.0, 0.0)  # the prior 40 deg off the frame's heading
-    assert not _pair_inliers(camera, frame_xy, view, view_xy, prior_wrong, 15.0, options).any()
-    assert not _pair_inliers(camera, frame_xy[:6], view, view_xy[:6], enu_from_frame, 15.0, options).any()
+    assert not pair_inliers(camera, frame_xy, view, view_xy, prior_wrong, 15.0, options).any()
+    assert not pair_inliers(camera, frame_xy[:6], view, view_xy[:6], enu_from_frame, 15.0, options).any()
 
 
 def test_virtual_cam_angles_invert_enu_from_virtual_cam():
@@ -248,7 +249,7 @@ def test_views_follow_the_panorama_heading_metadata(drive):
     again = gsvloc.localize_frame(drive.frame_image(i), truth, drive.camera, prior)
     assert first.ok and again.ok
     np.testing.assert_allclose(again.center_enu, first.center_enu, atol=1e-9)
-    views = {key for key in gsvloc.localize._VIEWS._entries}
+    views = {key for key in gsvloc.localize.views.VIEWS._entries}
     assert len(views) >= 2 * len([u for u in first.panoramas])
 
 

@@ -1,0 +1,197 @@
+"""Localize one phone frame against nearby Street View panoramas.
+
+:func:`localize_frame` chains the stages of the pipeline:
+
+1. panoramas near the prior (a :class:`~gsvloc.PanoramaStore` query, or the
+   nearest of a list);
+2. a virtual view of each panorama (``gsvloc.backproject``) with the frame's
+   orientation (the prior heading, rounded) and focal length, over a window
+   shifted to where that panorama sees what the frame sees (:func:`view_window`),
+   so a facade facing the frame looks in the view as in the frame; and its SIFT
+   (RootSIFT) features. Both are cached per (panorama, heading, window, camera,
+   feature settings), in memory and in the store, so that a view is computed
+   once, not once per frame;
+3. SIFT features of the frame, FLANN matching (ratio test, mutual check) against
+   every view and K-VLD filtering;
+4. tracks: each frame feature with the panoramas it was matched in, as unit
+   bearings on the panoramas' spheres; n ("min common panoramas") is fixed, or
+   chosen per frame ("auto": the largest n with enough tracks, smaller while the
+   geometry fails) and reported in ``FrameResult.min_common_panoramas``;
+5. the pose, by one of two strategies:
+
+   - ``"fixed"``: triangulate the tracks seen in at least ``n`` panoramas with
+     the panorama poses held at their metadata, PnP (RANSAC, then refinement),
+     then a local bundle adjustment with the panoramas fixed (points and phone
+     refined, Tukey loss) that also gives the covariance;
+   - ``"bundle"``: the full local bundle adjustment in Ceres, panorama poses
+     bounded around their metadata with an optional Gaussian prior, phone pose
+     free, points from 8-point essential matrices (see ``gsvloc.LocalBundle``);
+     where the direct Tukey solve gives no pose, a graduated one (Tukey's c
+     shrinking to 3) is tried. A pose is kept only when half its tracks are
+     inliers and its horizontal 1-sigma is at most ``max_position_sigma_m``.
+
+6. the camera centre converted from the local ENU frame to WGS-84.
+
+A failure at any stage is a :class:`FrameResult` with a ``status`` other than
+``"ok"`` and a ``message``, never an exception and never a made-up pose. Bad
+arguments (wrong types, shapes, dtypes, NaN) raise ``ValueError``/``TypeError``.
+
+Convention:
+    WGS-84 (lat_deg, lon_deg, alt_m); a local ENU frame (metres) about
+    ``FrameResult.enu_origin``; headings clockwise from true north. The camera
+    orientation follows the virtual-camera convention: ``enu_from_cam =
+    gsvloc.enu_from_virtual_cam(heading_deg, pitch_deg, roll_deg)`` with OpenCV
+    camera axes (x right, y down, z forward). See docs/conventions.md.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from gsvloc import _core
+from gsvloc.io import grey_image
+from gsvloc.localize.matching import FrameFeatures, ViewMatcher, build_tracks, match_panoramas
+from gsvloc.localize.options import MATCHING_FIELDS, LocalizeOptions, Panorama, Prior
+from gsvloc.localize.pose import solve
+from gsvloc.localize.result import STATUSES, FrameResult, PanoramaUse, failed_result, virtual_cam_angles
+from gsvloc.localize.views import (PanoramaSource, clear_view_cache, find_panoramas, view_camera,
+                                   view_window)
+
+__all__ = ["MATCHING_FIELDS", "STATUSES", "FrameResult", "LocalizeOptions", "Panorama", "PanoramaUse", "Prior",
+           "clear_view_cache", "localize_frame", "localize_frame_variants", "view_camera", "view_window",
+           "virtual_cam_angles"]
+
+
+def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Prior | None = None,
+                   options: LocalizeOptions | Mapping[str, Any] | None = None) -> FrameResult:
+    """Localize one phone frame against the panoramas near its prior.
+
+    Args:
+        frame: the phone image, HxW or HxWxC (BGR/BGRA) uint8, of the camera's size.
+        panoramas: a :class:`gsvloc.PanoramaStore` (queried near the prior) or a
+            sequence of panoramas with metadata (:class:`Panorama`,
+            :class:`gsvloc.StoredPanorama`, ...).
+        camera: the phone camera's intrinsics (``gsvloc.Camera``).
+        prior: the EKF's estimate or a GPS fix. Without one (lists only) the frame
+            is localized near the panoramas given, with the heading searched.
+        options: :class:`LocalizeOptions`, a dict of its fields, or None.
+
+    Returns:
+        A :class:`FrameResult`; ``status`` says whether it holds a pose.
+
+    Raises:
+        ValueError: a malformed frame, camera, prior or option value.
+        TypeError: arguments of the wrong type, an unknown option.
+
+    Convention:
+        See the module docstring.
+    """
+    return localize_frame_variants(frame, panoramas, camera, prior, [options])[0]
+
+
+
+
+def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Prior | None,
+                            variants: Sequence[LocalizeOptions | Mapping[str, Any] | None]) -> list[FrameResult]:
+    """:func:`localize_frame` under several geometry options, with one matching stage.
+
+    The panoramas, views, frame features, FLANN matches and K-VLD are computed once;
+    each variant then selects its tracks (``min_common_panoramas``) and solves its own
+    geometry (``method``, ``solver``, bounds, priors, ...). This is how the paper's
+    Table II compares strategies on the same matches.
+
+    Args:
+        frame, panoramas, camera, prior: as :func:`localize_frame`.
+        variants: one :class:`LocalizeOptions` (or dict, or None) per result. They must
+            agree on :data:`MATCHING_FIELDS`.
+
+    Returns:
+        One :class:`FrameResult` per variant, in order. Each one's ``timings_ms`` holds
+        the shared matching stages and its own geometry; its "total" is the time since
+        the call began.
+
+    Raises:
+        ValueError: as :func:`localize_frame`; no variant; variants that differ in a
+            matching field.
+        TypeError: as :func:`localize_frame`.
+    """
+    t_start = time.perf_counter()
+    timings = {k: 0.0 for k in ("panoramas", "views", "frame_features", "matching", "kvld", "geometry")}
+    grey, all_options, source = _check_arguments(frame, panoramas, camera, prior, variants)
+    options = all_options[0]  # the matching stage's
+
+    def failed(status: str, message: str, origin=None, uses=()) -> list[FrameResult]:
+        return [failed_result(o, timings, t_start, status, message, origin, uses) for o in all_options]
+
+    # 1. Panoramas near the prior.
+    t0 = time.perf_counter()
+    if prior is None and not source.items:
+        return failed("no_panorama_in_range", "no panoramas were given")
+    nearby = find_panoramas(source, prior, options)
+    timings["panoramas"] = (time.perf_counter() - t0) * 1e3
+    if not nearby.panoramas:
+        note = (f" with a heading ({nearby.num_headingless} without one: estimate their headings with "
+                "gsvloc.estimate_pano_headings or PanoramaStore.estimate_headings)") if nearby.num_headingless else ""
+        return failed("no_panorama_in_range", f"no panorama within {nearby.radius_m:g} m of the prior{note}")
+
+    # 2. The frame's features.
+    t0 = time.perf_counter()
+    frame_features = FrameFeatures.extract(grey, options)
+    timings["frame_features"] = (time.perf_counter() - t0) * 1e3
+    if len(frame_features.features) < options.min_matches:
+        return failed("too_few_matches", f"the frame has only {len(frame_features.features)} features "
+                      f"(need {options.min_matches})", nearby.origin)
+
+    # 3. Each panorama's view, matched and filtered.
+    matcher = ViewMatcher(source, camera, frame_features, options, timings)
+    matched = match_panoramas(matcher, nearby, options)
+
+    # 4. Tracks.
+    tracks = build_tracks(matched, nearby, matcher, options, t_start)
+    if len(tracks.obs_frame) == 0:
+        note = "".join(f"; {k}: {v}" for k, v in matcher.unreadable.items())
+        found = ", ".join(f"{u.num_matches}/{u.num_kvld}" for u in tracks.uses)
+        return failed("too_few_matches", f"no panorama kept {options.min_matches} or more matches after K-VLD "
+                      f"(ratio-test/K-VLD matches per panorama: {found})" + note, nearby.origin, tracks.uses)
+
+    # 5-6. Each variant's pose, in WGS-84.
+    return [solve(tracks, o) for o in all_options]
+
+
+def _check_arguments(frame, panoramas, camera, prior, variants) -> tuple[np.ndarray, list[LocalizeOptions],
+                                                                         PanoramaSource]:
+    """The grey frame, every variant's options and the panoramas' source; raises on bad arguments."""
+    if not isinstance(camera, _core.Camera):
+        raise TypeError(f"localize_frame: camera must be a gsvloc.Camera (got {type(camera).__name__})")
+    grey = _check_frame(frame, camera)
+    all_options = [LocalizeOptions.coerce(v, "localize_frame") for v in variants]
+    if not all_options:
+        raise ValueError("localize_frame_variants: variants must hold at least one set of options")
+    for other in all_options[1:]:
+        differ = [name for name in MATCHING_FIELDS if getattr(other, name) != getattr(all_options[0], name)]
+        if differ:
+            raise ValueError(f"localize_frame_variants: variants must agree on the matching options (they differ "
+                             f"in {', '.join(differ)})")
+    if prior is not None and not isinstance(prior, Prior):
+        raise TypeError(f"localize_frame: prior must be a gsvloc.Prior or None (got {type(prior).__name__})")
+    source = PanoramaSource(panoramas)
+    if prior is None and source.store is not None:
+        raise ValueError("localize_frame: a PanoramaStore needs a prior to search near")
+    return grey, all_options, source
+
+
+def _check_frame(frame, camera: _core.Camera) -> np.ndarray:
+    if not isinstance(frame, np.ndarray):
+        raise ValueError(f"localize_frame: frame must be a numpy.ndarray (got {type(frame).__name__})")
+    ok = frame.dtype == np.uint8 and (frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] in (1, 3, 4)))
+    if not ok or frame.size == 0:
+        raise ValueError("localize_frame: frame must be a non-empty HxW or HxWxC (C = 1, 3 or 4) uint8 image "
+                         f"(got {frame.dtype} with shape {frame.shape})")
+    if frame.shape[:2] != (camera.height, camera.width):
+        raise ValueError(f"localize_frame: frame is {frame.shape[1]}x{frame.shape[0]} but the camera is "
+                         f"{camera.width}x{camera.height}")
+    return grey_image(frame)
+

@@ -1,0 +1,167 @@
+"""The pose of a frame from its tracks: n per frame, the two strategies' solves and the acceptance tests."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from gsvloc import _core
+from gsvloc.localize.matching import Tracks
+from gsvloc.localize.options import LocalizeOptions
+from gsvloc.localize.result import FrameResult, failed_result, virtual_cam_angles
+
+
+def _track_counts(m: Tracks) -> np.ndarray:
+    """For each n = 1, 2, ...: how many tracks are matched in at least n panoramas (index n - 1)."""
+    if len(m.obs_frame) == 0:
+        return np.zeros(0, np.int64)
+    _, per_track = np.unique(m.obs_frame, return_counts=True)
+    return np.array([int(np.sum(per_track >= n)) for n in range(1, int(per_track.max()) + 1)])
+
+
+def solve(m: Tracks, options: LocalizeOptions) -> FrameResult:
+    """One variant's geometry on the shared matches, with n fixed or chosen per frame ("auto")."""
+    if options.min_common_panoramas != "auto":
+        return _solve_n(m, options, max(options.min_common_panoramas, 2 if options.method == "fixed" else 1))
+    lowest = max(options.auto_lowest_n, 2 if options.method == "fixed" else 1)
+    counts = _track_counts(m)
+    need = max(options.auto_min_tracks, options.min_inliers)
+    enough = [n for n in range(lowest, len(counts) + 1) if counts[n - 1] >= need]
+    if not enough:
+        n = max(lowest, min(len(counts), 2))
+        return _solve_n(m, options, n, f" (no n has {need} tracks; matched in >= 1, 2, ... panoramas: "
+                        f"{', '.join(str(c) for c in counts) or 'none'})")
+    result = None
+    for n in range(max(enough), lowest - 1, -1):
+        result = _solve_n(m, options, n)
+        if result.ok:
+            break
+    return result
+
+
+def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "") -> FrameResult:
+    """One variant's tracks (those matched in at least ``n_min`` panoramas) and geometry."""
+    camera, near, frame_features = m.camera, m.nearby, m.frame_features
+    prior, origin, radius = near.prior, near.origin, near.radius_m
+    pano_centers, pano_rotations = near.centers_enu, near.rotations
+    uses = list(m.uses)  # each variant fills in its own track and inlier counts
+    timings = dict(m.timings)
+    t_start, known_alt = m.t_start, near.known_alt
+
+    def failed(status: str, message: str, origin=None, uses=(), num_tracks=0) -> FrameResult:
+        return failed_result(options, timings, t_start, status, message, origin, uses, num_tracks, n_min)
+
+    obs_frame, obs_pano, obs_bearing = m.obs_frame, m.obs_pano, m.obs_bearing
+    frame_ids, obs_track = np.unique(obs_frame, return_inverse=True)
+    counts = np.bincount(obs_track, minlength=len(frame_ids))
+    keep_track = counts >= n_min
+    keep_obs = keep_track[obs_track]
+    new_index = np.cumsum(keep_track) - 1
+    frame_ids = frame_ids[keep_track]
+    obs_track = new_index[obs_track[keep_obs]]
+    obs_pano, obs_bearing = obs_pano[keep_obs], obs_bearing[keep_obs]
+    uses = [dataclasses.replace(u, num_tracks=int(np.sum(obs_pano == p))) for p, u in enumerate(uses)]
+    if len(frame_ids) < options.min_inliers:
+        return failed("too_few_tracks", f"{len(frame_ids)} tracks are matched in at least {n_min} panoramas "
+                      f"(need {options.min_inliers}){note}", origin, uses, len(frame_ids))
+
+    # 5. Geometry.
+    t0 = time.perf_counter()
+    pixels = frame_features.xy[frame_ids].astype(np.float64)
+    prior_center = np.zeros(3)
+    prior_sigma = prior.position_sigma_m if options.use_prior_position else 0.0
+    bundle = _core.LocalBundle(camera, pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing,
+                               prior_center, prior_sigma)
+    bundle_options = _core.BundleOptions(
+        position_bound_m=options.position_bound_m, rotation_bound_deg=options.rotation_bound_deg,
+        pano_position_sigma_m=options.pano_position_sigma_m, pano_heading_sigma_deg=options.pano_heading_sigma_deg,
+        pixel_sigma_px=options.pixel_sigma_px, bearing_sigma_rad=options.pixel_sigma_px / camera.fx,
+        tukey_c=options.tukey_c, num_stages=options.tukey_stages, initial_scale=options.tukey_initial_scale,
+        linear_solver=options.linear_solver, min_inliers=options.min_inliers,
+        max_position_sigma_m=options.max_position_sigma_m,
+        seed=options.seed, fix_panoramas=options.method == "fixed")
+    fixed = options.method == "fixed"
+    init = bundle.initialize_from_panoramas(bundle_options) if fixed else bundle.initialize(bundle_options)
+    if init.status != "ok":
+        timings["geometry"] = (time.perf_counter() - t0) * 1e3
+        status = "degenerate_geometry" if init.status == "initialization_failed" else "too_few_tracks"
+        return failed(status, f"{options.method} initialisation: {init.status}", origin, uses,
+                      len(frame_ids))
+    # A direct robust solve first; where it gives no pose, graduated robustness (Tukey's c shrinking from
+    # fallback_tukey_initial_scale * c), which pulls in a start that is several sigmas off.
+    attempts = [(options.tukey_stages, options.tukey_initial_scale)]
+    if options.fallback_tukey_stages > 0 and options.solver == "ceres":  # SciPy: the same single solve, compared
+        attempts.append((options.fallback_tukey_stages, options.fallback_tukey_initial_scale))
+    for stages, scale in attempts:
+        bundle_options.num_stages, bundle_options.initial_scale = stages, scale
+        solved, failure = _attempt(m, options, bundle, init, bundle_options, n_min, pixels, obs_track, obs_pano,
+                                   obs_bearing, prior_center, prior_sigma)
+        if failure is None:
+            break
+    timings["geometry"] = (time.perf_counter() - t0) * 1e3
+    solved_ok = solved is not None and solved.status == "ok"
+    uses = [dataclasses.replace(u, num_inliers=int(solved.pano_inliers[p]) if solved_ok else 0)
+            for p, u in enumerate(uses)]
+    if failure is not None:
+        return failed(*failure, origin, uses, len(frame_ids))
+    center = solved.center_enu
+    nearest = float(np.min(np.linalg.norm(pano_centers[:, :2] - center[:2], axis=1)))
+    if nearest > options.search_radius_m or np.linalg.norm(center[:2]) > radius + 3 * prior.position_sigma_m:
+        return failed("implausible_solution", f"the solution lies {nearest:.1f} m from the nearest panorama",
+                      origin, uses, len(frame_ids))
+
+    # 6. To WGS-84.
+    lat, lon, alt = origin.to_geodetic(center)
+    heading_deg, pitch_deg, roll_deg = virtual_cam_angles(solved.enu_from_cam)
+    timings["total"] = (time.perf_counter() - t_start) * 1e3
+    return FrameResult(
+        status="ok", message="", lat_deg=float(lat), lon_deg=float(lon),
+        alt_m=float(alt) if known_alt else math.nan, heading_deg=heading_deg, pitch_deg=pitch_deg,
+        roll_deg=roll_deg, center_enu=center.copy(), enu_from_cam=solved.enu_from_cam.copy(),
+        position_covariance=solved.center_covariance.copy(), enu_origin=origin, method=options.method,
+        min_common_panoramas=n_min, panoramas=tuple(uses), num_tracks=len(frame_ids),
+        num_inliers=int(solved.num_inliers), rms_reprojection_px=float(solved.rms_reprojection_px),
+        timings_ms=dict(timings))
+
+
+def _attempt(m: Tracks, options: LocalizeOptions, bundle, init, bundle_options, n_min: int, pixels, obs_track,
+             obs_pano, obs_bearing, prior_center, prior_sigma) -> tuple[Any, tuple[str, str] | None]:
+    """One solve of a variant's geometry and its checks: (solution, None) or (solution, (status, message))."""
+    camera, pano_centers, pano_rotations = m.camera, m.nearby.centers_enu, m.nearby.rotations
+    if options.solver == "scipy":
+        from gsvloc.baseline import BundleProblem, solve_pose_scipy
+
+        problem = BundleProblem(camera, pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing,
+                                prior_center, prior_sigma)
+        solved = solve_pose_scipy(problem, init, bundle_options)
+    else:
+        solved = bundle.solve_from(init, bundle_options)
+    if solved.status != "ok":
+        status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed",
+                  "degenerate": "degenerate_geometry"}.get(solved.status, "too_few_inliers")
+        return solved, (status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)")
+    tracks = len(solved.inlier)
+    if solved.num_inliers < options.min_inlier_ratio * tracks:
+        return solved, ("too_few_inliers", f"{solved.num_inliers} of {tracks} tracks are inliers (need "
+                        f"{options.min_inlier_ratio:.0%}): the matches do not agree on one pose")
+    supporting = int(np.sum(np.asarray(solved.pano_inliers) >= options.min_pano_inliers))
+    if n_min == 1 and supporting < 2:
+        return solved, ("degenerate_geometry", f"at n = 1 two panoramas need {options.min_pano_inliers} inliers "
+                        f"each (inliers per panorama: {', '.join(str(int(i)) for i in solved.pano_inliers)})")
+    if solved.rms_reprojection_px > options.max_rms_reprojection_px:
+        return solved, ("implausible_solution", f"RMS reprojection error {solved.rms_reprojection_px:.2f} px "
+                        f"exceeds {options.max_rms_reprojection_px:g} px")
+    if options.solver == "ceres":
+        horizontal = solved.center_covariance[:2, :2]
+        if not np.all(np.isfinite(horizontal)):
+            return solved, ("degenerate_geometry", "the position covariance could not be computed")
+        sigma = float(np.sqrt(max(np.linalg.eigvalsh(horizontal)[-1], 0.0)))
+        if sigma > options.max_position_sigma_m:
+            return solved, ("degenerate_geometry", f"the data does not pin the position down: its largest "
+                            f"horizontal 1-sigma is {sigma:.1f} m (at most {options.max_position_sigma_m:g} m)")
+    return solved, None
+

@@ -1,0 +1,299 @@
+"""The panoramas near a frame and their virtual views: windows, intrinsics, rendering and the view cache."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from gsvloc import _core
+from gsvloc.geo import LocalFrame, wrap_deg
+from gsvloc.io import grey_image, read_image
+from gsvloc.localize.options import LocalizeOptions, Prior, check_real
+
+# Version of the cached view and feature layout; bump to invalidate old caches.
+_VIEW_CACHE_VERSION = 2
+
+
+@dataclass
+class View:
+    """A panorama's virtual view: grey image, its K-VLD pyramid and features."""
+
+    heading_deg: float
+    camera: _core.Camera  # the view's own pinhole intrinsics
+    image: np.ndarray
+    features: _core.Features
+    pyramid: _core.KvldPyramid | None = None
+    xy: np.ndarray = field(init=False, repr=False)  # (N, 2) float64 keypoint pixels
+    first_of_location: np.ndarray = field(init=False, repr=False)  # see first_of_each_location
+
+    def __post_init__(self) -> None:
+        self.xy = self.features.xy.astype(np.float64)
+        self.first_of_location = first_of_each_location(self.xy)
+
+    def kvld_pyramid(self, num_threads: int) -> _core.KvldPyramid:
+        if self.pyramid is None:
+            self.pyramid = _core.KvldPyramid(self.image, num_threads=num_threads)
+        return self.pyramid
+
+
+class ViewCache:
+    """A bounded in-memory LRU of panorama views, shared by the frames of a process."""
+
+    def __init__(self, max_entries: int = 256) -> None:
+        self.max_entries = max_entries
+        self._entries: OrderedDict[tuple, View] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: tuple) -> View | None:
+        with self._lock:
+            view = self._entries.get(key)
+            if view is not None:
+                self._entries.move_to_end(key)
+            return view
+
+    def put(self, key: tuple, view: View) -> None:
+        with self._lock:
+            self._entries[key] = view
+            self._entries.move_to_end(key)
+            while len(self._entries) > self.max_entries:
+                self._entries.popitem(last=False)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+
+
+VIEWS = ViewCache()
+
+
+def clear_view_cache() -> None:
+    """Forget the views kept in memory (the store's feature cache is left as it is)."""
+    VIEWS.clear()
+
+
+def _view_key(camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float], pano_heading_deg: float,
+              options: LocalizeOptions) -> str:
+    """The cache key of a view: it depends on the panorama's heading metadata as well as on the view."""
+    return (f"view-v{_VIEW_CACHE_VERSION}/sift{options.max_features}{'r' if options.root_sift else ''}/h{heading_deg:.3f}/ph{pano_heading_deg:.6f}/"
+            f"w{window_deg[0]:g},{window_deg[1]:g}/m{options.view_margin_deg:g}/s{options.view_focal_scale:g}/"
+            f"max{options.max_view_width_px}/{camera.width}x{camera.height}/f{camera.fx:.4f},{camera.fy:.4f}/"
+            f"c{camera.cx:.4f},{camera.cy:.4f}")
+
+
+def view_window(camera: _core.Camera, pano_center_enu: np.ndarray | None, heading_deg: float,
+                options: LocalizeOptions) -> tuple[float, float]:
+    """The horizontal window of a panorama's view, in degrees off the view's axis (left, right).
+
+    A view keeps the frame's orientation (its axis at the frame's heading), so that a
+    facade facing the frame appears in it as in the frame, shifted and scaled but not
+    foreshortened. Its window spans the directions in which the panorama sees what
+    the frame sees: the frame's field of view at infinity, and the points
+    ``view_near_m`` in front of the prior along the frame's edge and centre rays,
+    widened by ``view_margin_deg`` and rounded out to ``heading_step_deg`` (so that
+    views are reused). Without a panorama centre (None) the window is the frame's
+    field of view widened to ``view_hfov_deg``.
+
+    Convention:
+        ``pano_center_enu`` in the local ENU frame whose origin is the prior; degrees,
+        positive to the right of the axis, each within +-``max_view_off_axis_deg``.
+    """
+    half = 0.5 * camera.hfov_deg
+    angles = [-half, half]
+    if pano_center_enu is not None and options.view_near_m > 0:
+        for off in (-half, 0.0, half):
+            a = math.radians(heading_deg + off)
+            d = options.view_near_m * np.array([math.sin(a), math.cos(a)]) - np.asarray(pano_center_enu)[:2]
+            angles.append(float(wrap_deg(math.degrees(math.atan2(d[0], d[1])) - heading_deg)))
+    else:
+        angles += [-0.5 * options.view_hfov_deg, 0.5 * options.view_hfov_deg]
+    step, limit = options.heading_step_deg, options.max_view_off_axis_deg
+    left = max(math.floor((min(angles) - options.view_margin_deg) / step) * step, -limit)
+    right = min(math.ceil((max(angles) + options.view_margin_deg) / step) * step, limit)
+    return float(left), float(right)
+
+
+def view_camera(camera: _core.Camera, window_deg: tuple[float, float], options: LocalizeOptions) -> _core.Camera:
+    """The pinhole intrinsics of a panorama's view over ``window_deg`` (see :func:`view_window`).
+
+    The focal length is the phone's times ``view_focal_scale``, so that a facade facing
+    the frame has the same scale in the view as in the frame (a real 2048-wide
+    panorama is then upsampled about 2x, which still matched better than views at
+    the panorama's own resolution); it is lowered where the window would be wider
+    than ``max_view_width_px``. The principal point is shifted so that the image spans
+    the window; the vertical field of view is the phone's plus ``view_margin_deg``.
+
+    Convention:
+        Pixels; square pixels; the principal point need not lie inside the image.
+    """
+    t_left, t_right = (math.tan(math.radians(a)) for a in window_deg)
+    f = min(options.view_focal_scale * camera.fx, options.max_view_width_px / (t_right - t_left))
+    vfov = min(camera.vfov_deg + options.view_margin_deg, 150.0)
+    width = max(16, int(math.ceil(f * (t_right - t_left))))
+    height = max(16, int(round(2.0 * f * math.tan(math.radians(vfov) / 2.0))))
+    return _core.Camera(f, f, -f * t_left, 0.5 * (height - 1), width, height)
+
+
+class PanoramaSource:
+    """Uniform access to the panoramas of a store or of a list."""
+
+    def __init__(self, panoramas) -> None:
+        from gsvloc.store import PanoramaStore  # the store module imports this package's users
+
+        self.store = panoramas if isinstance(panoramas, PanoramaStore) else None
+        if self.store is None:
+            if isinstance(panoramas, (str, bytes, Path)) or not isinstance(panoramas, Sequence):
+                raise TypeError("localize_frame: panoramas must be a PanoramaStore or a sequence of panoramas "
+                                f"(got {type(panoramas).__name__})")
+            for i, p in enumerate(panoramas):
+                for name in ("pano_id", "lat_deg", "lon_deg", "heading_deg"):
+                    if not hasattr(p, name):
+                        raise TypeError(f"localize_frame: panoramas[{i}] has no {name} (got {type(p).__name__})")
+                if getattr(p, "image", None) is None and getattr(p, "image_path", None) is None:
+                    raise ValueError(f"localize_frame: panoramas[{i}] ({p.pano_id}) has neither image nor image_path")
+                for name in ("lat_deg", "lon_deg") + (("heading_deg",) if p.heading_deg is not None else ()):
+                    check_real("localize_frame", f"panoramas[{i}].{name}", getattr(p, name), -1e6, 1e6)
+            self.items = list(panoramas)
+            self.tag = ("list",)
+        else:
+            self.tag = ("store", str(panoramas.path))
+
+    def near(self, lat_deg: float, lon_deg: float, radius_m: float, k: int) -> tuple[list[tuple[Any, float]], int]:
+        """The k nearest panoramas with a heading within radius_m, and how many without one were passed over."""
+        if self.store is not None:
+            found = [(p, p.distance_m) for p in self.store.near(lat_deg, lon_deg, radius_m=radius_m)]
+        elif not self.items:
+            found = []
+        else:
+            frame = LocalFrame(lat_deg, lon_deg)
+            enu = frame.to_enu([p.lat_deg for p in self.items], [p.lon_deg for p in self.items])
+            d = np.hypot(enu[:, 0], enu[:, 1])
+            order = np.argsort(d, kind="stable")
+            found = [(self.items[i], float(d[i])) for i in order if d[i] <= radius_m]
+        usable = [(p, d) for p, d in found if p.heading_deg is not None]
+        return usable[:k], len(found) - len(usable)
+
+    def image(self, pano) -> np.ndarray:
+        if self.store is not None:
+            return self.store.image(pano.pano_id)
+        if getattr(pano, "image", None) is not None:
+            return np.asarray(pano.image)
+        return read_image(pano.image_path)
+
+    def view(self, pano, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
+             options: LocalizeOptions) -> View:
+        key = _view_key(camera, heading_deg, window_deg, float(pano.heading_deg), options)
+        memory_key = (*self.tag, pano.pano_id, image_identity(pano), key)
+        if options.cache_views:
+            view = VIEWS.get(memory_key)
+            if view is not None:
+                return view
+            if self.store is not None:
+                cached = self.store.get_cached(pano.pano_id, key)
+                if isinstance(cached, dict) and {"image", "xy", "scale", "orientation_rad", "response",
+                                                 "descriptors", "intrinsics"} <= cached.keys():
+                    fx, fy, cx, cy, w, h = cached["intrinsics"].tolist()
+                    view = View(heading_deg, _core.Camera(fx, fy, cx, cy, int(w), int(h)), cached["image"],
+                                 _core.Features(
+                        cached["xy"], cached["scale"], cached["orientation_rad"], cached["response"],
+                        cached["descriptors"]))
+                    VIEWS.put(memory_key, view)
+                    return view
+        pano_image = self.image(pano)
+        cam = view_camera(camera, window_deg, options)
+        rendered = _core.backproject(pano_image, cam, heading_deg, 0.0, 0.0, float(pano.heading_deg),
+                                     num_threads=options.num_threads)
+        grey = grey_image(rendered)
+        features = _core.extract_features(grey, max_features=options.max_features, root_sift=options.root_sift)
+        view = View(heading_deg, cam, grey, features)
+        if options.cache_views:
+            VIEWS.put(memory_key, view)
+            if self.store is not None:
+                self.store.put_cached(pano.pano_id, key, {
+                    "intrinsics": np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height]),
+                    "image": grey, "xy": features.xy, "scale": features.scale,
+                    "orientation_rad": features.orientation_rad, "response": features.response,
+                    "descriptors": features.descriptors})
+        return view
+
+
+def image_identity(pano) -> tuple:
+    """What a panorama's views depend on besides its metadata: its pixels.
+
+    An image in memory is known by a SHA-1 of its bytes (with its shape and dtype),
+    so that an array changed in place or a new array at a recycled address never
+    finds the views of another image; a file by its path, size and modification
+    time. (About 4 ms for a 2048x1024 colour image.)
+    """
+    image = getattr(pano, "image", None)
+    if image is not None:
+        image = np.ascontiguousarray(image)
+        return ("array", image.shape, image.dtype.str, hashlib.sha1(image.data).hexdigest())
+    path = getattr(pano, "image_path", None)
+    try:
+        stat = os.stat(path)
+        return ("file", str(path), stat.st_size, stat.st_mtime_ns)
+    except (OSError, TypeError):
+        return ("file", str(path))
+
+
+def pano_rotation(pano) -> np.ndarray:
+    return _core.enu_from_pano(float(pano.heading_deg), float(getattr(pano, "pitch_deg", 0.0) or 0.0),
+                               float(getattr(pano, "roll_deg", 0.0) or 0.0))
+
+
+
+def first_of_each_location(xy: np.ndarray) -> np.ndarray:
+    """For each feature, the index of the first feature at the same pixel location (to 1/100 px)."""
+    if len(xy) == 0:
+        return np.zeros(0, np.int64)
+    _, first, inverse = np.unique(np.round(np.asarray(xy, np.float64) * 100.0), axis=0, return_index=True,
+                                  return_inverse=True)
+    return first[inverse.reshape(-1)]
+
+
+
+@dataclass(frozen=True, eq=False)
+class Nearby:
+    """The panoramas a frame is localized against, in the local frame about its prior."""
+
+    prior: Prior  # the caller's, or one spanning the panoramas given when there was none
+    radius_m: float  # the search radius (inf without a prior)
+    panoramas: list[tuple[Any, float]]  # (panorama, distance from the prior in m), nearest first
+    num_headingless: int  # panoramas in range passed over for want of a heading
+    origin: LocalFrame  # ENU origin: the prior's position, at the panoramas' mean altitude (0 if none has one)
+    known_alt: bool  # some panorama has an altitude
+    centers_enu: np.ndarray  # (P, 3) m
+    rotations: np.ndarray  # (P, 3, 3) enu_from_pano from the metadata, tilt included
+
+
+def find_panoramas(source: PanoramaSource, prior: Prior | None, options: LocalizeOptions) -> Nearby:
+    """The ``num_panoramas`` panoramas with a heading nearest the prior, within ``search_radius_m``.
+
+    Without a prior (lists only) every panorama given is in range, and the prior is
+    their mean position with a sigma that spans them and the heading unknown.
+    """
+    if prior is None:
+        lat = float(np.mean([p.lat_deg for p in source.items])) if source.items else 0.0
+        lon = float(np.mean([p.lon_deg for p in source.items])) if source.items else 0.0
+        spread = LocalFrame(lat, lon).to_enu([p.lat_deg for p in source.items], [p.lon_deg for p in source.items])
+        sigma = max(float(np.max(np.hypot(spread[:, 0], spread[:, 1]))), 1.0) if source.items else 1.0
+        prior = Prior(lat, lon, None, sigma, 180.0)
+        radius = math.inf
+    else:
+        radius = options.search_radius_m
+    found, headingless = source.near(prior.lat_deg, prior.lon_deg, radius, options.num_panoramas)
+    known_alt = [p.alt_m for p, _ in found if getattr(p, "alt_m", None) is not None and math.isfinite(p.alt_m)]
+    origin_alt = float(np.mean(known_alt)) if known_alt else 0.0
+    origin = LocalFrame(prior.lat_deg, prior.lon_deg, origin_alt)
+    centers = np.array([origin.to_enu(p.lat_deg, p.lon_deg, p.alt_m if getattr(p, "alt_m", None) is not None
+                                      else origin_alt) for p, _ in found]).reshape(-1, 3)
+    rotations = np.stack([pano_rotation(p) for p, _ in found]) if found else np.zeros((0, 3, 3))
+    return Nearby(prior, radius, found, headingless, origin, bool(known_alt), centers, rotations)
