@@ -295,3 +295,20 @@ def test_variants_match_once_and_equal_separate_calls(drive):
                                                 [{}, {"max_features": 100}])
     with pytest.raises(ValueError, match="at least one"):
         gsvloc.localize.localize_frame_variants(drive.frame_image(0), panoramas, drive.camera, None, [])
+
+
+def test_view_cache_knows_an_image_by_its_pixels_not_its_address(tmp_path):
+    from gsvloc.localize.views import image_identity
+
+    image = np.random.default_rng(5).integers(0, 256, (64, 128, 3), dtype=np.uint8)
+    pano = gsvloc.Panorama("p", 0.0, 0.0, 0.0, image=image)
+    before = image_identity(pano)
+    assert image_identity(gsvloc.Panorama("q", 0.0, 0.0, 0.0, image=image.copy())) == before
+    image[10, 20, 1] ^= 1  # changed in place: same object, same address, new pixels
+    assert image_identity(pano) != before
+    path = tmp_path / "p.png"
+    path.write_bytes(b"1")
+    on_disk = gsvloc.Panorama("p", 0.0, 0.0, 0.0, image_path=path)
+    first = image_identity(on_disk)
+    path.write_bytes(b"22")  # rewritten: another size
+    assert image_identity(on_disk) != first
