@@ -55,6 +55,13 @@ def test_package_ships_type_information():
     assert stubbed == public  # the stub neither misses nor invents a name
 
 
+def test_core_stub_is_generated_from_the_module():
+    # scripts/gen_stubs.py --check regenerates the stub with pybind11-stubgen and compares.
+    script = Path(__file__).resolve().parents[1] / "scripts" / "gen_stubs.py"
+    done = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
 def test_views_renders_views(tmp_path):
     out = tmp_path / "views"
     code = cli.main(["views", "--quiet", "--pano", str(shared_file(TAIPEI_PANO)), "--out", str(out), "--size", "160x90"])
