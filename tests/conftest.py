@@ -13,6 +13,17 @@ SHARED_DATA = ROOT.parent / "shared" / "data"
 TAIPEI_PANO = SHARED_DATA / "equirect" / "taipei_street_6656x3328.jpg"
 
 
+TIERS = ("unit", "bindings", "integration", "realdata", "cli")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test belongs to a tier (a module's ``pytestmark``), so that ``-m`` selects whole tiers."""
+    untiered = sorted({item.module.__name__ for item in items
+                       if not any(item.get_closest_marker(t) for t in TIERS)})
+    if untiered:
+        raise pytest.UsageError(f"test modules without a tier marker ({', '.join(TIERS)}): {', '.join(untiered)}")
+
+
 def shared_file(path: Path) -> Path:
     """Return ``path``, failing loudly (never skipping) when the shared data is absent."""
     if not path.is_file():

@@ -12,6 +12,8 @@ import pytest
 import gsvloc
 from gsvloc import reference
 
+pytestmark = [pytest.mark.bindings, pytest.mark.realdata]
+
 # (heading_deg, pitch_deg, roll_deg, pano_heading_deg): straight ahead, off-axis,
 # across the seam, pitched, rolled, and everything at once.
 POSES = [

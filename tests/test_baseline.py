@@ -17,6 +17,8 @@ import pytest
 from gsvloc import _core
 from gsvloc import baseline as bl
 
+pytestmark = [pytest.mark.bindings]
+
 TUKEY = {"tukey_c": 8.0}
 PRIOR = {"pano_position_sigma_m": 1.0, "pano_heading_sigma_deg": 1.0, **TUKEY}
 

@@ -17,6 +17,8 @@ from gsvloc.io import InputError
 from gsvloc.readers import PanoramaTruth
 from gsvloc.types import FrameRecord, GeoPoses, GpsFixes, ImuSamples, PanoramaRecord, PoseSeries
 
+pytestmark = [pytest.mark.unit]
+
 CAMERA = gsvloc.Camera.from_fov(60.0, 8, 6)
 ORIGIN = LocalFrame(25.0478, 121.5170, 10.0)
 RATES_HZ = {"frames": 10.0, "imu": 100.0, "gps": 1.0, "arkit": 10.0}

@@ -5,9 +5,13 @@ from __future__ import annotations
 import json
 import xml.etree.ElementTree as ET
 
+import pytest
+
 from gsvloc import cli
 
 from conftest import SHARED_DATA
+
+pytestmark = [pytest.mark.cli, pytest.mark.realdata]
 
 
 def test_demo_runs_end_to_end(tmp_path, capsys):

@@ -13,6 +13,8 @@ import pytest
 from gsvloc.evaluate import ErrorStats, ape, distance_to_polyline, error_stats, polyline_errors, umeyama
 from gsvloc.geo import LocalFrame
 
+pytestmark = [pytest.mark.unit]
+
 ELL = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]  # east 10 m, then north 10 m
 
 

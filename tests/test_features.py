@@ -12,6 +12,8 @@ import gsvloc
 
 from conftest import SHARED_DATA, shared_file
 
+pytestmark = [pytest.mark.bindings, pytest.mark.realdata]
+
 CHURCHILL = SHARED_DATA / "pairs" / "churchill"
 
 

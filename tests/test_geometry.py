@@ -7,6 +7,8 @@ import pytest
 
 import gsvloc
 
+pytestmark = [pytest.mark.bindings]
+
 
 def pano_bearings(points, center, heading_deg, width=2048, noise_px=0.0, rng=None):
     """Bearings (panorama frame) of ENU points, through pixel coordinates like a real detection."""

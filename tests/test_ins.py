@@ -12,6 +12,8 @@ from gsvloc import ins
 
 from conftest import SHARED_DATA, shared_file
 
+pytestmark = [pytest.mark.unit, pytest.mark.realdata]
+
 
 @pytest.fixture(scope="module")
 def segment():

@@ -11,6 +11,8 @@ import gsvloc
 from conftest import SHARED_DATA, shared_file
 from test_features import correct_mask, homography, load
 
+pytestmark = [pytest.mark.bindings, pytest.mark.realdata]
+
 
 @pytest.fixture(scope="module")
 def pairs():

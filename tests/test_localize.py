@@ -14,6 +14,8 @@ from gsvloc.sim.trajectory import RouteOptions
 
 from conftest import SHARED_DATA
 
+pytestmark = [pytest.mark.integration]
+
 # A short drive with Street View-like panorama resolution (a 640x480 view at
 # 60 deg samples a 4096-wide panorama at about 1 px per px).
 DRIVE = SimulationOptions(seed=3, route=RouteOptions(length_m=150.0, num_turns=2, min_straight_m=30.0, num_stops=0),

@@ -17,6 +17,8 @@ from gsvloc import cli
 
 from conftest import TAIPEI_PANO, shared_file
 
+pytestmark = [pytest.mark.bindings, pytest.mark.cli, pytest.mark.realdata]
+
 
 def test_build_info_reports_every_native_library():
     info = gsvloc.build_info()

@@ -28,6 +28,8 @@ from gsvloc.readers import (
     rotation_from_quat_wxyz,
 )
 
+pytestmark = [pytest.mark.unit, pytest.mark.realdata]
+
 ARKIT_LOG = SHARED_DATA / "arkit" / "ARKit_camera_pose.txt"
 KITTI_POSES = SHARED_DATA / "kitti06" / "poses.txt"
 KITTI_TIMES = SHARED_DATA / "kitti06" / "times.txt"

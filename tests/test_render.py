@@ -8,6 +8,8 @@ import pytest
 import gsvloc
 from gsvloc import _core, reference
 
+pytestmark = [pytest.mark.bindings]
+
 
 def marker_scene(centres: np.ndarray) -> _core.Scene:
     """Grey ground and walls with a small pure-red square marker centred on each point.

@@ -28,6 +28,8 @@ from gsvloc.report import (
     write_tum,
 )
 
+pytestmark = [pytest.mark.unit]
+
 GPX = "{" + GPX_NAMESPACE + "}"
 KML = "{" + KML_NAMESPACE + "}"
 

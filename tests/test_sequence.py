@@ -19,6 +19,8 @@ from gsvloc.sim.trajectory import RouteOptions
 
 from conftest import SHARED_DATA, shared_file
 
+pytestmark = [pytest.mark.integration, pytest.mark.cli, pytest.mark.realdata]
+
 SEGMENT = SHARED_DATA / "comma2k19" / "segment"
 # A 250 m drive with two turns, 10 Hz frames for VO and Street View-like panoramas.
 DRIVE = SimulationOptions(seed=3, route=RouteOptions(length_m=250.0, num_turns=2, min_straight_m=30.0, num_stops=0),

@@ -25,6 +25,8 @@ from gsvloc.sim.sensors import (
 )
 from gsvloc.sim.trajectory import RouteOptions, drive, enu_from_body, make_route
 
+pytestmark = [pytest.mark.unit]
+
 GRAVITY = 9.80665
 FRAME = LocalFrame(25.0478, 121.5170, 10.0)
 NOISE_FREE_IMU = ImuOptions(accel_noise_m_s2_sqrt_hz=0.0, gyro_noise_rad_s_sqrt_hz=0.0, accel_bias_sigma_m_s2=0.0,

@@ -19,6 +19,8 @@ from gsvloc.sim.trajectory import RouteOptions
 
 from conftest import SHARED_DATA
 
+pytestmark = [pytest.mark.integration, pytest.mark.cli, pytest.mark.realdata]
+
 # A short drive with small images, quick enough for a test.
 SMALL = SimulationOptions(seed=7, route=RouteOptions(length_m=200.0), pano_width=512, frame_width=160,
                           frame_height=120, frame_rate_hz=2.0, frame_format=".png", pano_format=".png")

@@ -25,6 +25,8 @@ from gsvloc.store import APPLICATION_ID, SCHEMA_VERSION, PanoramaStore, import_s
 from gsvloc.store import database as store_database
 from gsvloc.types import PANORAMA_COLUMNS, PanoramaRecord
 
+pytestmark = [pytest.mark.unit, pytest.mark.cli, pytest.mark.realdata]
+
 TAIPEI = (25.0478, 121.5170)
 
 

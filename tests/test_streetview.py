@@ -14,6 +14,8 @@ from gsvloc.headings import estimate_pano_headings
 
 from conftest import SHARED_DATA, shared_file
 
+pytestmark = [pytest.mark.realdata]
+
 FRANKFURT = SHARED_DATA / "streetview" / "frankfurt"
 
 

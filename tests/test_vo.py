@@ -12,6 +12,8 @@ from gsvloc.readers import rotation_from_quat_wxyz
 
 from conftest import SHARED_DATA, shared_file
 
+pytestmark = [pytest.mark.integration, pytest.mark.realdata]
+
 KITTI = SHARED_DATA / "kitti06"
 # Rectified intrinsics of KITTI sequences 04-12 (both the grey and the colour camera).
 CAMERA = gsvloc.Camera(707.0912, 707.0912, 601.8873, 183.1104, 1226, 370)
