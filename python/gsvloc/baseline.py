@@ -28,6 +28,7 @@ import scipy.optimize
 import scipy.sparse
 
 from gsvloc import _core
+from gsvloc.geometry import exp_so3, nearest_rotation
 
 _MIN_DEPTH_FLOOR_M = 1e-3  # SolveLocalBundle drops points nearer than max(min_depth_m, this).
 _MIN_PROJECTION_DEPTH_M = 1e-6  # PhonePixelCost fails (a rejected step) at or below this depth.
@@ -172,23 +173,6 @@ def _options(options, fn: str) -> _core.BundleOptions:
 # ---------------------------------------------------------------------------
 # The objective
 # ---------------------------------------------------------------------------
-
-
-def exp_so3(rotvec: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of (..., 3) rotation vectors (Rodrigues, exact at 0).
-
-    Convention:
-        Right-handed; Exp(r) rotates by |r| radians about r / |r|.
-    """
-    r = np.asarray(rotvec, dtype=np.float64)
-    theta = np.linalg.norm(r, axis=-1)[..., None, None]
-    # sin(t)/t and (1 - cos t)/t^2 = 2 sin^2(t/2)/t^2, both through sinc: no 0/0, no cancellation.
-    a = np.sinc(theta / np.pi)
-    b = 0.5 * np.sinc(theta / (2.0 * np.pi)) ** 2
-    hat = np.zeros(r.shape[:-1] + (3, 3))
-    hat[..., 0, 1], hat[..., 0, 2], hat[..., 1, 2] = -r[..., 2], r[..., 1], -r[..., 0]
-    hat[..., 1, 0], hat[..., 2, 0], hat[..., 2, 1] = r[..., 2], -r[..., 1], r[..., 0]
-    return np.eye(3) + a * hat + b * (hat @ hat)
 
 
 def tangent_basis(bearings: np.ndarray) -> np.ndarray:
@@ -393,8 +377,7 @@ def _check_state(problem: BundleProblem, enu_from_cam, center_enu, points_enu, v
     if not isinstance(problem, BundleProblem):
         raise ValueError(f"{fn}: problem must be a gsvloc.baseline.BundleProblem (got {type(problem).__name__})")
     r = _rotations(enu_from_cam, fn, "enu_from_cam", (3, 3), "a (3, 3) float array")
-    u, _, vt = np.linalg.svd(r)
-    r = u @ vt  # nearest rotation, as the C++ normalises its quaternion
+    r = nearest_rotation(r)  # as the C++ normalises its quaternion
     c = _float_array(center_enu, fn, "center_enu", (3,), "a (3,) float array")
     m = problem.num_tracks
     try:

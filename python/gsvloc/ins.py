@@ -31,48 +31,20 @@ from statistics import NormalDist
 import numpy as np
 
 from gsvloc._options import Options, check_number
+from gsvloc.geometry import (
+    ENU_FROM_NED,
+    enu_from_body,
+    exp_so3,
+    heading_deg_of,
+    nearest_rotation,
+    quat_wxyz_from_rotation,
+    skew,
+)
 
 GRAVITY_M_S2 = 9.80665
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _exp(phi: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(phi))
-    k = _skew(phi)
-    if angle < 1e-9:
-        return np.eye(3) + k + 0.5 * k @ k
-    return np.eye(3) + math.sin(angle) / angle * k + (1.0 - math.cos(angle)) / angle**2 * k @ k
-
-
-def _orthonormalize(r: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(r)
-    return u @ vt
-
-
-# FRD body axes in an ENU world at heading 0, level: x forward = north, y right = east, z down.
-_ENU_FROM_FRD_NORTH = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-def enu_from_body(heading_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0) -> np.ndarray:
-    """The rotation of FRD body axes into ENU for a heading (clockwise from north), pitch (nose up) and roll."""
-    h, p, r = np.radians([heading_deg, pitch_deg, roll_deg])
-    # NED from body, yaw-pitch-roll (aerospace), then ENU from NED.
-    cz, sz, cy, sy, cx, sx = np.cos(h), np.sin(h), np.cos(p), np.sin(p), np.cos(r), np.sin(r)
-    ned_from_body = np.array([
-        [cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
-        [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
-        [-sy, cy * sx, cy * cx]])
-    enu_from_ned = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-    return enu_from_ned @ ned_from_body
-
-
-def heading_deg_of(enu_from_body_rotation: np.ndarray) -> float:
-    """Heading of the body's x axis, clockwise from north, in [0, 360)."""
-    forward = enu_from_body_rotation[:, 0]
-    return math.degrees(math.atan2(forward[0], forward[1])) % 360.0
+_exp = exp_so3  # the former private name, still used by tests/test_ins.py
 
 
 @dataclass(frozen=True)
@@ -206,18 +178,11 @@ class InsEkf:
         The attitude is kept as a rotation matrix, re-orthonormalised after every step
         and update (the matrix form of renormalising the quaternion).
         """
-        from gsvloc.readers import quat_wxyz_from_rotation
-
-        q = quat_wxyz_from_rotation(self.rotation)
-        return q if q[0] >= 0 else -q
+        return quat_wxyz_from_rotation(self.rotation)
 
     def paper_state(self) -> np.ndarray:
         """The paper's state [q0 q1 q2 q3 pN pE vN vE]: the quaternion of ``ned_from_body``, NED position, velocity."""
-        from gsvloc.readers import quat_wxyz_from_rotation
-
-        ned_from_enu = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-        q = quat_wxyz_from_rotation(ned_from_enu @ self.rotation)
-        q = q if q[0] >= 0 else -q
+        q = quat_wxyz_from_rotation(ENU_FROM_NED @ self.rotation)  # the swap is its own inverse: ned_from_enu
         p, v = self.position_m, self.velocity_m_s
         return np.array([*q, p[1], p[0], v[1], v[0]])
 
@@ -246,8 +211,8 @@ class InsEkf:
             d_theta = 0.5 * (wa + wb) * dt - self.gyro_bias_rad_s * dt
             d_vel = 0.5 * (fa + fb) * dt - self.accel_bias_m_s2 * dt
             r0 = self.rotation
-            r1 = _orthonormalize(r0 @ _exp(d_theta))
-            r_mid = r0 @ _exp(0.5 * d_theta)  # only used within this step
+            r1 = nearest_rotation(r0 @ exp_so3(d_theta))
+            r_mid = r0 @ exp_so3(0.5 * d_theta)  # only used within this step
             v0 = self.velocity_m_s
             v1 = v0 + r_mid @ d_vel + g * dt
             self.position_m = self.position_m + 0.5 * (v0 + v1) * dt
@@ -257,7 +222,7 @@ class InsEkf:
             a = np.zeros((15, 15))
             a[0:3, 9:12] = -r_mid
             a[3:6, 6:9] = np.eye(3)
-            a[6:9, 0:3] = -_skew(f_enu)
+            a[6:9, 0:3] = -skew(f_enu)
             a[6:9, 12:15] = -r_mid
             phi = np.eye(15) + a * dt + 0.5 * (a @ a) * dt * dt
             self.covariance = phi @ self.covariance @ phi.T + q
@@ -286,7 +251,7 @@ class InsEkf:
         i_kh = np.eye(15) - k @ h
         self.covariance = i_kh @ self.covariance @ i_kh.T + k @ r @ k.T  # Joseph form
         self.covariance = 0.5 * (self.covariance + self.covariance.T)
-        self.rotation = _orthonormalize(_exp(dx[0:3]) @ self.rotation)
+        self.rotation = nearest_rotation(exp_so3(dx[0:3]) @ self.rotation)
         self.position_m = self.position_m + dx[3:6]
         self.velocity_m_s = self.velocity_m_s + dx[6:9]
         self.gyro_bias_rad_s = self.gyro_bias_rad_s + dx[9:12]
@@ -332,7 +297,7 @@ class InsEkf:
     def update_heading(self, heading_deg: float, sigma_deg: float, kind: str = "heading") -> UpdateReport:
         """The heading of the body x axis (e.g. from a street-view fix and the camera mount)."""
         forward = self.rotation[:, 0]
-        predicted = math.degrees(math.atan2(forward[0], forward[1]))
+        predicted = heading_deg_of(self.rotation)
         y = np.array([math.radians((heading_deg - predicted + 180.0) % 360.0 - 180.0)])
         # A rotation dtheta_z about ENU up turns the heading by -dtheta_z (heading is clockwise).
         h = np.zeros((1, 15))
@@ -342,7 +307,7 @@ class InsEkf:
             raise ValueError("InsEkf.update_heading: the body x axis is vertical")
         # d(heading)/d(dtheta) = d atan2(e, n) / d(forward) . (dtheta x forward)
         grad = np.array([n, -e, 0.0]) / horizontal
-        h[0, 0:3] = -grad @ _skew(forward)
+        h[0, 0:3] = -grad @ skew(forward)
         return self._update(kind, y, h, np.array([[math.radians(sigma_deg) ** 2]]))
 
     def update_body_velocity(self, velocity_body_m_s, sigma_m_s, kind: str) -> UpdateReport:
@@ -354,7 +319,7 @@ class InsEkf:
         predicted = rt @ self.velocity_m_s
         h = np.zeros((3, 15))
         # R_true^T v = R^T Exp(-dtheta) v ~ R^T v + R^T [v]x dtheta
-        h[:, 0:3] = rt @ _skew(self.velocity_m_s)
+        h[:, 0:3] = rt @ skew(self.velocity_m_s)
         h[:, 6:9] = rt
         idx = np.array(rows)
         return self._update(kind, (z - predicted)[idx], h[idx], np.diag(sig[idx] ** 2))

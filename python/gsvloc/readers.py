@@ -33,6 +33,7 @@ import numpy as np
 import pymap3d
 
 from gsvloc.geo import LocalFrame
+from gsvloc.geometry import quat_wxyz_from_rotation, rotation_from_quat_wxyz  # re-exported: gsvloc.readers.*
 from gsvloc.io import InputError
 from gsvloc.types import (
     PANORAMA_COLUMNS,
@@ -234,65 +235,6 @@ def read_text(path: str | Path, name: str | None = None) -> str:
     except UnicodeDecodeError as exc:
         line = data[:exc.start].count(b"\n") + 1
         raise InputError(f"{name} line {line}: not UTF-8 text ({exc.reason})") from None
-
-
-# ---------------------------------------------------------------------------------------------
-# Rotations
-
-
-def rotation_from_quat_wxyz(quat_wxyz) -> np.ndarray:
-    """Rotation matrices of quaternions.
-
-    Args:
-        quat_wxyz: (..., 4) quaternions (w, x, y, z); normalised here.
-
-    Returns:
-        (..., 3, 3) float64 rotation matrices.
-
-    Convention:
-        Hamilton product, active rotation: ``R(q) v`` rotates ``v`` by ``q``, so a
-        ``world_from_sensor`` quaternion gives ``v_world = R(q) v_sensor``.
-    """
-    q = np.asarray(quat_wxyz, dtype=np.float64)
-    w, x, y, z = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
-
-
-def quat_wxyz_from_rotation(rotation) -> np.ndarray:
-    """Unit quaternions of rotation matrices, robust to small non-orthonormality.
-
-    Uses Bar-Itzhack's method (J. Guidance 23(6), 2000): the eigenvector of the
-    largest eigenvalue of a symmetric 4x4 matrix built from ``R``. For a matrix
-    that is not exactly orthonormal (a log printed to 6 digits) it gives the
-    quaternion of the nearest rotation in the least-squares sense.
-
-    Args:
-        rotation: (..., 3, 3) rotation matrices.
-
-    Returns:
-        (..., 4) float64 unit quaternions (w, x, y, z) with w >= 0.
-
-    Convention:
-        The inverse of :func:`rotation_from_quat_wxyz` (active, Hamilton).
-    """
-    r = np.asarray(rotation, dtype=np.float64)
-    r00, r01, r02 = r[..., 0, 0], r[..., 0, 1], r[..., 0, 2]
-    r10, r11, r12 = r[..., 1, 0], r[..., 1, 1], r[..., 1, 2]
-    r20, r21, r22 = r[..., 2, 0], r[..., 2, 1], r[..., 2, 2]
-    # Rows and columns in the order (x, y, z, w); equals (4 q q^T - I) / 3 for an exact rotation.
-    k = np.stack([
-        np.stack([r00 - r11 - r22, r01 + r10, r02 + r20, r21 - r12], axis=-1),
-        np.stack([r01 + r10, r11 - r00 - r22, r12 + r21, r02 - r20], axis=-1),
-        np.stack([r02 + r20, r12 + r21, r22 - r00 - r11, r10 - r01], axis=-1),
-        np.stack([r21 - r12, r02 - r20, r10 - r01, r00 + r11 + r22], axis=-1),
-    ], axis=-2) / 3.0
-    xyzw = np.linalg.eigh(k)[1][..., :, -1]
-    quat = np.concatenate([xyzw[..., 3:], xyzw[..., :3]], axis=-1)
-    return np.where(quat[..., :1] < 0, -quat, quat)
 
 
 def _require_rotations(table: Table, rotation: np.ndarray) -> None:

@@ -49,11 +49,12 @@ from gsvloc._options import Options, check_number, fail
 from gsvloc.dataset import Dataset
 from gsvloc.evaluate import ape, distance_to_polyline, error_stats
 from gsvloc.geo import LocalFrame
+from gsvloc.geometry import exp_so3, log_so3, quat_wxyz_from_rotation
 from gsvloc.io import InputError, write_json_atomic
 from gsvloc.plots import plot_errors, plot_trajectory
 from gsvloc.report import Track, write_geojson, write_gpx, write_kml, write_tum
 from gsvloc.localize import LocalizeOptions, Panorama, Prior, localize_frame, virtual_cam_angles
-from gsvloc.readers import Comma2k19Segment, quat_wxyz_from_rotation, read_comma2k19
+from gsvloc.readers import Comma2k19Segment, read_comma2k19
 from gsvloc.types import GpsFixes, ImuSamples
 from gsvloc.vo import VisualOdometry, VoOptions, translation_norm_between
 
@@ -573,8 +574,7 @@ class _Sequence:
             return
         # Camera b's centre in camera a's axes, in the axes half-way between the two frames, as device axes.
         d_a = -motion.rotation.T @ (motion.translation_dir * step.scale_m)
-        rvec, _ = cv2.Rodrigues(motion.rotation)
-        half, _ = cv2.Rodrigues(0.5 * rvec)
+        half = exp_so3(0.5 * log_so3(motion.rotation))
         v_device = self.drive.cam_from_device.T @ (half @ d_a) / dt
         speed = float(np.linalg.norm(v_device))
         angle = math.degrees(math.acos(np.clip(v_device[0] / speed, -1.0, 1.0))) if speed > 0 else 0.0

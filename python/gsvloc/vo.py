@@ -21,8 +21,8 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc._options import Options, check_number
+from gsvloc.geometry import quat_wxyz_from_rotation, rotation_from_quat_wxyz
 from gsvloc.io import grey_image
-from gsvloc.readers import quat_wxyz_from_rotation, rotation_from_quat_wxyz
 from gsvloc.types import PoseSeries
 
 VO_STATUSES = ("ok", "too_few_features", "too_few_tracks", "no_motion", "degenerate", "too_few_inliers",

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gsvloc.geo import LocalFrame
+from gsvloc.geometry import exp_so3, quat_wxyz_from_rotation
 from gsvloc._options import Options, check_generator, check_number
 from gsvloc.sim.trajectory import Trajectory, _heading_in_0_360
 from gsvloc.types import GpsFixes, ImuSamples, PoseSeries
@@ -46,43 +47,6 @@ def _rotation_about_y(angle_rad) -> np.ndarray:
     zero, one = np.zeros_like(c), np.ones_like(c)
     return np.stack([np.stack([c, zero, s], -1), np.stack([zero, one, zero], -1),
                      np.stack([-s, zero, c], -1)], -2)
-
-
-def _rotation_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotations exp([rotvec]x) (Rodrigues), rotvec (N, 3) in radians."""
-    angle = np.linalg.norm(rotvec, axis=1)
-    small = angle < 1e-12
-    axis = rotvec / np.where(small, 1.0, angle)[:, None]
-    k = np.zeros((len(rotvec), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
-    k = k - np.transpose(k, (0, 2, 1))
-    sin, cos = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + sin * k + (1.0 - cos) * (k @ k)
-
-
-def _quat_wxyz_from_rotation(rotation: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions (w, x, y, z), w >= 0, of rotation matrices (N, 3, 3).
-
-    Uses the largest of |w|, |x|, |y|, |z| as the pivot (Shepperd), so it is accurate for any
-    rotation.
-    """
-    m = rotation
-    # 4 q_i^2 - 1 for i = w, x, y, z; the largest is the pivot.
-    squares = np.stack([m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2], m[:, 0, 0] - m[:, 1, 1] - m[:, 2, 2],
-                         -m[:, 0, 0] + m[:, 1, 1] - m[:, 2, 2], -m[:, 0, 0] - m[:, 1, 1] + m[:, 2, 2]], axis=1)
-    pivot = np.argmax(squares, axis=1)
-    # 4 q_i q_j for each pivot i, from the matrix's symmetric and antisymmetric parts.
-    w_terms = np.stack([1.0 + squares[:, 0], m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
-                        m[:, 1, 0] - m[:, 0, 1]], axis=1)
-    x_terms = np.stack([m[:, 2, 1] - m[:, 1, 2], 1.0 + squares[:, 1], m[:, 0, 1] + m[:, 1, 0],
-                        m[:, 0, 2] + m[:, 2, 0]], axis=1)
-    y_terms = np.stack([m[:, 0, 2] - m[:, 2, 0], m[:, 0, 1] + m[:, 1, 0], 1.0 + squares[:, 2],
-                        m[:, 1, 2] + m[:, 2, 1]], axis=1)
-    z_terms = np.stack([m[:, 1, 0] - m[:, 0, 1], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1],
-                        1.0 + squares[:, 3]], axis=1)
-    q = np.stack([w_terms, x_terms, y_terms, z_terms], axis=1)[np.arange(len(m)), pivot]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    return q * np.where(q[:, :1] < 0.0, -1.0, 1.0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -448,8 +412,8 @@ def simulate_arkit(t_s, position_enu, enu_from_cam, options: ArkitOptions,
     arkit_position += drift + rng.normal(0.0, options.position_noise_m, size=(n, 3))
 
     world_from_cam = drifted_from_enu @ rotation @ ARKIT_CAM_FROM_CV_CAM
-    jitter = _rotation_from_rotvec(rng.normal(0.0, np.radians(options.rotation_noise_deg), size=(n, 3)))
-    poses = PoseSeries(t_s=t, position_m=arkit_position, quat_wxyz=_quat_wxyz_from_rotation(world_from_cam @ jitter),
+    jitter = exp_so3(rng.normal(0.0, np.radians(options.rotation_noise_deg), size=(n, 3)))
+    poses = PoseSeries(t_s=t, position_m=arkit_position, quat_wxyz=quat_wxyz_from_rotation(world_from_cam @ jitter),
                        frame="arkit")
     return poses, ArkitTruth(arkit_from_enu=arkit_from_enu, origin_enu=position[0].copy(),
                              yaw_drift_deg=np.degrees(yaw_drift), position_drift_m=drift)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gsvloc._options import Options, check_generator, check_number, fail
+from gsvloc.geometry import enu_from_body
 
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(16)
 _POLYLINE_SPACING_M = 0.5
@@ -265,19 +266,6 @@ def _heading_in_0_360(heading_deg):
     return np.where(heading >= 360.0, 0.0, heading)
 
 
-def enu_from_body(heading_deg) -> np.ndarray:
-    """Rotations (..., 3, 3) taking level body (FRD) vectors to ENU, for headings in degrees.
-
-    The columns are the body axes in ENU: forward (sin h, cos h, 0), right (cos h, -sin h, 0),
-    down (0, 0, -1).
-    """
-    h = np.radians(np.asarray(heading_deg, dtype=np.float64))
-    zero, one = np.zeros_like(h), np.ones_like(h)
-    columns = [np.stack([np.sin(h), np.cos(h), zero], -1), np.stack([np.cos(h), -np.sin(h), zero], -1),
-               np.stack([zero, zero, -one], -1)]
-    return np.stack(columns, axis=-1)
-
-
 @dataclass(frozen=True)
 class TrajectoryState:
     """The vehicle's state at N times (:meth:`Trajectory.state_at`).
@@ -298,7 +286,7 @@ class TrajectoryState:
     yaw_rate_rad_s: np.ndarray  # (N,) rad/s
 
     def enu_from_body(self) -> np.ndarray:
-        """(N, 3, 3) rotations from the level body frame (FRD) to ENU."""
+        """(N, 3, 3) rotations from the level body frame (FRD) to ENU (:func:`gsvloc.geometry.enu_from_body`)."""
         return enu_from_body(self.heading_deg)
 
 
