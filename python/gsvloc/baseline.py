@@ -1,6 +1,6 @@
 """The local bundle adjustment in SciPy: the baseline that gsvloc._core.LocalBundle is checked against.
 
-The same objective as the Ceres solve of ``gsvloc._core.LocalBundle`` (cpp/src/bundle.cc),
+The same objective as the Ceres solve of ``gsvloc._core.LocalBundle`` (cpp/src/local_bundle.cc),
 written the way a Python user would write it: vectorised NumPy residuals and
 ``scipy.optimize.least_squares`` (method "trf" with the panoramas' box bounds and
 finite-difference Jacobians, grouped by the block sparsity unless that is switched off).
