@@ -22,7 +22,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 
 import gsvloc
 from gsvloc import protocol
