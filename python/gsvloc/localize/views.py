@@ -190,7 +190,8 @@ class PanoramaSource:
     def view(self, pano, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
              options: LocalizeOptions) -> View:
         key = _view_key(camera, heading_deg, window_deg, float(pano.heading_deg), options)
-        memory_key = (*self.tag, pano.pano_id, image_identity(pano), key)
+        # The pixels' digest is only worth its cost when the view may be cached.
+        memory_key = (*self.tag, pano.pano_id, image_identity(pano), key) if options.cache_views else None
         if options.cache_views:
             view = VIEWS.get(memory_key)
             if view is not None:
