@@ -3,7 +3,8 @@
 Every table is a frozen dataclass of NumPy arrays (and lists of strings),
 one row per sample, validated on construction: equal lengths, the documented
 shapes, finite values where they must be finite. Readers of other formats
-(the ARKit logger, comma2k19, KITTI) bring their data into these same types.
+(the ARKit logger, comma2k19, KITTI) bring their data into these same types;
+comma2k19's reference trajectory and segment have their own containers.
 
 Convention:
     Times ``t_s`` are seconds on the recording's clock, increasing.
@@ -15,8 +16,14 @@ Convention:
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
+import pymap3d
+
+from gsvloc.geo import LocalFrame, wrap_deg
+from gsvloc.geometry import rotation_from_quat_wxyz
+from gsvloc.localize.result import virtual_cam_angles
 
 
 def _as_array(name: str, owner: str, value, shape_tail: tuple[int, ...], dtype=np.float64) -> np.ndarray:
@@ -202,3 +209,172 @@ class FrameRecord:
 
 PANORAMA_COLUMNS = ["pano_id", "file", "lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg",
                     "captured"]
+
+
+@dataclass(frozen=True, eq=False)
+class PanoramaTruth:
+    """The true panorama metadata of a simulated dataset (``panoramas_truth.csv``).
+
+    Convention:
+        ``records[i]`` has the columns of ``panoramas.csv`` with true values;
+        ``outlier`` is a (N,) bool array, True where the simulator injected a
+        metre-scale metadata error into ``panoramas.csv``.
+    """
+
+    records: list[PanoramaRecord]
+    outlier: np.ndarray
+
+    def __post_init__(self):
+        outlier = np.asarray(self.outlier, dtype=bool)
+        if outlier.shape != (len(self.records),):
+            raise ValueError(f"PanoramaTruth: outlier must have shape ({len(self.records)},) (got {outlier.shape})")
+        object.__setattr__(self, "outlier", outlier)
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+
+@dataclass(frozen=True)
+class GeoPositions:
+    """Timestamped WGS-84 positions: one source of estimates (e.g. the fused rows of a run).
+
+    Convention:
+        ``t_s``, ``lat_deg``, ``lon_deg``, ``alt_m`` are (N,) float64, one row per
+        estimate; ``alt_m`` is NaN where the height is unknown. The times are not
+        checked here: the evaluation reports a clock problem as a result
+        (:func:`gsvloc.evaluate.evaluate_run`).
+    """
+
+    t_s: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_m: np.ndarray
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _as_array(f.name, "GeoPositions", getattr(self, f.name), ()))
+        _check_same_length("GeoPositions", self)
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedSamples:
+    """Scalar speeds over time (e.g. the CAN vehicle speed), as read by :func:`gsvloc.readers.read_comma2k19`.
+
+    Convention:
+        ``t_s`` (N,) increasing seconds; ``speed_m_s`` (N,) metres per second.
+    """
+
+    t_s: np.ndarray
+    speed_m_s: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+@dataclass(frozen=True, eq=False)
+class GnssCourse:
+    """A GNSS receiver's course over ground, row-aligned with its fixes.
+
+    Convention:
+        ``t_s`` (N,) seconds; ``speed_m_s`` (N,) horizontal speed; ``bearing_deg``
+        (N,) direction of travel, clockwise from true north.
+    """
+
+    t_s: np.ndarray
+    speed_m_s: np.ndarray
+    bearing_deg: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+def _along_enu_axes(vectors_ecef: np.ndarray, lat_deg, lon_deg) -> np.ndarray:
+    """(..., 3) ECEF vectors along the ENU axes at (lat_deg, lon_deg), which broadcast against ``vectors[..., 0]``."""
+    east, north, up = pymap3d.ecef2enuv(vectors_ecef[..., 0], vectors_ecef[..., 1], vectors_ecef[..., 2],
+                                        lat_deg, lon_deg, deg=True)
+    return np.stack(np.broadcast_arrays(east, north, up), axis=-1)
+
+
+@dataclass(frozen=True, eq=False)
+class Comma2k19Reference:
+    """comma2k19's reference trajectory (``global_pose/``): the device pose at each video frame.
+
+    Convention:
+        ``t_s`` (N,) device boot seconds, the clock of the segment's logs.
+        ``ecef_m`` (N, 3) device position in WGS-84 ECEF metres; ``lat_deg``,
+        ``lon_deg``, ``alt_m`` (N,) the same in geodetic coordinates (ellipsoidal
+        height). ``quat_ecef_from_device_wxyz`` (N, 4) maps device-frame vectors
+        (x forward, y right, z down) to ECEF. ``velocity_ecef_m_s`` (N, 3).
+    """
+
+    t_s: np.ndarray
+    ecef_m: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_m: np.ndarray
+    quat_ecef_from_device_wxyz: np.ndarray
+    velocity_ecef_m_s: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def position_enu(self, frame: LocalFrame) -> np.ndarray:
+        """(N, 3) device positions in metres in ENU about ``frame``."""
+        return frame.to_enu(self.lat_deg, self.lon_deg, self.alt_m)
+
+    def velocity_enu(self, frame: LocalFrame) -> np.ndarray:
+        """(N, 3) device velocities in m/s along the ENU axes of ``frame``."""
+        return _along_enu_axes(self.velocity_ecef_m_s, frame.lat_deg, frame.lon_deg)
+
+    def _enu_from_device_at(self, lat_deg, lon_deg) -> np.ndarray:
+        """(N, 3, 3) ``enu_from_device`` for the ENU axes at (lat_deg, lon_deg), scalars or (N, 1)."""
+        device_axes_ecef = np.swapaxes(rotation_from_quat_wxyz(self.quat_ecef_from_device_wxyz), -1, -2)
+        return np.swapaxes(_along_enu_axes(device_axes_ecef, lat_deg, lon_deg), -1, -2)
+
+    def enu_from_device(self, frame: LocalFrame) -> np.ndarray:
+        """(N, 3, 3) rotations taking device vectors (forward, right, down) to the ENU axes of ``frame``."""
+        return self._enu_from_device_at(frame.lat_deg, frame.lon_deg)
+
+    def geo_poses(self) -> GeoPoses:
+        """The trajectory as GeoPoses, ``frame`` = video frame index 0..N-1.
+
+        Convention:
+            heading/pitch/roll are those of a camera looking along the device's
+            x axis with the default mount of docs/dataset-format.md (cam x =
+            device y, cam y = device z, cam z = device x), in the virtual-camera
+            convention at each position's own ENU axes:
+            ``enu_from_virtual_cam(h, p, r) = enu_from_device[:, [1, 2, 0]]``
+            (:func:`gsvloc.virtual_cam_angles`). This equals the usual yaw
+            (clockwise from north), pitch (nose up) and roll (right side down) of
+            the forward-right-down device. Heading and roll are in [-180, 180).
+        """
+        enu_from_device = self._enu_from_device_at(self.lat_deg[:, None], self.lon_deg[:, None])
+        angles = np.array([virtual_cam_angles(r) for r in enu_from_device[..., [1, 2, 0]]]).reshape(-1, 3)
+        return GeoPoses(np.arange(len(self)), self.t_s, self.lat_deg, self.lon_deg, self.alt_m,
+                        wrap_deg(angles[:, 0]), angles[:, 1], angles[:, 2])
+
+
+@dataclass(frozen=True, eq=False)
+class Comma2k19Segment:
+    """One comma2k19 segment, in gsvloc's types (see :func:`gsvloc.readers.read_comma2k19`).
+
+    Convention:
+        Every ``t_s`` is device boot seconds (shared by all logs). IMU in the
+        device frame (x forward, y right, z down). ``frame`` is the LocalFrame
+        at the first reference position.
+    """
+
+    path: Path
+    imu: ImuSamples
+    gnss_ublox: GpsFixes
+    gnss_qcom: GpsFixes
+    gnss_ublox_course: GnssCourse
+    gnss_qcom_course: GnssCourse
+    speed: SpeedSamples
+    reference: Comma2k19Reference
+    frame: LocalFrame
+    gnss_ublox_latency_s: float = 0.0  # a fix logged at t is the position at t - latency
+    gnss_qcom_latency_s: float = 0.0
