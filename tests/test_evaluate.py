@@ -1,17 +1,34 @@
-"""Evaluation metrics: distance to a polyline, the paper's geodetic error, error statistics and APE.
+"""Evaluation metrics: distance to a polyline, the paper's geodetic error, error statistics, APE and a run's metrics.
 
 Expected values are worked out by hand in the comments.
 """
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-from gsvloc.evaluate import ErrorStats, ape, distance_to_polyline, error_stats, polyline_errors, umeyama
+from gsvloc import cli
+from gsvloc.evaluate import (
+    POLYLINE_METRIC,
+    ErrorStats,
+    ape,
+    distance_to_polyline,
+    error_stats,
+    evaluate_run,
+    evaluation_lines,
+    polyline_errors,
+    umeyama,
+)
 from gsvloc.geo import LocalFrame
+from gsvloc.readers import read_comma2k19, read_run_estimates
+from gsvloc.sequence import open_drive
+from gsvloc.types import GeoPositions
+
+from conftest import SHARED_DATA
 
 pytestmark = [pytest.mark.unit]
 
@@ -362,3 +379,108 @@ def test_ape_rejects_bad_input(kwargs, message):
 def test_ape_sim3_of_a_single_point_raises():
     with pytest.raises(ValueError, match="ape: alignment 'sim3' needs matched estimates that are not all at one"):
         ape([0.0], [[1.0, 2.0, 3.0]], [0.0], [[0.0, 0.0, 0.0]], alignment="sim3")
+
+
+# ---------------------------------------------------------------------------------------------
+# evaluate_run: a run's metrics per source
+
+RUN_FRAME = LocalFrame(48.0, 11.0, 500.0)
+ROUTE = np.column_stack(RUN_FRAME.to_geodetic(np.array([[0.0, 0.0], [100.0, 0.0]]))[:2])  # 100 m east
+TRUTH_T = [0.0, 1.0, 2.0]
+TRUTH_ENU = [[10.0, 0.0, 0.0], [50.0, 0.0, 0.0], [90.0, 0.0, 0.0]]  # on the route
+
+
+def _estimates(t_s, enu) -> GeoPositions:
+    lat, lon, alt = RUN_FRAME.to_geodetic(np.asarray(enu, dtype=np.float64).reshape(-1, 3))
+    return GeoPositions(t_s, lat, lon, alt)
+
+
+def test_evaluate_run_of_a_known_small_case():
+    estimates = {"fused": _estimates([0.0, 1.0], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]]),
+                 "late": _estimates([100.0], [[90.0, 1.0, 0.0]]),  # another clock: no truth time within 0.01 s
+                 "empty": _estimates([], np.zeros((0, 3)))}
+    sources = evaluate_run(estimates, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU)
+    assert list(sources) == ["fused", "late", "empty"]
+    # Errors 3 and 4 m, to the route and to the truth at the same times alike:
+    # RMSE sqrt((9 + 16) / 2), mean 3.5, median 3.5, std 0.5, max 4.
+    figures = {"count": 2, "rmse_m": math.sqrt(12.5), "mean_m": 3.5, "median_m": 3.5, "std_m": 0.5, "max_m": 4.0}
+    fused = sources["fused"]
+    assert set(fused) == {"polyline", "ape"}
+    assert fused["polyline"] == pytest.approx(figures, abs=1e-6)
+    assert fused["ape"] == pytest.approx({**figures, "description": fused["ape"]["description"]}, abs=1e-6)
+    assert "within 0.01 s, alignment: none" in fused["ape"]["description"]
+    assert sources["late"]["polyline"]["max_m"] == pytest.approx(1.0, abs=1e-6)
+    assert set(sources["late"]["ape"]) == {"error"} and "max_dt_s=0.01 s" in sources["late"]["ape"]["error"]
+    assert sources["empty"] == {"polyline": error_stats([]).to_dict()}  # no estimate: no APE
+
+
+def test_evaluate_run_alignment_tolerance_and_optional_truth():
+    estimates = {"fused": _estimates([0.0, 1.0], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]])}
+    # origin: shift by (0, -3) so the first pair coincides; the second is then 7 m off.
+    aligned = evaluate_run(estimates, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU, alignment="origin")
+    assert aligned["fused"]["ape"]["rmse_m"] == pytest.approx(math.sqrt(49.0 / 2.0), abs=1e-6)
+    shifted = {"fused": _estimates([0.05, 1.05], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]])}
+    assert "error" in evaluate_run(shifted, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU)["fused"]["ape"]
+    assert evaluate_run(shifted, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU,
+                        max_dt_s=0.1)["fused"]["ape"]["count"] == 2
+    assert set(evaluate_run(estimates, ROUTE, RUN_FRAME)["fused"]) == {"polyline"}
+    assert set(evaluate_run(estimates, None, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU)["fused"]) == {"ape"}
+
+
+def test_evaluate_run_counts_an_unknown_height_as_zero_in_the_ape():
+    known = _estimates([0.0, 1.0], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]])
+    zero, unknown = (GeoPositions(known.t_s, known.lat_deg, known.lon_deg, np.full(2, h)) for h in (0.0, np.nan))
+    runs = [evaluate_run({"s": e}, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU) for e in (zero, unknown)]
+    assert runs[0] == runs[1]
+
+
+def test_evaluate_run_rejects_bad_input():
+    estimates = {"fused": _estimates([0.0], [[10.0, 3.0, 0.0]])}
+    with pytest.raises(ValueError, match="evaluate_run: alignment must be one of none, se3, sim3, origin"):
+        evaluate_run(estimates, ROUTE, RUN_FRAME, alignment="SE3")
+    with pytest.raises(ValueError, match="evaluate_run: truth_t and truth_enu must be given together"):
+        evaluate_run(estimates, ROUTE, RUN_FRAME, truth_t=TRUTH_T)
+    with pytest.raises(ValueError, match=r"evaluate_run: truth_enu must have shape \(K, 2\) or \(K, 3\)"):
+        evaluate_run(estimates, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=[0.0, 1.0, 2.0])
+
+
+def test_evaluation_lines_print_the_polyline_figures_and_the_ape():
+    estimates = {"fused": _estimates([0.0, 1.0], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]]),
+                 "empty": _estimates([], np.zeros((0, 3)))}
+    sources = evaluate_run(estimates, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU)
+    assert evaluation_lines(sources, "none") == [
+        "fused          2 estimates: RMSE 3.54 m, mean 3.50, median 3.50, std 0.50, max 4.00; APE (none) RMSE 3.54 m",
+        "empty          0 estimates"]
+
+
+@pytest.mark.cli
+@pytest.mark.realdata
+@pytest.mark.parametrize("alignment", ["none", "se3"])
+def test_cli_evaluate_writes_and_prints_what_evaluate_run_computes(tmp_path, capsys, alignment):
+    segment_dir = SHARED_DATA / "comma2k19" / "segment"
+    segment = read_comma2k19(segment_dir)
+    reference = segment.reference
+    enu = reference.position_enu(segment.frame)[::10]
+    rng = np.random.default_rng(7)
+    rows = ["frame,t_s,source,status,lat_deg,lon_deg,alt_m,message"]
+    for i, (t, p) in enumerate(zip(reference.t_s[::10].tolist(), enu)):
+        for source, sigma_m, status in (("fused", 0.5, "ok" if i % 7 else "coasting"),
+                                        ("gps", 2.0, "dropped" if i % 5 == 0 else "ok")):
+            lat, lon, alt = segment.frame.to_geodetic(p + rng.normal(0.0, sigma_m, 3))
+            rows.append(f"{i},{t!r},{source},{status},{float(lat)!r},{float(lon)!r},{float(alt)!r},")
+        rows.append(f"{i},{t!r},streetview,too_few_matches,,,,no fix")
+    frames = tmp_path / "frames.csv"
+    frames.write_text("\n".join(rows) + "\n")
+
+    assert cli.main(["evaluate", str(tmp_path), "--truth", str(segment_dir), "--align", alignment]) == 0
+    written = json.loads((tmp_path / "evaluation.json").read_text())
+    drive = open_drive(segment_dir)
+    polyline = np.column_stack(drive.frame.to_geodetic(drive.polyline_enu)[:2])
+    sources = evaluate_run(read_run_estimates(frames), polyline, drive.frame, truth_t=drive.truth_t,
+                           truth_enu=drive.truth_enu, alignment=alignment)
+    assert written == {"run": str(frames), "truth": str(segment_dir), "metric": POLYLINE_METRIC,
+                       "sources": json.loads(json.dumps(sources))}
+    assert list(sources) == ["fused", "gps"]  # no street-view fix: no entry
+    assert sources["gps"]["polyline"]["count"] == len(enu) - len(enu[::5])
+    printed = capsys.readouterr().out.splitlines()
+    assert printed == evaluation_lines(sources, alignment) + [f"-> {tmp_path / 'evaluation.json'}"]

@@ -24,6 +24,7 @@ from gsvloc.readers import (
     read_arkit_logger,
     read_comma2k19,
     read_kitti_poses,
+    read_run_estimates,
     read_text,
     rotation_from_quat_wxyz,
 )
@@ -370,3 +371,37 @@ def test_comma2k19_errors_name_the_file(tmp_path, name, array, message):
         read_comma2k19(tmp_path)
     assert message in str(error.value)
     assert str(tmp_path) in str(error.value)
+
+
+# ---------------------------------------------------------------------------------------------
+# A run's frames.csv
+
+
+def test_run_estimates_keep_the_positions_of_each_source(tmp_path):
+    frames = tmp_path / "frames.csv"
+    frames.write_text("frame,t_s,source,status,lat_deg,lon_deg,alt_m,message\n"
+                      "0,0.5,gps,ok,48.1,11.2,,\n"
+                      "0,0.5,fused,coasting,48.0,11.0,500.0,\n"
+                      "1,1.5,fused,ok,48.01,11.01,501.0,\n"
+                      "1,1.5,gps,dropped,48.2,11.3,1.0,outage\n"
+                      "1,1.5,streetview,too_few_matches,,,,3 matches\n"
+                      "2,2.5,fused,no_start,,,,\n")
+    estimates = read_run_estimates(frames)
+    assert list(estimates) == ["fused", "gps"]  # alphabetical; no street-view fix, no entry
+    fused, gps = estimates["fused"], estimates["gps"]
+    assert fused.t_s.tolist() == [0.5, 1.5] and fused.lat_deg.tolist() == [48.0, 48.01]
+    assert fused.lon_deg.tolist() == [11.0, 11.01] and fused.alt_m.tolist() == [500.0, 501.0]
+    assert len(gps) == 1 and np.isnan(gps.alt_m[0])  # an empty height is unknown
+
+
+@pytest.mark.parametrize("text, message", [
+    ("frame,t_s,source,status,lat_deg,lon_deg\n", "frames.csv: missing column(s) alt_m"),
+    ("t_s,source,status,lat_deg,lon_deg,alt_m\n0.5,gps,ok,48.1,11.2,\n1.5,gps,ok,north,11.2,\n",
+     "frames.csv line 3: could not convert string to float: 'north'"),
+])
+def test_run_estimates_errors_name_the_file_and_line(tmp_path, text, message):
+    frames = tmp_path / "frames.csv"
+    frames.write_text(text)
+    with pytest.raises(InputError) as error:
+        read_run_estimates(frames)
+    assert str(error.value) == f"{tmp_path}/{message}"

@@ -3,38 +3,31 @@
 Subcommands: demo, simulate, import, run, evaluate, table, bench, views.
 Exit codes: 0 success, 1 internal failure, 2 user error (bad arguments, a
 missing or malformed input file).
+
+Each subcommand parses and checks its arguments here, then calls one library
+function (:mod:`gsvloc.commands`, :mod:`gsvloc.pano_views`, :mod:`gsvloc.evaluate`,
+...) and prints what it returns.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import dataclasses
 import json
 import logging
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 import gsvloc
-from gsvloc.io import InputError, read_image, write_image_atomic, write_json_atomic
+from gsvloc.io import InputError, write_json_atomic
+from gsvloc.pano_views import DEMO_VIEWS  # re-exported: gsvloc.cli.DEMO_VIEWS
 
 log = logging.getLogger("gsvloc")
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USER_ERROR = 2
-
-# (name, heading_deg, pitch_deg, roll_deg) of the demo's views. Headings are absolute;
-# with the default pano heading of 0, heading 180 straddles the panorama's seam.
-DEMO_VIEWS = [(f"heading_{h:03d}", float(h), 0.0, 0.0) for h in range(0, 360, 45)] + [
-    ("look_up_30", 0.0, 30.0, 0.0),
-    ("look_down_30", 0.0, -30.0, 0.0),
-    ("roll_15", 90.0, 0.0, 15.0),
-    ("roll_-15_pitch_10", 270.0, 10.0, -15.0),
-]
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -47,92 +40,6 @@ def _parse_size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def _contact_sheet(images: list[np.ndarray], labels: list[str], columns: int = 4, thumb_width: int = 320) -> np.ndarray:
-    """Labelled thumbnails of ``images`` in a grid."""
-    import cv2
-
-    thumbs = []
-    for image, label in zip(images, labels):
-        scale = thumb_width / image.shape[1]
-        thumb = cv2.resize(image, (thumb_width, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
-        for color, weight in (((0, 0, 0), 3), ((255, 255, 255), 1)):
-            cv2.putText(thumb, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, color, weight, cv2.LINE_AA)
-        thumbs.append(thumb)
-    rows = []
-    for start in range(0, len(thumbs), columns):
-        row = thumbs[start : start + columns]
-        row += [np.zeros_like(thumbs[0])] * (columns - len(row))
-        rows.append(np.hstack(row))
-    return np.vstack(rows)
-
-
-def cmd_views(args: argparse.Namespace) -> int:
-    pano = read_image(args.pano)
-    width, height = args.size
-    camera = gsvloc.Camera.from_fov(args.hfov_deg, width, height)
-    out_dir = Path(args.out)
-    log.info("panorama %s: %dx%d, %d channel(s)", args.pano, pano.shape[1], pano.shape[0],
-             1 if pano.ndim == 2 else pano.shape[2])
-    views, images, times_ms = [], [], []
-    for name, heading_deg, pitch_deg, roll_deg in DEMO_VIEWS:
-        start = time.perf_counter()
-        view = gsvloc.backproject(pano, camera, heading_deg, pitch_deg, roll_deg, args.pano_heading_deg)
-        times_ms.append((time.perf_counter() - start) * 1e3)
-        path = write_image_atomic(out_dir / f"{name}.png", view)
-        images.append(view)
-        views.append({"file": path.name, "heading_deg": heading_deg, "pitch_deg": pitch_deg,
-                      "roll_deg": roll_deg, "time_ms": round(times_ms[-1], 3)})
-        log.info("%-14s heading %6.1f pitch %5.1f roll %5.1f -> %s", name, heading_deg, pitch_deg, roll_deg, path)
-    write_image_atomic(out_dir / "contact_sheet.jpg", _contact_sheet(images, [v["file"][:-4] for v in views]))
-    write_json_atomic(out_dir / "views.json", {
-        "pano": str(args.pano),
-        "pano_size": [int(pano.shape[1]), int(pano.shape[0])],
-        "pano_heading_deg": args.pano_heading_deg,
-        "camera": {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy,
-                   "width": camera.width, "height": camera.height, "hfov_deg": args.hfov_deg},
-        "views": views,
-        "versions": gsvloc.build_info(),
-    })
-    if not args.quiet:
-        print(f"rendered {len(views)} views of {width}x{height} at hfov {args.hfov_deg:g} deg "
-              f"from a {pano.shape[1]}x{pano.shape[0]} panorama into {out_dir}/ "
-              f"(median {np.median(times_ms):.1f} ms per view); contact sheet: {out_dir / 'contact_sheet.jpg'}")
-    return EXIT_OK
-
-
-def cmd_simulate(args: argparse.Namespace) -> int:
-    from gsvloc.sim.simulate import SimulationOptions, simulate
-
-    values = _read_json_object(args.options, "SimulationOptions") if args.options is not None else {}
-    try:
-        options = SimulationOptions.from_dict(values)
-    except TypeError as exc:
-        raise InputError(str(exc)) from None
-    overrides = {"seed": args.seed, "pano_width": args.pano_size, "frame_format": args.frame_format}
-    overrides = {k: v for k, v in overrides.items() if v is not None}
-    if args.length_m is not None:
-        overrides["route"] = dataclasses.replace(options.route, length_m=args.length_m)
-    options = dataclasses.replace(options, **overrides)
-    report = simulate(args.out_dir, options, progress=not args.quiet, photo_dir=args.photos,
-                      log=None if args.quiet else log.info)
-    if not args.quiet:
-        t = report.timings_s
-        print(f"simulated {report.length_m:.0f} m ({report.duration_s:.0f} s): {report.num_frames} frames, "
-              f"{report.num_panoramas} panoramas, {report.num_quads} scene rectangles -> {report.path} "
-              f"in {t['total_s']:.1f} s (panoramas {t['panoramas_s']:.1f} s, frames {t['frames_s']:.1f} s)")
-    return EXIT_OK
-
-
-def cmd_import(args: argparse.Namespace) -> int:
-    from gsvloc.store import import_source
-
-    report = import_source(args.store, args.source, verify_images=not args.no_verify,
-                           missing_heading=args.missing_heading)
-    if not args.quiet:
-        print(report)
-    return EXIT_OK
-
-
 def _parse_span(text: str) -> tuple[float, float]:
     try:
         t0, t1 = (float(v) for v in text.split(":"))
@@ -141,18 +48,6 @@ def _parse_span(text: str) -> tuple[float, float]:
     if not (np.isfinite(t0) and np.isfinite(t1)) or t0 > t1:
         raise argparse.ArgumentTypeError(f"expected finite T0 <= T1, got {text!r}")
     return t0, t1
-
-
-@contextlib.contextmanager
-def _optional_store(path: Path | None):
-    """The panorama store at ``path`` (which must exist), open for the block; None without a path."""
-    if path is None:
-        yield None
-        return
-    if not path.is_file():
-        raise InputError(f"no such panorama store: {path}")
-    with gsvloc.PanoramaStore(path) as store:
-        yield store
 
 
 def _refuse_overwrite(paths: list[Path], force: bool) -> None:
@@ -173,8 +68,41 @@ def _read_json_object(path: Path, what: str) -> dict:
     return values
 
 
+def cmd_views(args: argparse.Namespace) -> int:
+    from gsvloc.pano_views import render_views
+
+    report = render_views(args.pano, args.out, args.size, hfov_deg=args.hfov_deg,
+                          pano_heading_deg=args.pano_heading_deg, log=log.info)
+    if not args.quiet:
+        print(report.describe())
+    return EXIT_OK
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from gsvloc.commands import simulate_drive, simulate_line
+
+    values = _read_json_object(args.options, "SimulationOptions") if args.options is not None else {}
+    overrides = {"seed": args.seed, "pano_width": args.pano_size, "frame_format": args.frame_format}
+    report = simulate_drive(args.out_dir, values, {k: v for k, v in overrides.items() if v is not None},
+                            length_m=args.length_m, photo_dir=args.photos, progress=not args.quiet,
+                            log=None if args.quiet else log.info)
+    if not args.quiet:
+        print(simulate_line(report))
+    return EXIT_OK
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from gsvloc.store import import_source
+
+    report = import_source(args.store, args.source, verify_images=not args.no_verify,
+                           missing_heading=args.missing_heading)
+    if not args.quiet:
+        print(report)
+    return EXIT_OK
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    from gsvloc.sequence import SequenceOptions, localize_sequence
+    from gsvloc.commands import run_drive, run_lines
 
     values = _read_json_object(args.options, "SequenceOptions") if args.options is not None else {}
     localize = dict(values.get("localize") or {})
@@ -189,31 +117,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         values["use_vo"] = False
     if args.no_gps:
         values["use_gps"] = False
-    try:
-        options = SequenceOptions.from_dict(values)
-        options.check()
-    except TypeError as exc:
-        raise InputError(str(exc)) from None
-    with _optional_store(args.store) as store:
-        result = localize_sequence(args.dataset, options, out_dir=args.out, panoramas=store, progress=not args.quiet)
+    result = run_drive(args.dataset, args.out, values, store=args.store, progress=not args.quiet)
     if not args.quiet:
-        summary = result.summary
-        print(f"{summary['drive']}: {summary['frames_processed']} frames in {summary['elapsed_s']:.1f} s -> {args.out}/")
-        for source, entry in summary["sources"].items():
-            if not entry["rows"]:
-                continue
-            error = entry.get("error", {})
-            rmse = f", horizontal RMSE {error['rmse_m']:.2f} m over {error['count']}" if error.get("count") else ""
-            statuses = ", ".join(f"{k} {v}" for k, v in sorted(entry["statuses"].items()))
-            print(f"  {source:<10} {statuses}{rmse}")
+        print("\n".join(run_lines(result.summary, args.out)))
     return EXIT_OK
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import csv
-
-    from gsvloc.evaluate import error_stats, polyline_errors
-    from gsvloc.sequence import drive_ape, open_drive
+    from gsvloc.evaluate import POLYLINE_METRIC, evaluate_run, evaluation_lines
+    from gsvloc.readers import read_run_estimates
+    from gsvloc.sequence import open_drive
 
     frames = args.run / "frames.csv" if args.run.is_dir() else args.run
     if not frames.is_file():
@@ -225,47 +138,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     drive = open_drive(args.truth)
     if drive.polyline_enu is None:
         raise InputError(f"{args.truth}: no ground truth to evaluate against")
-    with open(frames, newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(f)
-        missing = {"t_s", "source", "status", "lat_deg", "lon_deg", "alt_m"} - set(reader.fieldnames or [])
-        if missing:
-            raise InputError(f"{frames}: missing column(s) {', '.join(sorted(missing))}")
-        rows = []
-        for line, row in enumerate(reader, start=2):
-            try:
-                rows.append((row["source"], row["status"], float(row["t_s"]), float(row["lat_deg"] or "nan"),
-                             float(row["lon_deg"] or "nan"), float(row["alt_m"] or "nan")))
-            except ValueError as exc:
-                raise InputError(f"{frames} line {line}: {exc}") from None
-    polyline = np.column_stack(drive.frame.to_geodetic(
-        np.column_stack([drive.polyline_enu, np.zeros(len(drive.polyline_enu))]))[:2])
-    result = {"run": str(frames), "truth": str(args.truth),
-              "metric": "distance from each estimate to the nearest segment of the ground-truth polyline, metres",
-              "sources": {}}
-    for source in sorted({r[0] for r in rows}):
-        kept = [r for r in rows if r[0] == source and r[1] in ("ok", "coasting") and np.isfinite(r[3])]
-        if not kept:
-            continue
-        t, lat, lon, alt = (np.array(v) for v in list(zip(*kept))[2:])
-        entry = {"polyline": error_stats(polyline_errors(lat, lon, polyline, drive.frame)).to_dict()}
-        if drive.truth_t is not None:
-            enu = drive.frame.to_enu(lat, lon, np.nan_to_num(alt)).reshape(-1, 3)
-            entry["ape"] = drive_ape(drive, t, enu, args.align)
-        result["sources"][source] = entry
-    write_json_atomic(out, result)
+    estimates = read_run_estimates(frames)
+    polyline = np.column_stack(drive.frame.to_geodetic(drive.polyline_enu)[:2])
+    sources = evaluate_run(estimates, polyline, drive.frame, truth_t=drive.truth_t, truth_enu=drive.truth_enu,
+                           alignment=args.align)
+    write_json_atomic(out, {"run": str(frames), "truth": str(args.truth), "metric": POLYLINE_METRIC,
+                            "sources": sources})
     if not args.quiet:
-        for source, entry in result["sources"].items():
-            p = entry["polyline"]
-            line = f"{source:<10} {p['count']:5d} estimates: RMSE {p['rmse_m']:.2f} m, mean {p['mean_m']:.2f}, " \
-                   f"median {p['median_m']:.2f}, std {p['std_m']:.2f}, max {p['max_m']:.2f}"
-            if "rmse_m" in entry.get("ape", {}):
-                line += f"; APE ({args.align}) RMSE {entry['ape']['rmse_m']:.2f} m"
-            print(line)
-        print(f"-> {out}")
+        print("\n".join(evaluation_lines(sources, args.align) + [f"-> {out}"]))
     return EXIT_OK
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from gsvloc.commands import demo_lines
     from gsvloc.demo import demo_simulation, run_demo
     from gsvloc.sequence import SequenceOptions
 
@@ -276,29 +161,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
     report = run_demo(args.out, simulation=simulation, sequence=sequence,
                       photo_dir=args.photos, progress=not args.quiet, log=None if args.quiet else log.info)
     if not args.quiet:
-        t = report.timings_s
-        print(f"demo: {report.result.summary['frames_processed']} frames; simulate {t['simulate_s']:.0f} s, "
-              f"import {t['import_s']:.0f} s, localize {t['localize_s']:.0f} s; report in {report.run_dir}/")
-        print("horizontal RMSE (distance to the ground-truth polyline; time-aligned APE):")
-        names = {"gps": "GPS alone", "streetview": "street view alone", "fused": "fused"}
-        for source, h in report.headline().items():
-            if h["rmse_m"] is None:
-                print(f"  {names[source]:<18} no estimate")
-                continue
-            print(f"  {names[source]:<18} {h['rmse_m']:6.2f} m   (APE {h['ape_rmse_m']:.2f} m, {h['count']} estimates)")
+        print("\n".join(demo_lines(report)))
     return EXIT_OK
 
 
 def cmd_table(args: argparse.Namespace) -> int:
-    from gsvloc.table import reproduce_table, write_table
+    from gsvloc.commands import run_table
 
-    ns = tuple(range(1, args.max_n + 1))
     out = args.out or Path("table")
     _refuse_overwrite([out / "table.md", out / "table.csv", out / "table.json"], args.force)
-    with _optional_store(args.store) as store:
-        result = reproduce_table(args.dataset, every=args.every, ns=ns, panoramas=store,
-                                 max_frames=args.max_frames or 0, progress=not args.quiet)
-    files = write_table(result, out)
+    result, files = run_table(args.dataset, out, every=args.every, max_n=args.max_n, store=args.store,
+                              max_frames=args.max_frames or 0, progress=not args.quiet)
     if not args.quiet:
         print(result.markdown())
         print("-> " + ", ".join(str(p) for p in files.values()))
@@ -313,9 +186,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     report = run_benchmark(args.dataset, num_frames=args.frames, progress=not args.quiet)
     write_json_atomic(out, report)
     if not args.quiet:
-        for line in report["lines"]:
-            print(line)
-        print(f"-> {out}")
+        print("\n".join(report["lines"] + [f"-> {out}"]))
     return EXIT_OK
 
 
@@ -347,14 +218,13 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Render a set of rectilinear views (8 headings, pitched, rolled and "
                                        "across the seam) of an equirectangular panorama, with a contact sheet "
                                        "and views.json.")
-    demo = views
-    demo.add_argument("--pano", required=True, type=Path, help="equirectangular panorama image (2:1)")
-    demo.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
-    demo.add_argument("--size", type=_parse_size, default=(1280, 720), help="view size WIDTHxHEIGHT (default 1280x720)")
-    demo.add_argument("--hfov-deg", type=float, default=90.0, help="horizontal field of view, deg (default 90)")
-    demo.add_argument("--pano-heading-deg", type=float, default=0.0,
+    views.add_argument("--pano", required=True, type=Path, help="equirectangular panorama image (2:1)")
+    views.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    views.add_argument("--size", type=_parse_size, default=(1280, 720), help="view size WIDTHxHEIGHT (default 1280x720)")
+    views.add_argument("--hfov-deg", type=float, default=90.0, help="horizontal field of view, deg (default 90)")
+    views.add_argument("--pano-heading-deg", type=float, default=0.0,
                       help="heading of the panorama's centre column, deg (default 0)")
-    demo.set_defaults(func=cmd_views)
+    views.set_defaults(func=cmd_views)
 
     sim = sub.add_parser("simulate", parents=[common], help="simulate a phone drive with Street View panoramas",
                          description="Simulate a city drive: a procedural street scene rendered by ray casting "
@@ -456,6 +326,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"gsvloc {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+__all__ = ["DEMO_VIEWS", "EXIT_FAILURE", "EXIT_OK", "EXIT_USER_ERROR", "build_parser", "main"]
 
 
 if __name__ == "__main__":

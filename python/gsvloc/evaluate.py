@@ -1,6 +1,7 @@
 """Evaluation: horizontal error against a ground-truth polyline, error statistics, and APE.
 
-Two metrics are provided:
+:func:`evaluate_run` computes a run's metrics per source of estimates, as
+``gsvloc evaluate`` writes them. Two metrics are provided:
 
 - :func:`polyline_errors`, the paper's metric: the horizontal distance from each
   estimated position to the driven route, a dense WGS-84 polyline. It needs no
@@ -21,12 +22,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Mapping
 
 import numpy as np
 
 from gsvloc.geo import LocalFrame
+from gsvloc.types import GeoPositions
 
 ALIGNMENTS = ("none", "se3", "sim3", "origin")
+APE_MAX_DT_S = 0.01  # nearest-timestamp association of the APE, seconds: evo's default --t_max_diff
+POLYLINE_METRIC = "distance from each estimate to the nearest segment of the ground-truth polyline, metres"
 
 # Point-segment pairs evaluated at once by distance_to_polyline. A chunk holds about six
 # float64 arrays of this many elements (~25 MB), whatever N and M are.
@@ -464,3 +469,96 @@ def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float 
         scale=float(scale),
         aligned_position_m=aligned,
     )
+
+
+def ape_summary(t_s, position_m, truth_t, truth_m, *, alignment: str = "none",
+                max_dt_s: float = APE_MAX_DT_S) -> dict:
+    """:func:`ape` as a JSON-ready dict: ``description`` and the figures of :meth:`ErrorStats.to_dict`.
+
+    Where :func:`ape` refuses its input (e.g. no estimate within ``max_dt_s`` of a
+    truth time: two clocks), the dict holds ``error``, the message, instead.
+
+    Convention:
+        As :func:`ape`: metres and seconds, one frame and one clock for both.
+    """
+    try:
+        result = ape(t_s, position_m, truth_t, truth_m, alignment=alignment, max_dt_s=max_dt_s)
+    except ValueError as exc:
+        return {"error": str(exc)}
+    return {"description": result.describe(), **result.stats.to_dict()}
+
+
+def evaluate_run(estimates: Mapping[str, GeoPositions], polyline_lat_lon_deg, frame: LocalFrame, *,
+                 truth_t=None, truth_enu=None, alignment: str = "none", max_dt_s: float = APE_MAX_DT_S) -> dict:
+    """A run's metrics per source of estimates, as a JSON-ready dict (``gsvloc evaluate``).
+
+    For each source, in the order of ``estimates``:
+
+    - ``"polyline"`` (where a polyline is given): :func:`error_stats` of
+      :func:`polyline_errors`, the paper's metric (:data:`POLYLINE_METRIC`);
+    - ``"ape"`` (where timestamped truth is given and the source has an estimate):
+      :func:`ape_summary` of the horizontal positions against the truth's,
+      nearest-timestamp association within ``max_dt_s`` and ``alignment``.
+
+    Args:
+        estimates: ``{source: GeoPositions}``, e.g. :func:`gsvloc.readers.read_run_estimates`.
+            A NaN latitude or longitude gives no error; a NaN height counts as 0 in the APE.
+        polyline_lat_lon_deg: (M, 2) ground-truth route (lat_deg, lon_deg), or None.
+        frame: the local ENU frame of ``truth_enu`` and of the polyline distances.
+        truth_t: (K,) times of the ground truth, seconds, on the estimates' clock, or None.
+        truth_enu: (K, 3) or (K, 2) ground-truth positions in ENU about ``frame``, metres, or None.
+        alignment: the APE's alignment, one of :data:`ALIGNMENTS`.
+        max_dt_s: the APE's association tolerance, seconds.
+
+    Returns:
+        ``{source: {"polyline": {...}, "ape": {...}}}`` of Python numbers, NaN as None.
+
+    Raises:
+        ValueError: an unknown alignment, ``truth_t`` without ``truth_enu`` (or the
+            reverse) or a ``truth_enu`` of the wrong shape, or a bad polyline or
+            estimate for :func:`polyline_errors`. A clock problem of the APE is
+            reported in its entry (``error``), not raised.
+
+    Convention:
+        WGS-84 (lat_deg, lon_deg, alt_m) estimates, ENU about ``frame`` for the
+        truth; metres and seconds; horizontal errors only.
+    """
+    owner = "evaluate_run"
+    if alignment not in ALIGNMENTS:
+        raise ValueError(f"{owner}: alignment must be one of {', '.join(ALIGNMENTS)} (got {alignment!r})")
+    if (truth_t is None) != (truth_enu is None):
+        raise ValueError(f"{owner}: truth_t and truth_enu must be given together (got "
+                         f"{'truth_t' if truth_enu is None else 'truth_enu'} alone)")
+    truth_en = None
+    if truth_enu is not None:
+        truth_en = np.asarray(truth_enu, dtype=np.float64)
+        if truth_en.ndim != 2 or truth_en.shape[1] not in (2, 3):
+            raise ValueError(f"{owner}: truth_enu must have shape (K, 2) or (K, 3) (got {truth_en.shape})")
+        truth_en = truth_en[:, :2]
+    sources = {}
+    for source, est in estimates.items():
+        entry = {}
+        if polyline_lat_lon_deg is not None:
+            entry["polyline"] = error_stats(polyline_errors(est.lat_deg, est.lon_deg, polyline_lat_lon_deg,
+                                                            frame)).to_dict()
+        if truth_en is not None and len(est):
+            enu = frame.to_enu(est.lat_deg, est.lon_deg, np.nan_to_num(est.alt_m)).reshape(-1, 3)
+            entry["ape"] = ape_summary(est.t_s, enu[:, :2], truth_t, truth_en, alignment=alignment,
+                                       max_dt_s=max_dt_s)
+        sources[source] = entry
+    return sources
+
+
+def evaluation_lines(sources: Mapping[str, dict], alignment: str = "none") -> list[str]:
+    """One line per source of :func:`evaluate_run`'s result: the polyline figures and the APE RMSE."""
+    lines = []
+    for source, entry in sources.items():
+        p = entry.get("polyline", {"count": 0})
+        line = f"{source:<10} {p['count']:5d} estimates"
+        if p["count"]:
+            line += (f": RMSE {p['rmse_m']:.2f} m, mean {p['mean_m']:.2f}, median {p['median_m']:.2f}, "
+                     f"std {p['std_m']:.2f}, max {p['max_m']:.2f}")
+        if "rmse_m" in entry.get("ape", {}):
+            line += f"; APE ({alignment}) RMSE {entry['ape']['rmse_m']:.2f} m"
+        lines.append(line)
+    return lines

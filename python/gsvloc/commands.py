@@ -1,0 +1,146 @@
+"""The work behind the ``gsvloc`` subcommands, and the lines they print.
+
+:mod:`gsvloc.cli` parses and checks a command's arguments, calls one library
+function (one of these, or e.g. :func:`gsvloc.evaluate.evaluate_run` directly)
+and prints what it returns. Options given as JSON objects and flags arrive here
+as dicts of :class:`~gsvloc.sequence.SequenceOptions` or
+:class:`~gsvloc.sim.simulate.SimulationOptions` fields.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from gsvloc.io import InputError
+
+
+def _options_from_dict(cls, values: Mapping[str, Any]):
+    """``cls.from_dict(values)``; an unknown or misspelt field is the user's error (InputError)."""
+    try:
+        return cls.from_dict(values)
+    except TypeError as exc:
+        raise InputError(str(exc)) from None
+
+
+@contextlib.contextmanager
+def open_store(path: Path | None):
+    """The panorama store at ``path`` (which must exist), open for the block; None without a path."""
+    if path is None:
+        yield None
+        return
+    if not path.is_file():
+        raise InputError(f"no such panorama store: {path}")
+    from gsvloc.store import PanoramaStore
+
+    with PanoramaStore(path) as store:
+        yield store
+
+
+def simulate_drive(out_dir: str | os.PathLike, values: Mapping[str, Any], overrides: Mapping[str, Any], *,
+                   length_m: float | None = None, photo_dir=None, progress: bool = False,
+                   log: Callable[[str], None] | None = None):
+    """Simulate a drive into ``out_dir`` (``gsvloc simulate``).
+
+    Args:
+        values: SimulationOptions fields (nested groups as dicts), e.g. from a JSON file.
+        overrides: top-level fields that replace those of ``values`` (seed, pano_width, ...).
+        length_m: the route length, replacing that of ``values`` when given.
+        photo_dir, progress, log: as :func:`gsvloc.sim.simulate.simulate`.
+
+    Returns:
+        The :class:`~gsvloc.sim.simulate.SimulationReport`.
+    """
+    from gsvloc.sim.simulate import SimulationOptions, simulate
+
+    options = _options_from_dict(SimulationOptions, values)
+    replaced = dict(overrides)
+    if length_m is not None:
+        replaced["route"] = dataclasses.replace(options.route, length_m=length_m)
+    options = dataclasses.replace(options, **replaced)
+    return simulate(out_dir, options, progress=progress, photo_dir=photo_dir, log=log)
+
+
+def simulate_line(report) -> str:
+    """What ``gsvloc simulate`` prints of a SimulationReport."""
+    t = report.timings_s
+    return (f"simulated {report.length_m:.0f} m ({report.duration_s:.0f} s): {report.num_frames} frames, "
+            f"{report.num_panoramas} panoramas, {report.num_quads} scene rectangles -> {report.path} "
+            f"in {t['total_s']:.1f} s (panoramas {t['panoramas_s']:.1f} s, frames {t['frames_s']:.1f} s)")
+
+
+def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *, store: Path | None = None,
+              progress: bool = False):
+    """Localize a whole drive into ``out_dir`` (``gsvloc run``).
+
+    Args:
+        dataset: a dataset folder or a comma2k19 segment folder.
+        values: SequenceOptions fields (nested groups as dicts).
+        store: a SQLite panorama store to localize against (default: the dataset's panoramas).
+        progress: progress bars.
+
+    Returns:
+        The :class:`~gsvloc.sequence.SequenceResult`.
+
+    Raises:
+        InputError: an unknown option field, or no store at ``store``.
+        ValueError: an option out of range.
+    """
+    from gsvloc.sequence import SequenceOptions, localize_sequence
+
+    options = _options_from_dict(SequenceOptions, values)
+    options.check()
+    with open_store(store) as panoramas:
+        return localize_sequence(dataset, options, out_dir=out_dir, panoramas=panoramas, progress=progress)
+
+
+def run_lines(summary: Mapping[str, Any], out_dir) -> list[str]:
+    """What ``gsvloc run`` prints of a run's summary: frames and time, then per source its statuses and RMSE."""
+    lines = [f"{summary['drive']}: {summary['frames_processed']} frames in {summary['elapsed_s']:.1f} s -> {out_dir}/"]
+    for source, entry in summary["sources"].items():
+        if not entry["rows"]:
+            continue
+        error = entry.get("error", {})
+        rmse = f", horizontal RMSE {error['rmse_m']:.2f} m over {error['count']}" if error.get("count") else ""
+        statuses = ", ".join(f"{k} {v}" for k, v in sorted(entry["statuses"].items()))
+        lines.append(f"  {source:<10} {statuses}{rmse}")
+    return lines
+
+
+_DEMO_NAMES = {"gps": "GPS alone", "streetview": "street view alone", "fused": "fused"}
+
+
+def demo_lines(report) -> list[str]:
+    """What ``gsvloc demo`` prints of a DemoReport: the stages' times, then the headline RMSE per source."""
+    t = report.timings_s
+    lines = [f"demo: {report.result.summary['frames_processed']} frames; simulate {t['simulate_s']:.0f} s, "
+             f"import {t['import_s']:.0f} s, localize {t['localize_s']:.0f} s; report in {report.run_dir}/",
+             "horizontal RMSE (distance to the ground-truth polyline; time-aligned APE):"]
+    for source, h in report.headline().items():
+        if h["rmse_m"] is None:
+            lines.append(f"  {_DEMO_NAMES[source]:<18} no estimate")
+            continue
+        lines.append(f"  {_DEMO_NAMES[source]:<18} {h['rmse_m']:6.2f} m   (APE {h['ape_rmse_m']:.2f} m, "
+                     f"{h['count']} estimates)")
+    return lines
+
+
+def run_table(dataset, out_dir: Path, *, every: int, max_n: int, store: Path | None = None, max_frames: int = 0,
+              progress: bool = False):
+    """The paper's Table II over n = 1..max_n, written into ``out_dir`` (``gsvloc table``).
+
+    Returns:
+        ``(TableResult, files)``: the result and the paths of table.md, table.csv and table.json.
+    """
+    from gsvloc.table import reproduce_table, write_table
+
+    with open_store(store) as panoramas:
+        result = reproduce_table(dataset, every=every, ns=tuple(range(1, max_n + 1)), panoramas=panoramas,
+                                 max_frames=max_frames, progress=progress)
+    return result, write_table(result, out_dir)
+
+
+__all__ = ["demo_lines", "open_store", "run_drive", "run_lines", "run_table", "simulate_drive", "simulate_line"]
