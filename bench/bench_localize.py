@@ -30,9 +30,11 @@ STAGES = ("views", "frame_features", "matching", "kvld", "geometry", "total")
 # The options that reproduce the pipeline before views followed the frame's content (views at the prior
 # heading with the phone's field of view, plain SIFT, ratio 0.8 without the mutual check, n = 2, one Tukey
 # stage, the tighter pano heading prior): the "bundle, previous" rows put today's defaults beside it.
-PREVIOUS = {"view_near_m": 0.0, "view_margin_deg": 0.0, "root_sift": False, "cross_check": False, "ratio": 0.8,
-            "min_common_panoramas": 2, "tukey_stages": 1, "fallback_tukey_stages": 0, "pano_heading_sigma_deg": 2.0,
-            "rotation_bound_deg": 5.0, "min_inlier_ratio": 0.0, "max_position_sigma_m": 10.0}
+PREVIOUS = {"view_near_m": 0.0, "view_margin_deg": 0.0, "sift": {"root_sift": False},
+            "matching": {"cross_check": False, "ratio": 0.8}, "min_common_panoramas": 2, "fallback_tukey_stages": 0,
+            "bundle": {"num_stages": 1, "pano_heading_sigma_deg": 2.0, "rotation_bound_deg": 5.0,
+                       "max_position_sigma_m": 10.0},
+            "min_inlier_ratio": 0.0}
 
 
 def truth_and_prior(ds, i, rng):
@@ -96,7 +98,7 @@ def accuracy_table(ds, frames) -> None:
         panoramas = [gsvloc.Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
                                      image_path=ds.panorama_path(r.pano_id)) for r in records]
         variants = [("fixed", {}), ("bundle", {}),
-                    ("bundle, no pano prior", {"pano_position_sigma_m": 0.0, "pano_heading_sigma_deg": 0.0})]
+                    ("bundle, no pano prior", {"bundle": {"pano_position_sigma_m": 0.0, "pano_heading_sigma_deg": 0.0}})]
         for name, extra in variants:
             for n in (1, 2, 3, 4):
                 if name == "fixed" and n == 1:

@@ -53,7 +53,7 @@ def run_one(repeats: int) -> list[dict]:
     for name, a_path, b_path, h_path in PAIRS:
         a, b = cv2.imread(str(DATA / a_path)), cv2.imread(str(DATA / b_path))
         t_extract, (fa, fb) = median_time(lambda: (gsvloc.extract_features(a), gsvloc.extract_features(b)), repeats)
-        t_match, matches = median_time(lambda: gsvloc.match_features(fa, fb, 0.8), repeats)
+        t_match, matches = median_time(lambda: gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8)), repeats)
         t_pyramid, (pa, pb) = median_time(lambda: (gsvloc.KvldPyramid(a), gsvloc.KvldPyramid(b)), repeats)
         t_kvld, result = median_time(lambda: gsvloc.kvld_filter(pa, pb, fa, fb, matches), repeats)
         row = {"pair": name, "features": [len(fa), len(fb)], "putative": len(matches), "kept": int(result.kept.sum()),

@@ -57,7 +57,7 @@ def test_extraction_shapes_and_determinism(churchill_features):
     np.testing.assert_array_equal(again.descriptors, f.descriptors)
     grey = gsvloc.extract_features(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
     np.testing.assert_array_equal(grey.xy, f.xy)
-    few = gsvloc.extract_features(image, max_features=100)
+    few = gsvloc.extract_features(image, gsvloc.SiftOptions(max_features=100))
     assert len(few) == 100
     np.testing.assert_array_equal(few.xy, f.xy[:100])  # the 100 strongest
 
@@ -111,7 +111,7 @@ EXPECTED = {2: (1250, 0.93), 3: (700, 0.85), 4: (530, 0.80)}
 @pytest.mark.parametrize("k", [2, 3, 4])
 def test_ratio_matching_against_ground_truth(churchill_features, k):
     fa, fb = churchill_features[1], churchill_features[k]
-    matches = gsvloc.match_features(fa, fb, 0.8)
+    matches = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8))
     count, rate = EXPECTED[k]
     assert 0.75 * count < len(matches) < 1.25 * count
     correct = correct_mask(fa, fb, matches, homography(k))
@@ -121,11 +121,11 @@ def test_ratio_matching_against_ground_truth(churchill_features, k):
     d = np.linalg.norm(fa.descriptors[matches.indices[:, 0]] - fb.descriptors[matches.indices[:, 1]], axis=1)
     np.testing.assert_allclose(matches.distances, d, rtol=1e-4)
     # Deterministic, and the cross-check keeps a subset.
-    again = gsvloc.match_features(fa, fb, 0.8)
+    again = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8))
     np.testing.assert_array_equal(again.indices, matches.indices)
-    crossed = gsvloc.match_features(fa, fb, 0.8, cross_check=True)
+    crossed = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8, cross_check=True))
     assert set(map(tuple, crossed.indices)) <= set(map(tuple, matches.indices))
-    stricter = gsvloc.match_features(fa, fb, 0.6)
+    stricter = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.6))
     assert len(stricter) < len(matches)
     assert correct_mask(fa, fb, stricter, homography(k)).mean() >= correct.mean()
 
@@ -138,13 +138,13 @@ def test_bad_inputs(churchill_features):
     with pytest.raises(ValueError, match="extract_features: image must be"):
         gsvloc.extract_features(np.zeros((10, 10, 2), np.uint8))
     with pytest.raises(ValueError, match="max_features"):
-        gsvloc.extract_features(np.zeros((10, 10), np.uint8), max_features=-1)
+        gsvloc.extract_features(np.zeros((10, 10), np.uint8), gsvloc.SiftOptions(max_features=-1))
     blank = gsvloc.extract_features(np.full((64, 64), 128, np.uint8))
     assert len(blank) == 0 and blank.descriptors.shape == (0, 128)
     assert len(gsvloc.match_features(blank, churchill_features[1])) == 0
     assert len(gsvloc.match_features(churchill_features[1], blank)) == 0
     with pytest.raises(ValueError, match="ratio"):
-        gsvloc.match_features(churchill_features[1], churchill_features[2], 1.5)
+        gsvloc.match_features(churchill_features[1], churchill_features[2], gsvloc.MatchOptions(ratio=1.5))
     with pytest.raises(ValueError, match="descriptors must have shape"):
         gsvloc.Features(np.zeros((3, 2)), np.ones(3), np.zeros(3), np.zeros(3), np.zeros((3, 64)))
     with pytest.raises(ValueError, match="finite"):
@@ -156,11 +156,11 @@ def test_more_bad_inputs(churchill_features):
     # Tiny images have nothing to detect.
     assert len(gsvloc.extract_features(np.zeros((2, 100), np.uint8))) == 0
     with pytest.raises(ValueError, match="sigma must be in"):
-        gsvloc.extract_features(np.zeros((64, 64), np.uint8), sigma=1e5)
+        gsvloc.extract_features(np.zeros((64, 64), np.uint8), gsvloc.SiftOptions(sigma=1e5))
     with pytest.raises(ValueError, match=r"num_threads must be in \[0, 256\]"):
-        gsvloc.match_features(fa, fb, num_threads=100000)
+        gsvloc.match_features(fa, fb, gsvloc.MatchOptions(num_threads=100000))
     with pytest.raises(ValueError, match="num_trees"):
-        gsvloc.match_features(fa, fb, num_trees=2**31 - 1)
+        gsvloc.match_features(fa, fb, gsvloc.MatchOptions(num_trees=2**31 - 1))
     # Matches never wrap or truncate indices.
     with pytest.raises(ValueError, match=r"must be in \[0, 2\*\*31\)"):
         gsvloc.Matches([[2**32 + 1, 0]], [0.0])
@@ -177,23 +177,23 @@ def test_more_bad_inputs(churchill_features):
 def test_root_sift_is_the_hellinger_map_of_sift_and_matches_more_correctly(churchill_features):
     image = load("1.png")
     plain = churchill_features[1]
-    root = gsvloc.extract_features(image, root_sift=True)
+    root = gsvloc.extract_features(image, gsvloc.SiftOptions(root_sift=True))
     np.testing.assert_array_equal(root.xy, plain.xy)  # same keypoints
     d = plain.descriptors.astype(np.float64)
     expected = np.sqrt(d / d.sum(axis=1, keepdims=True))
     np.testing.assert_allclose(root.descriptors, expected, atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(root.descriptors, axis=1), 1.0, atol=1e-5)
-    fb = gsvloc.extract_features(load("3.png"), root_sift=True)
-    rooted = gsvloc.match_features(root, fb, 0.8)
-    sifted = gsvloc.match_features(plain, churchill_features[3], 0.8)
+    fb = gsvloc.extract_features(load("3.png"), gsvloc.SiftOptions(root_sift=True))
+    rooted = gsvloc.match_features(root, fb, gsvloc.MatchOptions(ratio=0.8))
+    sifted = gsvloc.match_features(plain, churchill_features[3], gsvloc.MatchOptions(ratio=0.8))
     assert correct_mask(root, fb, rooted, homography(3)).sum() >= correct_mask(
         plain, churchill_features[3], sifted, homography(3)).sum()
 
 
 def test_cross_check_keeps_exactly_the_mutual_nearest_neighbours(churchill_features):
     fa, fb = churchill_features[1], churchill_features[4]
-    crossed = gsvloc.match_features(fa, fb, 0.8, cross_check=True)
-    ratio = gsvloc.match_features(fa, fb, 0.8)
+    crossed = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8, cross_check=True))
+    ratio = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8))
     # The nearest neighbour in a of each b, by brute force (FLANN with 128 checks is near exact here).
     da, db = fa.descriptors.astype(np.float32), fb.descriptors.astype(np.float32)
     back = np.array([int(np.argmin(np.sum((da - db[j]) ** 2, axis=1))) for j in ratio.indices[:, 1]])

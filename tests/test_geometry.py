@@ -77,4 +77,4 @@ def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="not finite"):
         gsvloc.estimate_camera_pose(np.full((8, 3), np.nan), np.zeros((8, 2)), camera)
     with pytest.raises(ValueError, match="confidence"):
-        gsvloc.estimate_camera_pose(np.zeros((8, 3)), np.zeros((8, 2)), camera, confidence=1.0)
+        gsvloc.estimate_camera_pose(np.zeros((8, 3)), np.zeros((8, 2)), camera, gsvloc.PnpOptions(confidence=1.0))

@@ -23,7 +23,7 @@ def pairs():
 
 def putative(pairs, k):
     images, features = pairs
-    return gsvloc.match_features(features[1], features[k], 0.8)
+    return gsvloc.match_features(features[1], features[k], gsvloc.MatchOptions(ratio=0.8))
 
 
 def with_outliers(features_a, features_b, matches, count: int, seed: int) -> tuple[gsvloc.Matches, np.ndarray]:
@@ -89,7 +89,7 @@ def test_ace_pair_keeps_a_plausible_set():
     a = cv2.imread(str(shared_file(ace / "Ace_0.png")))
     b = cv2.imread(str(shared_file(ace / "Ace_1.png")))
     fa, fb = gsvloc.extract_features(a), gsvloc.extract_features(b)
-    matches = gsvloc.match_features(fa, fb, 0.8)
+    matches = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8))
     result = gsvloc.kvld_filter(a, b, fa, fb, matches)
     # The reference keeps 323 of 383 putative matches on this pair (with openMVG's SIFT).
     assert 0.5 * len(matches) < result.kept.sum() <= len(matches)

@@ -99,8 +99,8 @@ def test_noisy_metadata_bundle_with_prior_beats_fixed_and_the_unbounded_prior_fr
     panoramas = panoramas_of(drive, truth=False)
     fixed = errors(drive, run(drive, panoramas, {"method": "fixed"}))
     bundle = errors(drive, run(drive, panoramas, {"method": "bundle"}))
-    paper = errors(drive, run(drive, panoramas, {"method": "bundle", "pano_position_sigma_m": 0.0,
-                                                 "pano_heading_sigma_deg": 0.0}))
+    paper = errors(drive, run(drive, panoramas, {"method": "bundle", "bundle": {
+        "pano_position_sigma_m": 0.0, "pano_heading_sigma_deg": 0.0}}))
     assert len(bundle) >= len(fixed)
     assert np.median(bundle[:, 0]) <= np.median(fixed[:, 0])
     assert np.median(bundle[:, 0]) <= np.median(paper[:, 0])
@@ -186,7 +186,7 @@ def test_bad_arguments_raise(drive):
     with pytest.raises(ValueError, match="method"):
         gsvloc.localize_frame(frame, panoramas, camera, prior, {"method": "magic"})
     with pytest.raises(ValueError, match="linear_solver"):
-        gsvloc.LocalizeOptions(linear_solver="cholmod").check()
+        gsvloc.LocalizeOptions(bundle={"linear_solver": "cholmod"}).check()
     with pytest.raises(ValueError, match="lat_deg"):
         gsvloc.Prior(float("nan"), 0.0)
     with pytest.raises(ValueError, match="position_sigma_m"):
@@ -292,9 +292,9 @@ def test_variants_match_once_and_equal_separate_calls(drive):
                 (alone.status, alone.method, alone.min_common_panoramas)
             np.testing.assert_array_equal(result.center_enu, alone.center_enu)
             assert result.panoramas == alone.panoramas
-    with pytest.raises(ValueError, match="differ in max_features"):
+    with pytest.raises(ValueError, match="differ in sift.max_features"):
         gsvloc.localize.localize_frame_variants(drive.frame_image(0), panoramas, drive.camera, None,
-                                                [{}, {"max_features": 100}])
+                                                [{}, {"sift": {"max_features": 100}}])
     with pytest.raises(ValueError, match="at least one"):
         gsvloc.localize.localize_frame_variants(drive.frame_image(0), panoramas, drive.camera, None, [])
 

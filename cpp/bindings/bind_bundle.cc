@@ -94,9 +94,17 @@ Convention:
       .def_readonly("rms_angle_rad", &gsvloc::Triangulation::rms_angle_rad)
       .def_readonly("parallax_deg", &gsvloc::Triangulation::parallax_deg);
 
+  BindOptions<gsvloc::TriangulationOptions>(m, "TriangulationOptions", R"doc(
+Options of triangulate_from_panoramas. Build from keyword arguments or a dict.
+)doc")
+      .def_readwrite("min_parallax_deg", &gsvloc::TriangulationOptions::min_parallax_deg,
+                     "The largest angle between two rays must exceed this, degrees.")
+      .def_readwrite("max_iterations", &gsvloc::TriangulationOptions::max_iterations,
+                     "Ceres iterations of the angular refinement.");
+
   m.def("triangulate_from_panoramas",
         [](const py::object& centers_obj, const py::object& rotations_obj, const py::object& bearings_obj,
-           double min_parallax_deg) {
+           const py::object& options_obj) {
           const char* fn = "triangulate_from_panoramas";
           const auto centers = RowsArray::ensure(centers_obj);
           const auto rotations = RowsArray::ensure(rotations_obj);
@@ -118,11 +126,11 @@ Convention:
             poses[i].center_enu = Eigen::Vector3d(centers.at(i, 0), centers.at(i, 1), centers.at(i, 2));
             rays[i] = Eigen::Vector3d(bearings.at(i, 0), bearings.at(i, 1), bearings.at(i, 2));
           }
-          gsvloc::TriangulationOptions options;
-          options.min_parallax_deg = min_parallax_deg;
+          const auto options =
+              OptionsFrom<gsvloc::TriangulationOptions>(options_obj, fn, "TriangulationOptions");
           return gsvloc::TriangulateFromPanoramas(poses, rays, options);
         },
-        py::arg("centers_enu"), py::arg("enu_from_pano"), py::arg("bearings"), py::arg("min_parallax_deg") = 1.0,
+        py::arg("centers_enu"), py::arg("enu_from_pano"), py::arg("bearings"), py::arg("options") = py::none(),
         R"doc(
 Triangulate one point seen by panoramas whose poses are fixed.
 
@@ -135,7 +143,7 @@ Args:
         (gsvloc.enu_from_pano).
     bearings: (N, 3) unit directions in each panorama's own frame
         (enu_direction_from_pano_pixel(uv, W, H, 0)).
-    min_parallax_deg: the largest angle between two rays must exceed this.
+    options: gsvloc.TriangulationOptions, a dict of its fields, or None.
 
 Returns:
     gsvloc.Triangulation; bad geometry is a status, never an exception.
@@ -145,7 +153,7 @@ Returns:
 The phone camera's pose from 3D-2D correspondences.
 
 Convention:
-    status: "ok", "too_few_points", "degenerate" or "too_few_inliers".
+    status: "ok", "too_few_points", "degenerate_geometry" or "too_few_inliers".
     enu_from_cam: (3, 3) rotation, OpenCV camera axes to ENU; center_enu: the
     camera centre, metres; inliers: indices into the correspondences;
     rms_reprojection_px over the inliers after refinement.
@@ -158,9 +166,19 @@ Convention:
       })
       .def_readonly("rms_reprojection_px", &gsvloc::PnpResult::rms_reprojection_px);
 
+  BindOptions<gsvloc::PnpOptions>(m, "PnpOptions", R"doc(
+Options of estimate_camera_pose (RANSAC EPnP, then Levenberg-Marquardt on the
+inliers). Build from keyword arguments or a dict.
+)doc")
+      .def_readwrite("ransac_threshold_px", &gsvloc::PnpOptions::ransac_threshold_px,
+                     "Reprojection error of a RANSAC inlier, pixels.")
+      .def_readwrite("confidence", &gsvloc::PnpOptions::confidence, "RANSAC confidence, in (0, 1).")
+      .def_readwrite("max_iterations", &gsvloc::PnpOptions::max_iterations, "RANSAC iterations.")
+      .def_readwrite("min_inliers", &gsvloc::PnpOptions::min_inliers, "Fewer inliers is status too_few_inliers.");
+
   m.def("estimate_camera_pose",
         [](const py::object& points_obj, const py::object& pixels_obj, const Camera& camera,
-           double ransac_threshold_px, double confidence, int max_iterations, int min_inliers) {
+           const py::object& options_obj) {
           const auto points = RowsArray::ensure(points_obj);
           const auto pixels = RowsArray::ensure(pixels_obj);
           if (!points || !pixels || points.ndim() != 2 || points.shape(1) != 3 || pixels.ndim() != 2 ||
@@ -174,90 +192,88 @@ Convention:
             p[i] = Eigen::Vector3d(points.at(i, 0), points.at(i, 1), points.at(i, 2));
             q[i] = Eigen::Vector2d(pixels.at(i, 0), pixels.at(i, 1));
           }
-          gsvloc::PnpOptions options;
-          options.ransac_threshold_px = ransac_threshold_px;
-          options.confidence = confidence;
-          options.max_iterations = max_iterations;
-          options.min_inliers = min_inliers;
+          const auto options = OptionsFrom<gsvloc::PnpOptions>(options_obj, "estimate_camera_pose", "PnpOptions");
           py::gil_scoped_release release;
           return gsvloc::EstimateCameraPose(p, q, camera, options);
         },
-        py::arg("points_enu"), py::arg("pixels"), py::arg("camera"), py::kw_only(),
-        py::arg("ransac_threshold_px") = 4.0, py::arg("confidence") = 0.999, py::arg("max_iterations") = 1000,
-        py::arg("min_inliers") = 6, R"doc(
+        py::arg("points_enu"), py::arg("pixels"), py::arg("camera"), py::arg("options") = py::none(), R"doc(
 The camera pose from 3D points (ENU) and their pixels: RANSAC (EPnP) and
 Levenberg-Marquardt refinement on the inliers (OpenCV, in C++).
+
+Args:
+    points_enu: (N, 3) points, ENU metres. pixels: (N, 2) their pixels.
+    camera: gsvloc.Camera.
+    options: gsvloc.PnpOptions, a dict of its fields, or None (defaults).
 
 Returns:
     gsvloc.PnpResult; bad geometry is a status, never an exception.
 )doc");
 
-  py::class_<gsvloc::BundleOptions>(m, "BundleOptions", R"doc(
-Options of the local bundle adjustment (gsvloc.LocalBundle).
+  BindOptions<gsvloc::BundleOptions>(m, "BundleOptions", R"doc(
+Options of the local bundle adjustment (gsvloc.LocalBundle), with the
+paper's defaults (no panorama prior).
 
 Build from keyword arguments or a dict; an unknown key raises TypeError
 naming the closest field; check() raises ValueError on an invalid value.
-
-Fields (units in the names):
-    position_bound_m, rotation_bound_deg: Ceres parameter bounds on each
-        coordinate of a panorama's change from its metadata (ENU metres; ENU
-        rotation-vector components, degrees).
-    pano_position_sigma_m, pano_heading_sigma_deg: Gaussian prior of the
-        panoramas on their metadata; 0 switches a prior off.
-    pano_tilt_sigma_deg: prior on pitch and roll, used when a pano prior is on.
-    pixel_sigma_px: sigma of a phone-frame observation.
-    bearing_sigma_rad: sigma of a panorama observation (angle on the sphere);
-        pixel_sigma_px / f of the virtual view weighs a pixel alike in both.
-    tukey_c: Tukey biweight constant on the whitened residual norm (3).
-    initial_scale, num_stages: graduated robustness; the Tukey constant
-        shrinks geometrically from tukey_c * initial_scale to tukey_c.
-    fix_panoramas: hold panoramas at their metadata (fixed-pose BA).
-    fix_points: hold points at their initial values.
-    linear_solver: "dense_schur", "sparse_schur", "iterative_schur",
-        "dense_qr" or "sparse_normal_cholesky".
-    max_iterations (per stage), num_threads, compute_covariance.
-    min_inliers: fewer inlier tracks is a failure.
-    min_depth_m: points nearer the initial phone pose are dropped.
-    min_spread_ratio, max_position_sigma_m: degeneracy tests (inliers on a
-        line; a centre sigma above this) that give status "degenerate".
-    essential_threshold_px, essential_iterations, min_pair_matches, seed:
-        the 8-point RANSAC of initialize().
+Each field's docstring gives its units.
 )doc")
-      .def(py::init([](const py::kwargs& kwargs) {
-             gsvloc::BundleOptions options;
-             ApplyKwargs(py::cast(&options, py::return_value_policy::reference), kwargs, "BundleOptions");
-             return options;
-           }))
-      .def_readwrite("position_bound_m", &gsvloc::BundleOptions::position_bound_m)
-      .def_readwrite("rotation_bound_deg", &gsvloc::BundleOptions::rotation_bound_deg)
-      .def_readwrite("pano_position_sigma_m", &gsvloc::BundleOptions::pano_position_sigma_m)
-      .def_readwrite("pano_heading_sigma_deg", &gsvloc::BundleOptions::pano_heading_sigma_deg)
-      .def_readwrite("pano_tilt_sigma_deg", &gsvloc::BundleOptions::pano_tilt_sigma_deg)
-      .def_readwrite("pixel_sigma_px", &gsvloc::BundleOptions::pixel_sigma_px)
-      .def_readwrite("bearing_sigma_rad", &gsvloc::BundleOptions::bearing_sigma_rad)
-      .def_readwrite("tukey_c", &gsvloc::BundleOptions::tukey_c)
-      .def_readwrite("initial_scale", &gsvloc::BundleOptions::initial_scale)
-      .def_readwrite("num_stages", &gsvloc::BundleOptions::num_stages)
-      .def_readwrite("fix_panoramas", &gsvloc::BundleOptions::fix_panoramas)
-      .def_readwrite("fix_points", &gsvloc::BundleOptions::fix_points)
+      .def_readwrite("position_bound_m", &gsvloc::BundleOptions::position_bound_m,
+                     "Ceres bound on each ENU coordinate of a panorama centre's change from its metadata, metres.")
+      .def_readwrite("rotation_bound_deg", &gsvloc::BundleOptions::rotation_bound_deg,
+                     "Ceres bound on each component of a panorama's rotation change (ENU rotation vector), degrees.")
+      .def_readwrite("pano_position_sigma_m", &gsvloc::BundleOptions::pano_position_sigma_m,
+                     "Gaussian prior of the panorama centres on their metadata, metres; 0 switches it off.")
+      .def_readwrite("pano_heading_sigma_deg", &gsvloc::BundleOptions::pano_heading_sigma_deg,
+                     "Gaussian prior of the panorama headings on their metadata, degrees; 0 switches it off.")
+      .def_readwrite("pano_tilt_sigma_deg", &gsvloc::BundleOptions::pano_tilt_sigma_deg,
+                     "Prior on panorama pitch and roll, degrees; used when a panorama prior is on.")
+      .def_readwrite("pixel_sigma_px", &gsvloc::BundleOptions::pixel_sigma_px,
+                     "Sigma of a phone-frame observation, pixels.")
+      .def_readwrite("bearing_sigma_rad", &gsvloc::BundleOptions::bearing_sigma_rad,
+                     "Sigma of a panorama observation (angle on the sphere), radians; pixel_sigma_px / f of the view"
+                     " weighs a pixel alike in both.")
+      .def_readwrite("tukey_c", &gsvloc::BundleOptions::tukey_c,
+                     "Tukey biweight constant on the whitened residual norm, in sigmas (3).")
+      .def_readwrite("initial_scale", &gsvloc::BundleOptions::initial_scale,
+                     "Graduated robustness: the first stage's Tukey constant is tukey_c * initial_scale.")
+      .def_readwrite("num_stages", &gsvloc::BundleOptions::num_stages,
+                     "Graduated robustness: solves whose Tukey constant shrinks geometrically to tukey_c (1: one "
+                     "solve at tukey_c).")
+      .def_readwrite("fix_panoramas", &gsvloc::BundleOptions::fix_panoramas,
+                     "Hold the panoramas at their metadata (the fixed-pose bundle).")
+      .def_readwrite("fix_points", &gsvloc::BundleOptions::fix_points,
+                     "Hold the points at their initial values.")
       .def_property(
           "linear_solver", [](const gsvloc::BundleOptions& o) { return gsvloc::ToString(o.linear_solver); },
           [](gsvloc::BundleOptions& o, const std::string& name) {
             o.linear_solver = gsvloc::BundleLinearSolverFromString(name);
-          })
-      .def_readwrite("max_iterations", &gsvloc::BundleOptions::max_iterations)
-      .def_readwrite("num_threads", &gsvloc::BundleOptions::num_threads)
-      .def_readwrite("compute_covariance", &gsvloc::BundleOptions::compute_covariance)
-      .def_readwrite("min_inliers", &gsvloc::BundleOptions::min_inliers)
-      .def_readwrite("min_depth_m", &gsvloc::BundleOptions::min_depth_m)
-      .def_readwrite("min_spread_ratio", &gsvloc::BundleOptions::min_spread_ratio)
-      .def_readwrite("max_position_sigma_m", &gsvloc::BundleOptions::max_position_sigma_m)
-      .def_readwrite("essential_threshold_px", &gsvloc::BundleOptions::essential_threshold_px)
-      .def_readwrite("essential_iterations", &gsvloc::BundleOptions::essential_iterations)
-      .def_readwrite("min_pair_matches", &gsvloc::BundleOptions::min_pair_matches)
-      .def_readwrite("seed", &gsvloc::BundleOptions::seed)
-      .def("check", [](const gsvloc::BundleOptions& o) { CheckOptions(o, "BundleOptions"); },
-           "Raise ValueError naming the first invalid field.");
+          },
+          "Ceres linear solver: 'dense_schur', 'sparse_schur', 'iterative_schur', 'dense_qr' or "
+          "'sparse_normal_cholesky'.")
+      .def_readwrite("max_iterations", &gsvloc::BundleOptions::max_iterations,
+                     "Ceres iterations per stage.")
+      .def_readwrite("num_threads", &gsvloc::BundleOptions::num_threads,
+                     "Ceres threads.")
+      .def_readwrite("compute_covariance", &gsvloc::BundleOptions::compute_covariance,
+                     "Compute the phone centre's covariance (ceres::Covariance).")
+      .def_readwrite("min_inliers", &gsvloc::BundleOptions::min_inliers,
+                     "Fewer inlier tracks is status too_few_inliers.")
+      .def_readwrite("min_depth_m", &gsvloc::BundleOptions::min_depth_m,
+                     "Points nearer the initial phone pose (or behind it) are dropped, metres.")
+      .def_readwrite("min_spread_ratio", &gsvloc::BundleOptions::min_spread_ratio,
+                     "Degeneracy: the inliers' second principal spread (pixels in the frame, points in 3D) must be "
+                     "at least this fraction of the first.")
+      .def_readwrite("max_position_sigma_m", &gsvloc::BundleOptions::max_position_sigma_m,
+                     "Degeneracy: the centre's largest 1-sigma (when the covariance is computed) must not exceed "
+                     "this, metres.")
+      .def_readwrite("essential_threshold_px", &gsvloc::BundleOptions::essential_threshold_px,
+                     "initialize(): Sampson error of an 8-point RANSAC inlier, pixels in the phone frame.")
+      .def_readwrite("essential_iterations", &gsvloc::BundleOptions::essential_iterations,
+                     "initialize(): RANSAC iterations per (frame, panorama) pair.")
+      .def_readwrite("min_pair_matches", &gsvloc::BundleOptions::min_pair_matches,
+                     "initialize(): a pair needs this many tracks (and inliers) for an essential matrix.")
+      .def_readwrite("seed", &gsvloc::BundleOptions::seed,
+                     "RANSAC seed; results are deterministic.");
 
   py::class_<gsvloc::BundleInit>(m, "BundleInit", R"doc(
 Initial phone pose and points of a local bundle (LocalBundle.initialize).
@@ -289,7 +305,7 @@ The solved local bundle.
 
 Convention:
     status: "ok", "too_few_tracks", "solver_failed", "too_few_inliers" or
-    "degenerate"; the
+    "degenerate_geometry"; the
     pose means something only when it is "ok". enu_from_cam (3, 3), center_enu
     (3,) ENU metres; center_covariance (3, 3) m^2 (NaN unless covariance_ok;
     conditional on the panoramas unless a pano prior is on).

@@ -117,66 +117,75 @@ Convention:
         return ArrayOf(mm.distances, {mm.size()});
       });
 
+  BindOptions<gsvloc::SiftOptions>(m, "SiftOptions", R"doc(
+Options of extract_features (OpenCV's SIFT), with Lowe's defaults.
+
+Build from keyword arguments or a dict: SiftOptions(root_sift=True). An
+unknown key raises TypeError naming the closest field; check() raises
+ValueError on an invalid value. OpenCV's SIFT always doubles the image first.
+)doc")
+      .def_readwrite("max_features", &gsvloc::SiftOptions::max_features,
+                     "Keep the strongest this many keypoints (by response); 0 keeps all.")
+      .def_readwrite("num_octave_layers", &gsvloc::SiftOptions::num_octave_layers,
+                     "Layers per octave (Lowe: 3).")
+      .def_readwrite("contrast_threshold", &gsvloc::SiftOptions::contrast_threshold,
+                     "Threshold on the DoG, images scaled to [0, 1] (Lowe: 0.04).")
+      .def_readwrite("edge_threshold", &gsvloc::SiftOptions::edge_threshold,
+                     "Limit of the principal-curvature ratio (Lowe: 10).")
+      .def_readwrite("sigma", &gsvloc::SiftOptions::sigma, "Base blur of octave 0, pixels (1.6).")
+      .def_readwrite("root_sift", &gsvloc::SiftOptions::root_sift,
+                     "RootSIFT descriptors (L1-normalised, square-rooted; unit L2 norm), which match more "
+                     "reliably under L2 (Arandjelovic and Zisserman, CVPR 2012).");
+
+  BindOptions<gsvloc::MatchOptions>(m, "MatchOptions", R"doc(
+Options of match_features: a FLANN kd-tree forest and Lowe's ratio test.
+
+Build from keyword arguments or a dict: MatchOptions(ratio=0.8). An unknown
+key raises TypeError naming the closest field; check() raises ValueError on
+an invalid value.
+)doc")
+      .def_readwrite("ratio", &gsvloc::MatchOptions::ratio,
+                     "Keep a match when its distance is below ratio times the second best's, in (0, 1].")
+      .def_readwrite("cross_check", &gsvloc::MatchOptions::cross_check,
+                     "Also require that the match is b's nearest neighbour in a (mutual best).")
+      .def_readwrite("num_trees", &gsvloc::MatchOptions::num_trees, "FLANN randomised kd-trees.")
+      .def_readwrite("checks", &gsvloc::MatchOptions::checks, "FLANN leaves visited per query (accuracy).")
+      .def_readwrite("seed", &gsvloc::MatchOptions::seed,
+                     "Seeds the forest's randomisation; results are deterministic for a seed.")
+      .def_readwrite("num_threads", &gsvloc::MatchOptions::num_threads, "Worker threads; 0 uses OpenMP's default.");
+
   m.def("extract_features",
-        [](const py::object& image_obj, int max_features, int num_octave_layers, double contrast_threshold,
-           double edge_threshold, double sigma, bool root_sift) {
-          gsvloc::SiftOptions options;
-          options.root_sift = root_sift;
-          options.max_features = max_features;
-          options.num_octave_layers = num_octave_layers;
-          options.contrast_threshold = contrast_threshold;
-          options.edge_threshold = edge_threshold;
-          options.sigma = sigma;
-          CheckOptions(options, "extract_features");
+        [](const py::object& image_obj, const py::object& options_obj) {
+          const auto options = OptionsFrom<gsvloc::SiftOptions>(options_obj, "extract_features", "SiftOptions");
           const auto image = PackedImage(image_obj, "extract_features", "image");
           const auto view = PackedView(image);
           py::gil_scoped_release release;
           return gsvloc::ExtractFeatures(view, options);
         },
-        py::arg("image"), py::kw_only(), py::arg("max_features") = 4000, py::arg("num_octave_layers") = 3,
-        py::arg("contrast_threshold") = 0.04, py::arg("edge_threshold") = 10.0, py::arg("sigma") = 1.6,
-        py::arg("root_sift") = false, R"doc(
+        py::arg("image"), py::arg("options") = py::none(), R"doc(
 SIFT keypoints and descriptors (OpenCV's SIFT, in C++).
 
 Args:
     image: HxW or HxWxC (C = 1, 3 BGR, 4 BGRA) uint8 image.
-    max_features: keep the strongest this many (by response); 0 keeps all.
-    num_octave_layers, contrast_threshold, edge_threshold, sigma: SIFT
-        parameters (Lowe's defaults).
-    root_sift: RootSIFT descriptors (L1-normalised, square-rooted; unit
-        L2 norm), which match more reliably under L2 (Arandjelovic and
-        Zisserman, CVPR 2012).
+    options: gsvloc.SiftOptions, a dict of its fields, or None (defaults).
 
 Returns:
     gsvloc.Features, strongest first; deterministic.
 )doc");
 
   m.def("match_features",
-        [](const gsvloc::Features& a, const gsvloc::Features& b, double ratio, bool cross_check, int num_trees,
-           int checks, int seed, int num_threads) {
-          gsvloc::MatchOptions options;
-          options.ratio = ratio;
-          options.cross_check = cross_check;
-          options.num_trees = num_trees;
-          options.checks = checks;
-          options.seed = seed;
-          options.num_threads = num_threads;
+        [](const gsvloc::Features& a, const gsvloc::Features& b, const py::object& options_obj) {
+          const auto options = OptionsFrom<gsvloc::MatchOptions>(options_obj, "match_features", "MatchOptions");
           py::gil_scoped_release release;
           return gsvloc::MatchFeatures(a, b, options);
         },
-        py::arg("features_a"), py::arg("features_b"), py::arg("ratio") = 0.8, py::kw_only(),
-        py::arg("cross_check") = false, py::arg("num_trees") = 4, py::arg("checks") = 128, py::arg("seed") = 0,
-        py::arg("num_threads") = 0, R"doc(
+        py::arg("features_a"), py::arg("features_b"), py::arg("options") = py::none(), R"doc(
 Nearest-neighbour matching with a FLANN kd-tree forest and Lowe's ratio test.
 
 Args:
     features_a, features_b: gsvloc.Features.
-    ratio: keep a match when its distance is below ratio times the second
-        best's.
-    cross_check: also require that the match is b's best in a.
-    num_trees, checks: FLANN forest size and leaves visited per query.
-    seed: seeds the forest's randomisation; results are deterministic for
-        a seed.
+    options: gsvloc.MatchOptions, a dict of its fields, or None (defaults:
+        ratio 0.8, no cross check).
 
 Returns:
     gsvloc.Matches sorted by index into features_a.

@@ -40,54 +40,54 @@ Args:
       .def_property_readonly("num_levels", &gsvloc::KvldPyramid::num_levels)
       .def_property_readonly("memory_bytes", &gsvloc::KvldPyramid::memory_bytes);
 
-  py::class_<gsvloc::KvldOptions>(m, "KvldOptions", R"doc(
+  BindOptions<gsvloc::KvldOptions>(m, "KvldOptions", R"doc(
 K-VLD parameters, with the reference implementation's defaults.
 
 Build from keyword arguments or a dict: KvldOptions(k=2) or
 KvldOptions(**values). An unknown key raises TypeError naming the closest
-field; check() raises ValueError on an invalid value.
-
-Fields:
-    inlier_rate: expected inlier rate; sets the neighbourhood range
-        R = sqrt(3 W H / (pi * inlier_rate * min(num keypoints, num matches))).
-    k: gvld-consistent neighbours a match needs.
-    vld_threshold: VLD distance under which two matches are gvld-consistent.
-    geometric_threshold: relative geometric error for consistency.
-    min_dist_px: both keypoint distances of a neighbour exceed this, pixels.
-    max_connection: neighbours kept per match.
-    max_contrast: VLDs of higher contrast are rejected.
-    rescore_fraction, rescore_mean: drop a match when fewer than this
-        fraction of its neighbours are under the geometric threshold and
-        their mean error exceeds rescore_mean.
-    geometric_verification, unique_match: the reference's switches.
-    count_all_neighbours: also count every consistent neighbour exactly
-        (2-4x the VLD work; the kept set is the same).
-    retry, max_retries: rerun with k = 2 and a halved rate while the kept
-        fraction is under inlier_rate.
-    num_threads: 0 uses OpenMP's default.
+field; check() raises ValueError on an invalid value. Each field's docstring
+says what it does.
 )doc")
-      .def(py::init([](const py::kwargs& kwargs) {
-             gsvloc::KvldOptions options;
-             ApplyKwargs(py::cast(&options, py::return_value_policy::reference), kwargs, "KvldOptions");
-             return options;
-           }))
-      .def_readwrite("inlier_rate", &gsvloc::KvldOptions::inlier_rate)
-      .def_readwrite("k", &gsvloc::KvldOptions::k)
-      .def_readwrite("vld_threshold", &gsvloc::KvldOptions::vld_threshold)
-      .def_readwrite("geometric_threshold", &gsvloc::KvldOptions::geometric_threshold)
-      .def_readwrite("min_dist_px", &gsvloc::KvldOptions::min_dist_px)
-      .def_readwrite("max_connection", &gsvloc::KvldOptions::max_connection)
-      .def_readwrite("max_contrast", &gsvloc::KvldOptions::max_contrast)
-      .def_readwrite("rescore_fraction", &gsvloc::KvldOptions::rescore_fraction)
-      .def_readwrite("rescore_mean", &gsvloc::KvldOptions::rescore_mean)
-      .def_readwrite("geometric_verification", &gsvloc::KvldOptions::geometric_verification)
-      .def_readwrite("unique_match", &gsvloc::KvldOptions::unique_match)
-      .def_readwrite("retry", &gsvloc::KvldOptions::retry)
-      .def_readwrite("max_retries", &gsvloc::KvldOptions::max_retries)
-      .def_readwrite("count_all_neighbours", &gsvloc::KvldOptions::count_all_neighbours)
-      .def_readwrite("num_threads", &gsvloc::KvldOptions::num_threads)
-      .def("check", [](const gsvloc::KvldOptions& o) { CheckOptions(o, "KvldOptions"); },
-           "Raise ValueError naming the first invalid field.");
+      .def_readwrite("inlier_rate", &gsvloc::KvldOptions::inlier_rate,
+                     "Expected inlier rate in (0, 1]; sets each image's neighbourhood range R = sqrt(3 W H / (pi * "
+                     "inlier_rate * n)), px, n = min(its keypoints, the matches).")
+      .def_readwrite("k", &gsvloc::KvldOptions::k,
+                     "gvld-consistent neighbours a match needs (>= 1).")
+      .def_readwrite("vld_threshold", &gsvloc::KvldOptions::vld_threshold,
+                     "VLD distance under which two matches are VLD-consistent (distances are about 0..2; 128 marks a"
+                     " rejected VLD).")
+      .def_readwrite("geometric_threshold", &gsvloc::KvldOptions::geometric_threshold,
+                     "Relative geometric error (error / vector length) under which two matches are geometrically "
+                     "consistent.")
+      .def_readwrite("min_dist_px", &gsvloc::KvldOptions::min_dist_px,
+                     "Two matches are neighbours only if their keypoints are further apart than this in both images,"
+                     " pixels.")
+      .def_readwrite("max_connection", &gsvloc::KvldOptions::max_connection,
+                     "At most this many consistent neighbours are counted per match, the nearest ones (>= k).")
+      .def_readwrite("max_contrast", &gsvloc::KvldOptions::max_contrast,
+                     "A VLD whose contrast (grey levels per level pixel of segment length) is above this, or <= 0, "
+                     "is rejected.")
+      .def_readwrite("rescore_fraction", &gsvloc::KvldOptions::rescore_fraction,
+                     "Re-scoring: a match is dropped when fewer than this fraction of its neighbours are under "
+                     "geometric_threshold and their mean error exceeds rescore_mean.")
+      .def_readwrite("rescore_mean", &gsvloc::KvldOptions::rescore_mean,
+                     "Re-scoring: the mean relative geometric error over the neighbours above which a match may be "
+                     "dropped.")
+      .def_readwrite("geometric_verification", &gsvloc::KvldOptions::geometric_verification,
+                     "Gate VLDs by geometric consistency and re-score by geometry (the reference's geometry flag); "
+                     "off: purely photometric.")
+      .def_readwrite("unique_match", &gsvloc::KvldOptions::unique_match,
+                     "Resolve matches that share a point (the reference's uniqueMatch).")
+      .def_readwrite("retry", &gsvloc::KvldOptions::retry,
+                     "While the kept fraction is under the pass's inlier rate, run again with the rate halved and k "
+                     "= min(k, 2).")
+      .def_readwrite("max_retries", &gsvloc::KvldOptions::max_retries,
+                     "At most this many reruns (the reference's loop: 4).")
+      .def_readwrite("count_all_neighbours", &gsvloc::KvldOptions::count_all_neighbours,
+                     "Count every match's consistent neighbours up to max_connection, as the reference reports them "
+                     "(2-4x the VLD work; the kept set is the same).")
+      .def_readwrite("num_threads", &gsvloc::KvldOptions::num_threads,
+                     "Worker threads; 0 uses OpenMP's default. Results do not depend on it.");
 
   py::class_<gsvloc::KvldResult>(m, "KvldResult", R"doc(
 What K-VLD kept.

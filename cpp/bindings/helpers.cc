@@ -39,12 +39,36 @@ void CheckFinite(const char* fn, const char* name, double value) {
 
 // Sets fields of an options object from keyword arguments. An unknown key
 // raises TypeError naming the class, the key and the closest field.
-void ApplyKwargs(py::object self, const py::kwargs& kwargs, const char* cls) {
+py::list OptionFields(const py::handle& cls) {
   py::list fields;
-  for (const auto& name : py::module_::import("builtins").attr("dir")(self.attr("__class__"))) {
-    const std::string n = py::str(name);
-    if (n.rfind("_", 0) != 0 && n != "check") fields.append(name);
+  const py::handle property = reinterpret_cast<PyObject*>(&PyProperty_Type);
+  for (const auto& item : cls.attr("__dict__").attr("items")()) {
+    const auto pair = item.cast<py::tuple>();
+    const std::string n = py::str(pair[0]);
+    if (n.rfind("_", 0) != 0 && py::isinstance(pair[1], property)) fields.append(pair[0]);
   }
+  return fields;
+}
+
+py::dict OptionsDict(const py::object& self) {
+  py::dict out;
+  for (const auto& name : OptionFields(py::type::handle_of(self))) out[name] = self.attr(name);
+  return out;
+}
+
+std::string OptionsRepr(const py::object& self) {
+  std::string out = py::str(py::type::handle_of(self).attr("__name__")).cast<std::string>() + "(";
+  bool first = true;
+  for (const auto& item : OptionsDict(self)) {
+    if (!first) out += ", ";
+    first = false;
+    out += py::str(item.first).cast<std::string>() + "=" + py::repr(item.second).cast<std::string>();
+  }
+  return out + ")";
+}
+
+void ApplyKwargs(py::object self, const py::kwargs& kwargs, const char* cls) {
+  const py::list fields = OptionFields(py::type::handle_of(self));
   for (const auto& item : kwargs) {
     const std::string key = py::str(item.first);
     if (!fields.contains(item.first)) {

@@ -78,15 +78,55 @@ py::array MapRows(const char* fn, const char* name, const py::object& obj,
   return std::move(out);
 }
 
-// Sets fields of an options object from keyword arguments. An unknown key
-// raises TypeError naming the class, the key and the closest field.
-void ApplyKwargs(py::object self, const py::kwargs& kwargs, const char* cls);
-
 template <typename Options>
 void CheckOptions(const Options& options, const char* cls) {
   std::string error;
   if (!options.Check(&error)) throw std::invalid_argument(std::string(cls) + ": " + error);
 }
+
+// Sets fields of an options object from keyword arguments. An unknown key
+// raises TypeError naming the class, the key and the closest field.
+void ApplyKwargs(py::object self, const py::kwargs& kwargs, const char* cls);
+
+// The fields of a bound options class (its properties), in the order they
+// were bound.
+py::list OptionFields(const py::handle& cls);
+
+// {field: value} of an options object, and "Name(field=value, ...)".
+py::dict OptionsDict(const py::object& self);
+std::string OptionsRepr(const py::object& self);
+
+// Binds an options struct as a Python class: built from keyword arguments,
+// with check() (ValueError naming the field), to_dict(), value equality,
+// repr and pickling (so copy.copy and copy.deepcopy work). The caller adds
+// the fields with def_readwrite(name, member, doc).
+template <typename Options>
+py::class_<Options> BindOptions(py::module_& m, const char* name, const char* doc) {
+  py::class_<Options> cls(m, name, doc);
+  cls.def(py::init([name](const py::kwargs& kwargs) {
+       Options options;
+       ApplyKwargs(py::cast(&options, py::return_value_policy::reference), kwargs, name);
+       return options;
+     }))
+      .def("check", [name](const Options& o) { CheckOptions(o, name); },
+           "Raise ValueError naming the first invalid field.")
+      .def("to_dict", [](const py::object& self) { return OptionsDict(self); },
+           "The fields as a dict (JSON-ready); the class accepts it back as keyword arguments.")
+      .def("__eq__", [](const py::object& self, const py::object& other) -> py::object {
+        if (!py::isinstance<Options>(other)) return py::reinterpret_borrow<py::object>(Py_NotImplemented);
+        return py::bool_(OptionsDict(self).equal(OptionsDict(other)));
+      })
+      .def("__repr__", [](const py::object& self) { return OptionsRepr(self); })
+      .def(py::pickle([](const py::object& self) { return OptionsDict(self); },
+                      [name](const py::dict& state) {
+                        Options options;
+                        ApplyKwargs(py::cast(&options, py::return_value_policy::reference),
+                                    state.cast<py::kwargs>(), name);
+                        return options;
+                      }));
+  return cls;
+}
+
 
 // A packed copy of a uint8 HxW or HxWxC image for the feature stages.
 py::array_t<std::uint8_t, py::array::c_style> PackedImage(const py::object& obj, const char* fn,

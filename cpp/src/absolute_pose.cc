@@ -14,7 +14,7 @@ const char* ToString(PnpStatus status) {
   switch (status) {
     case PnpStatus::kOk: return "ok";
     case PnpStatus::kTooFewPoints: return "too_few_points";
-    case PnpStatus::kDegenerate: return "degenerate";
+    case PnpStatus::kDegenerateGeometry: return "degenerate_geometry";
     case PnpStatus::kTooFewInliers: return "too_few_inliers";
   }
   return "unknown";
@@ -80,7 +80,7 @@ PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
     found = false;  // OpenCV rejects some degenerate sets by throwing
   }
   if (!found || rvec.empty() || tvec.empty()) {
-    result.status = PnpStatus::kDegenerate;
+    result.status = PnpStatus::kDegenerateGeometry;
     return result;
   }
   if (static_cast<int>(inliers.size()) < options.min_inliers) {
@@ -102,7 +102,7 @@ PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
   cv::cv2eigen(rmat, cam_from_world);
   cv::cv2eigen(tvec, t);
   if (!cam_from_world.allFinite() || !t.allFinite()) {
-    result.status = PnpStatus::kDegenerate;
+    result.status = PnpStatus::kDegenerateGeometry;
     return result;
   }
   result.enu_from_cam = cam_from_world.transpose();

@@ -608,7 +608,7 @@ bool InliersSpread(const BundleInput& input, const BundleOptions& options, const
 }
 
 // The phone centre's covariance (ceres::Covariance, sparse QR) at the
-// solution; result->status becomes kDegenerate when its largest sigma exceeds
+// solution; result->status becomes kDegenerateGeometry when its largest sigma exceeds
 // max_position_sigma_m. Points without two inlier rays carry no information:
 // they are dropped so the Jacobian has full rank. Without a pano prior the
 // panoramas' gauge is set only by the bounds, so the covariance is
@@ -657,7 +657,7 @@ void ComputeCenterCovariance(const BundleOptions& options, LocalProblem* lp, Bun
     result->covariance_ok = true;
     const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues()[2];
     if (!(std::sqrt(std::max(largest, 0.0)) <= options.max_position_sigma_m)) {
-      result->status = BundleStatus::kDegenerate;
+      result->status = BundleStatus::kDegenerateGeometry;
     }
   }
 }
@@ -692,7 +692,7 @@ const char* ToString(BundleStatus status) {
     case BundleStatus::kInitializationFailed: return "initialization_failed";
     case BundleStatus::kSolverFailed: return "solver_failed";
     case BundleStatus::kTooFewInliers: return "too_few_inliers";
-    case BundleStatus::kDegenerate: return "degenerate";
+    case BundleStatus::kDegenerateGeometry: return "degenerate_geometry";
   }
   return "unknown";
 }
@@ -982,7 +982,7 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
     return result;
   }
   if (!InliersSpread(input, options, result)) {
-    result.status = BundleStatus::kDegenerate;
+    result.status = BundleStatus::kDegenerateGeometry;
     return result;
   }
   result.status = BundleStatus::kOk;

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'Matches', 'PnpResult', 'Scene', 'Triangulation', 'backproject', 'build_info', 'enu_direction_from_pano_pixel', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'triangulate_from_panoramas']
+__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'MatchOptions', 'Matches', 'PnpOptions', 'PnpResult', 'Scene', 'SiftOptions', 'Triangulation', 'TriangulationOptions', 'backproject', 'build_info', 'enu_direction_from_pano_pixel', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'triangulate_from_panoramas']
 class GsvlocError(RuntimeError):
     pass
 class Camera:
@@ -223,6 +223,156 @@ class Matches:
     @property
     def indices(self) -> numpy.typing.NDArray[numpy.int64]:
         ...
+class SiftOptions:
+    """
+    Options of extract_features (OpenCV's SIFT), with Lowe's defaults.
+    
+    Build from keyword arguments or a dict: SiftOptions(root_sift=True). An
+    unknown key raises TypeError naming the closest field; check() raises
+    ValueError on an invalid value. OpenCV's SIFT always doubles the image first.
+    """
+    __hash__: typing.ClassVar[None] = None
+    def __eq__(self, arg0: typing.Any) -> typing.Any:
+        ...
+    def __getstate__(self) -> dict:
+        ...
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: dict) -> None:
+        ...
+    def check(self) -> None:
+        """
+        Raise ValueError naming the first invalid field.
+        """
+    def to_dict(self) -> dict:
+        """
+        The fields as a dict (JSON-ready); the class accepts it back as keyword arguments.
+        """
+    @property
+    def contrast_threshold(self) -> float:
+        """
+        Threshold on the DoG, images scaled to [0, 1] (Lowe: 0.04).
+        """
+    @contrast_threshold.setter
+    def contrast_threshold(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def edge_threshold(self) -> float:
+        """
+        Limit of the principal-curvature ratio (Lowe: 10).
+        """
+    @edge_threshold.setter
+    def edge_threshold(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_features(self) -> int:
+        """
+        Keep the strongest this many keypoints (by response); 0 keeps all.
+        """
+    @max_features.setter
+    def max_features(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def num_octave_layers(self) -> int:
+        """
+        Layers per octave (Lowe: 3).
+        """
+    @num_octave_layers.setter
+    def num_octave_layers(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def root_sift(self) -> bool:
+        """
+        RootSIFT descriptors (L1-normalised, square-rooted; unit L2 norm), which match more reliably under L2 (Arandjelovic and Zisserman, CVPR 2012).
+        """
+    @root_sift.setter
+    def root_sift(self, arg0: bool) -> None:
+        ...
+    @property
+    def sigma(self) -> float:
+        """
+        Base blur of octave 0, pixels (1.6).
+        """
+    @sigma.setter
+    def sigma(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class MatchOptions:
+    """
+    Options of match_features: a FLANN kd-tree forest and Lowe's ratio test.
+    
+    Build from keyword arguments or a dict: MatchOptions(ratio=0.8). An unknown
+    key raises TypeError naming the closest field; check() raises ValueError on
+    an invalid value.
+    """
+    __hash__: typing.ClassVar[None] = None
+    def __eq__(self, arg0: typing.Any) -> typing.Any:
+        ...
+    def __getstate__(self) -> dict:
+        ...
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: dict) -> None:
+        ...
+    def check(self) -> None:
+        """
+        Raise ValueError naming the first invalid field.
+        """
+    def to_dict(self) -> dict:
+        """
+        The fields as a dict (JSON-ready); the class accepts it back as keyword arguments.
+        """
+    @property
+    def checks(self) -> int:
+        """
+        FLANN leaves visited per query (accuracy).
+        """
+    @checks.setter
+    def checks(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def cross_check(self) -> bool:
+        """
+        Also require that the match is b's nearest neighbour in a (mutual best).
+        """
+    @cross_check.setter
+    def cross_check(self, arg0: bool) -> None:
+        ...
+    @property
+    def num_threads(self) -> int:
+        """
+        Worker threads; 0 uses OpenMP's default.
+        """
+    @num_threads.setter
+    def num_threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def num_trees(self) -> int:
+        """
+        FLANN randomised kd-trees.
+        """
+    @num_trees.setter
+    def num_trees(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def ratio(self) -> float:
+        """
+        Keep a match when its distance is below ratio times the second best's, in (0, 1].
+        """
+    @ratio.setter
+    def ratio(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def seed(self) -> int:
+        """
+        Seeds the forest's randomisation; results are deterministic for a seed.
+        """
+    @seed.setter
+    def seed(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
 class KvldPyramid:
     """
     The gradient pyramid K-VLD samples, built once per image and reusable.
@@ -253,100 +403,145 @@ class KvldOptions:
     
     Build from keyword arguments or a dict: KvldOptions(k=2) or
     KvldOptions(**values). An unknown key raises TypeError naming the closest
-    field; check() raises ValueError on an invalid value.
-    
-    Fields:
-        inlier_rate: expected inlier rate; sets the neighbourhood range
-            R = sqrt(3 W H / (pi * inlier_rate * min(num keypoints, num matches))).
-        k: gvld-consistent neighbours a match needs.
-        vld_threshold: VLD distance under which two matches are gvld-consistent.
-        geometric_threshold: relative geometric error for consistency.
-        min_dist_px: both keypoint distances of a neighbour exceed this, pixels.
-        max_connection: neighbours kept per match.
-        max_contrast: VLDs of higher contrast are rejected.
-        rescore_fraction, rescore_mean: drop a match when fewer than this
-            fraction of its neighbours are under the geometric threshold and
-            their mean error exceeds rescore_mean.
-        geometric_verification, unique_match: the reference's switches.
-        count_all_neighbours: also count every consistent neighbour exactly
-            (2-4x the VLD work; the kept set is the same).
-        retry, max_retries: rerun with k = 2 and a halved rate while the kept
-            fraction is under inlier_rate.
-        num_threads: 0 uses OpenMP's default.
+    field; check() raises ValueError on an invalid value. Each field's docstring
+    says what it does.
     """
-    count_all_neighbours: bool
-    geometric_verification: bool
-    retry: bool
-    unique_match: bool
+    __hash__: typing.ClassVar[None] = None
+    def __eq__(self, arg0: typing.Any) -> typing.Any:
+        ...
+    def __getstate__(self) -> dict:
+        ...
     def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: dict) -> None:
         ...
     def check(self) -> None:
         """
         Raise ValueError naming the first invalid field.
         """
+    def to_dict(self) -> dict:
+        """
+        The fields as a dict (JSON-ready); the class accepts it back as keyword arguments.
+        """
+    @property
+    def count_all_neighbours(self) -> bool:
+        """
+        Count every match's consistent neighbours up to max_connection, as the reference reports them (2-4x the VLD work; the kept set is the same).
+        """
+    @count_all_neighbours.setter
+    def count_all_neighbours(self, arg0: bool) -> None:
+        ...
     @property
     def geometric_threshold(self) -> float:
-        ...
+        """
+        Relative geometric error (error / vector length) under which two matches are geometrically consistent.
+        """
     @geometric_threshold.setter
     def geometric_threshold(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def inlier_rate(self) -> float:
+    def geometric_verification(self) -> bool:
+        """
+        Gate VLDs by geometric consistency and re-score by geometry (the reference's geometry flag); off: purely photometric.
+        """
+    @geometric_verification.setter
+    def geometric_verification(self, arg0: bool) -> None:
         ...
+    @property
+    def inlier_rate(self) -> float:
+        """
+        Expected inlier rate in (0, 1]; sets each image's neighbourhood range R = sqrt(3 W H / (pi * inlier_rate * n)), px, n = min(its keypoints, the matches).
+        """
     @inlier_rate.setter
     def inlier_rate(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def k(self) -> int:
-        ...
+        """
+        gvld-consistent neighbours a match needs (>= 1).
+        """
     @k.setter
     def k(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def max_connection(self) -> int:
-        ...
+        """
+        At most this many consistent neighbours are counted per match, the nearest ones (>= k).
+        """
     @max_connection.setter
     def max_connection(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def max_contrast(self) -> float:
-        ...
+        """
+        A VLD whose contrast (grey levels per level pixel of segment length) is above this, or <= 0, is rejected.
+        """
     @max_contrast.setter
     def max_contrast(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def max_retries(self) -> int:
-        ...
+        """
+        At most this many reruns (the reference's loop: 4).
+        """
     @max_retries.setter
     def max_retries(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def min_dist_px(self) -> float:
-        ...
+        """
+        Two matches are neighbours only if their keypoints are further apart than this in both images, pixels.
+        """
     @min_dist_px.setter
     def min_dist_px(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def num_threads(self) -> int:
-        ...
+        """
+        Worker threads; 0 uses OpenMP's default. Results do not depend on it.
+        """
     @num_threads.setter
     def num_threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def rescore_fraction(self) -> float:
-        ...
+        """
+        Re-scoring: a match is dropped when fewer than this fraction of its neighbours are under geometric_threshold and their mean error exceeds rescore_mean.
+        """
     @rescore_fraction.setter
     def rescore_fraction(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def rescore_mean(self) -> float:
-        ...
+        """
+        Re-scoring: the mean relative geometric error over the neighbours above which a match may be dropped.
+        """
     @rescore_mean.setter
     def rescore_mean(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def vld_threshold(self) -> float:
+    def retry(self) -> bool:
+        """
+        While the kept fraction is under the pass's inlier rate, run again with the rate halved and k = min(k, 2).
+        """
+    @retry.setter
+    def retry(self, arg0: bool) -> None:
         ...
+    @property
+    def unique_match(self) -> bool:
+        """
+        Resolve matches that share a point (the reference's uniqueMatch).
+        """
+    @unique_match.setter
+    def unique_match(self, arg0: bool) -> None:
+        ...
+    @property
+    def vld_threshold(self) -> float:
+        """
+        VLD distance under which two matches are VLD-consistent (distances are about 0..2; 128 marks a rejected VLD).
+        """
     @vld_threshold.setter
     def vld_threshold(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
@@ -406,12 +601,51 @@ class Triangulation:
     @property
     def status(self) -> str:
         ...
+class TriangulationOptions:
+    """
+    Options of triangulate_from_panoramas. Build from keyword arguments or a dict.
+    """
+    __hash__: typing.ClassVar[None] = None
+    def __eq__(self, arg0: typing.Any) -> typing.Any:
+        ...
+    def __getstate__(self) -> dict:
+        ...
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: dict) -> None:
+        ...
+    def check(self) -> None:
+        """
+        Raise ValueError naming the first invalid field.
+        """
+    def to_dict(self) -> dict:
+        """
+        The fields as a dict (JSON-ready); the class accepts it back as keyword arguments.
+        """
+    @property
+    def max_iterations(self) -> int:
+        """
+        Ceres iterations of the angular refinement.
+        """
+    @max_iterations.setter
+    def max_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_parallax_deg(self) -> float:
+        """
+        The largest angle between two rays must exceed this, degrees.
+        """
+    @min_parallax_deg.setter
+    def min_parallax_deg(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
 class PnpResult:
     """
     The phone camera's pose from 3D-2D correspondences.
     
     Convention:
-        status: "ok", "too_few_points", "degenerate" or "too_few_inliers".
+        status: "ok", "too_few_points", "degenerate_geometry" or "too_few_inliers".
         enu_from_cam: (3, 3) rotation, OpenCV camera axes to ENU; center_enu: the
         camera centre, metres; inliers: indices into the correspondences;
         rms_reprojection_px over the inliers after refinement.
@@ -431,165 +665,279 @@ class PnpResult:
     @property
     def status(self) -> str:
         ...
-class BundleOptions:
+class PnpOptions:
     """
-    Options of the local bundle adjustment (gsvloc.LocalBundle).
-    
-    Build from keyword arguments or a dict; an unknown key raises TypeError
-    naming the closest field; check() raises ValueError on an invalid value.
-    
-    Fields (units in the names):
-        position_bound_m, rotation_bound_deg: Ceres parameter bounds on each
-            coordinate of a panorama's change from its metadata (ENU metres; ENU
-            rotation-vector components, degrees).
-        pano_position_sigma_m, pano_heading_sigma_deg: Gaussian prior of the
-            panoramas on their metadata; 0 switches a prior off.
-        pano_tilt_sigma_deg: prior on pitch and roll, used when a pano prior is on.
-        pixel_sigma_px: sigma of a phone-frame observation.
-        bearing_sigma_rad: sigma of a panorama observation (angle on the sphere);
-            pixel_sigma_px / f of the virtual view weighs a pixel alike in both.
-        tukey_c: Tukey biweight constant on the whitened residual norm (3).
-        initial_scale, num_stages: graduated robustness; the Tukey constant
-            shrinks geometrically from tukey_c * initial_scale to tukey_c.
-        fix_panoramas: hold panoramas at their metadata (fixed-pose BA).
-        fix_points: hold points at their initial values.
-        linear_solver: "dense_schur", "sparse_schur", "iterative_schur",
-            "dense_qr" or "sparse_normal_cholesky".
-        max_iterations (per stage), num_threads, compute_covariance.
-        min_inliers: fewer inlier tracks is a failure.
-        min_depth_m: points nearer the initial phone pose are dropped.
-        min_spread_ratio, max_position_sigma_m: degeneracy tests (inliers on a
-            line; a centre sigma above this) that give status "degenerate".
-        essential_threshold_px, essential_iterations, min_pair_matches, seed:
-            the 8-point RANSAC of initialize().
+    Options of estimate_camera_pose (RANSAC EPnP, then Levenberg-Marquardt on the
+    inliers). Build from keyword arguments or a dict.
     """
-    compute_covariance: bool
-    fix_panoramas: bool
-    fix_points: bool
-    linear_solver: str
+    __hash__: typing.ClassVar[None] = None
+    def __eq__(self, arg0: typing.Any) -> typing.Any:
+        ...
+    def __getstate__(self) -> dict:
+        ...
     def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: dict) -> None:
         ...
     def check(self) -> None:
         """
         Raise ValueError naming the first invalid field.
         """
+    def to_dict(self) -> dict:
+        """
+        The fields as a dict (JSON-ready); the class accepts it back as keyword arguments.
+        """
+    @property
+    def confidence(self) -> float:
+        """
+        RANSAC confidence, in (0, 1).
+        """
+    @confidence.setter
+    def confidence(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_iterations(self) -> int:
+        """
+        RANSAC iterations.
+        """
+    @max_iterations.setter
+    def max_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_inliers(self) -> int:
+        """
+        Fewer inliers is status too_few_inliers.
+        """
+    @min_inliers.setter
+    def min_inliers(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def ransac_threshold_px(self) -> float:
+        """
+        Reprojection error of a RANSAC inlier, pixels.
+        """
+    @ransac_threshold_px.setter
+    def ransac_threshold_px(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class BundleOptions:
+    """
+    Options of the local bundle adjustment (gsvloc.LocalBundle), with the
+    paper's defaults (no panorama prior).
+    
+    Build from keyword arguments or a dict; an unknown key raises TypeError
+    naming the closest field; check() raises ValueError on an invalid value.
+    Each field's docstring gives its units.
+    """
+    __hash__: typing.ClassVar[None] = None
+    def __eq__(self, arg0: typing.Any) -> typing.Any:
+        ...
+    def __getstate__(self) -> dict:
+        ...
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: dict) -> None:
+        ...
+    def check(self) -> None:
+        """
+        Raise ValueError naming the first invalid field.
+        """
+    def to_dict(self) -> dict:
+        """
+        The fields as a dict (JSON-ready); the class accepts it back as keyword arguments.
+        """
     @property
     def bearing_sigma_rad(self) -> float:
-        ...
+        """
+        Sigma of a panorama observation (angle on the sphere), radians; pixel_sigma_px / f of the view weighs a pixel alike in both.
+        """
     @bearing_sigma_rad.setter
     def bearing_sigma_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def essential_iterations(self) -> int:
+    def compute_covariance(self) -> bool:
+        """
+        Compute the phone centre's covariance (ceres::Covariance).
+        """
+    @compute_covariance.setter
+    def compute_covariance(self, arg0: bool) -> None:
         ...
+    @property
+    def essential_iterations(self) -> int:
+        """
+        initialize(): RANSAC iterations per (frame, panorama) pair.
+        """
     @essential_iterations.setter
     def essential_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def essential_threshold_px(self) -> float:
-        ...
+        """
+        initialize(): Sampson error of an 8-point RANSAC inlier, pixels in the phone frame.
+        """
     @essential_threshold_px.setter
     def essential_threshold_px(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def initial_scale(self) -> float:
+    def fix_panoramas(self) -> bool:
+        """
+        Hold the panoramas at their metadata (the fixed-pose bundle).
+        """
+    @fix_panoramas.setter
+    def fix_panoramas(self, arg0: bool) -> None:
         ...
+    @property
+    def fix_points(self) -> bool:
+        """
+        Hold the points at their initial values.
+        """
+    @fix_points.setter
+    def fix_points(self, arg0: bool) -> None:
+        ...
+    @property
+    def initial_scale(self) -> float:
+        """
+        Graduated robustness: the first stage's Tukey constant is tukey_c * initial_scale.
+        """
     @initial_scale.setter
     def initial_scale(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def max_iterations(self) -> int:
+    def linear_solver(self) -> str:
+        """
+        Ceres linear solver: 'dense_schur', 'sparse_schur', 'iterative_schur', 'dense_qr' or 'sparse_normal_cholesky'.
+        """
+    @linear_solver.setter
+    def linear_solver(self, arg1: str) -> None:
         ...
+    @property
+    def max_iterations(self) -> int:
+        """
+        Ceres iterations per stage.
+        """
     @max_iterations.setter
     def max_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def max_position_sigma_m(self) -> float:
-        ...
+        """
+        Degeneracy: the centre's largest 1-sigma (when the covariance is computed) must not exceed this, metres.
+        """
     @max_position_sigma_m.setter
     def max_position_sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def min_depth_m(self) -> float:
-        ...
+        """
+        Points nearer the initial phone pose (or behind it) are dropped, metres.
+        """
     @min_depth_m.setter
     def min_depth_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def min_inliers(self) -> int:
-        ...
+        """
+        Fewer inlier tracks is status too_few_inliers.
+        """
     @min_inliers.setter
     def min_inliers(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def min_pair_matches(self) -> int:
-        ...
+        """
+        initialize(): a pair needs this many tracks (and inliers) for an essential matrix.
+        """
     @min_pair_matches.setter
     def min_pair_matches(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def min_spread_ratio(self) -> float:
-        ...
+        """
+        Degeneracy: the inliers' second principal spread (pixels in the frame, points in 3D) must be at least this fraction of the first.
+        """
     @min_spread_ratio.setter
     def min_spread_ratio(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def num_stages(self) -> int:
-        ...
+        """
+        Graduated robustness: solves whose Tukey constant shrinks geometrically to tukey_c (1: one solve at tukey_c).
+        """
     @num_stages.setter
     def num_stages(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def num_threads(self) -> int:
-        ...
+        """
+        Ceres threads.
+        """
     @num_threads.setter
     def num_threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def pano_heading_sigma_deg(self) -> float:
-        ...
+        """
+        Gaussian prior of the panorama headings on their metadata, degrees; 0 switches it off.
+        """
     @pano_heading_sigma_deg.setter
     def pano_heading_sigma_deg(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def pano_position_sigma_m(self) -> float:
-        ...
+        """
+        Gaussian prior of the panorama centres on their metadata, metres; 0 switches it off.
+        """
     @pano_position_sigma_m.setter
     def pano_position_sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def pano_tilt_sigma_deg(self) -> float:
-        ...
+        """
+        Prior on panorama pitch and roll, degrees; used when a panorama prior is on.
+        """
     @pano_tilt_sigma_deg.setter
     def pano_tilt_sigma_deg(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def pixel_sigma_px(self) -> float:
-        ...
+        """
+        Sigma of a phone-frame observation, pixels.
+        """
     @pixel_sigma_px.setter
     def pixel_sigma_px(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def position_bound_m(self) -> float:
-        ...
+        """
+        Ceres bound on each ENU coordinate of a panorama centre's change from its metadata, metres.
+        """
     @position_bound_m.setter
     def position_bound_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def rotation_bound_deg(self) -> float:
-        ...
+        """
+        Ceres bound on each component of a panorama's rotation change (ENU rotation vector), degrees.
+        """
     @rotation_bound_deg.setter
     def rotation_bound_deg(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def seed(self) -> int:
-        ...
+        """
+        RANSAC seed; results are deterministic.
+        """
     @seed.setter
     def seed(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def tukey_c(self) -> float:
-        ...
+        """
+        Tukey biweight constant on the whitened residual norm, in sigmas (3).
+        """
     @tukey_c.setter
     def tukey_c(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
@@ -634,7 +982,7 @@ class BundleResult:
     
     Convention:
         status: "ok", "too_few_tracks", "solver_failed", "too_few_inliers" or
-        "degenerate"; the
+        "degenerate_geometry"; the
         pose means something only when it is "ok". enu_from_cam (3, 3), center_enu
         (3,) ENU metres; center_covariance (3, 3) m^2 (NaN unless covariance_ok;
         conditional on the panoramas unless a pano prior is on).
@@ -850,26 +1198,26 @@ def enu_from_virtual_cam(heading_deg: typing.SupportsFloat | typing.SupportsInde
     Returns:
         (3, 3) float64 rotation matrix enu_from_cam.
     """
-def estimate_camera_pose(points_enu: typing.Any, pixels: typing.Any, camera: Camera, *, ransac_threshold_px: typing.SupportsFloat | typing.SupportsIndex = 4.0, confidence: typing.SupportsFloat | typing.SupportsIndex = 0.999, max_iterations: typing.SupportsInt | typing.SupportsIndex = 1000, min_inliers: typing.SupportsInt | typing.SupportsIndex = 6) -> PnpResult:
+def estimate_camera_pose(points_enu: typing.Any, pixels: typing.Any, camera: Camera, options: typing.Any = None) -> PnpResult:
     """
     The camera pose from 3D points (ENU) and their pixels: RANSAC (EPnP) and
     Levenberg-Marquardt refinement on the inliers (OpenCV, in C++).
     
+    Args:
+        points_enu: (N, 3) points, ENU metres. pixels: (N, 2) their pixels.
+        camera: gsvloc.Camera.
+        options: gsvloc.PnpOptions, a dict of its fields, or None (defaults).
+    
     Returns:
         gsvloc.PnpResult; bad geometry is a status, never an exception.
     """
-def extract_features(image: typing.Any, *, max_features: typing.SupportsInt | typing.SupportsIndex = 4000, num_octave_layers: typing.SupportsInt | typing.SupportsIndex = 3, contrast_threshold: typing.SupportsFloat | typing.SupportsIndex = 0.04, edge_threshold: typing.SupportsFloat | typing.SupportsIndex = 10.0, sigma: typing.SupportsFloat | typing.SupportsIndex = 1.6, root_sift: bool = False) -> Features:
+def extract_features(image: typing.Any, options: typing.Any = None) -> Features:
     """
     SIFT keypoints and descriptors (OpenCV's SIFT, in C++).
     
     Args:
         image: HxW or HxWxC (C = 1, 3 BGR, 4 BGRA) uint8 image.
-        max_features: keep the strongest this many (by response); 0 keeps all.
-        num_octave_layers, contrast_threshold, edge_threshold, sigma: SIFT
-            parameters (Lowe's defaults).
-        root_sift: RootSIFT descriptors (L1-normalised, square-rooted; unit
-            L2 norm), which match more reliably under L2 (Arandjelovic and
-            Zisserman, CVPR 2012).
+        options: gsvloc.SiftOptions, a dict of its fields, or None (defaults).
     
     Returns:
         gsvloc.Features, strongest first; deterministic.
@@ -889,18 +1237,14 @@ def kvld_filter(image_a: typing.Any, image_b: typing.Any, features_a: Features, 
     Returns:
         gsvloc.KvldResult; kept[i] says whether matches.indices[i] survives.
     """
-def match_features(features_a: Features, features_b: Features, ratio: typing.SupportsFloat | typing.SupportsIndex = 0.8, *, cross_check: bool = False, num_trees: typing.SupportsInt | typing.SupportsIndex = 4, checks: typing.SupportsInt | typing.SupportsIndex = 128, seed: typing.SupportsInt | typing.SupportsIndex = 0, num_threads: typing.SupportsInt | typing.SupportsIndex = 0) -> Matches:
+def match_features(features_a: Features, features_b: Features, options: typing.Any = None) -> Matches:
     """
     Nearest-neighbour matching with a FLANN kd-tree forest and Lowe's ratio test.
     
     Args:
         features_a, features_b: gsvloc.Features.
-        ratio: keep a match when its distance is below ratio times the second
-            best's.
-        cross_check: also require that the match is b's best in a.
-        num_trees, checks: FLANN forest size and leaves visited per query.
-        seed: seeds the forest's randomisation; results are deterministic for
-            a seed.
+        options: gsvloc.MatchOptions, a dict of its fields, or None (defaults:
+            ratio 0.8, no cross check).
     
     Returns:
         gsvloc.Matches sorted by index into features_a.
@@ -922,7 +1266,7 @@ def pano_pixel_from_enu_direction(dirs_enu: typing.Any, pano_width: typing.Suppo
     Returns:
         (N, 2) or (2,) float64 array of (u, v).
     """
-def triangulate_from_panoramas(centers_enu: typing.Any, enu_from_pano: typing.Any, bearings: typing.Any, min_parallax_deg: typing.SupportsFloat | typing.SupportsIndex = 1.0) -> Triangulation:
+def triangulate_from_panoramas(centers_enu: typing.Any, enu_from_pano: typing.Any, bearings: typing.Any, options: typing.Any = None) -> Triangulation:
     """
     Triangulate one point seen by panoramas whose poses are fixed.
     
@@ -935,7 +1279,7 @@ def triangulate_from_panoramas(centers_enu: typing.Any, enu_from_pano: typing.An
             (gsvloc.enu_from_pano).
         bearings: (N, 3) unit directions in each panorama's own frame
             (enu_direction_from_pano_pixel(uv, W, H, 0)).
-        min_parallax_deg: the largest angle between two rays must exceed this.
+        options: gsvloc.TriangulationOptions, a dict of its fields, or None.
     
     Returns:
         gsvloc.Triangulation; bad geometry is a status, never an exception.

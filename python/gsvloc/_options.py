@@ -10,10 +10,11 @@ checks its random generator with :func:`check_generator`.
 
 from __future__ import annotations
 
+import copy
 import difflib
 import math
 import numbers
-from dataclasses import asdict, fields
+from dataclasses import fields, is_dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -54,12 +55,28 @@ class Options:
         return cls(**dict(values))
 
     def to_dict(self) -> dict[str, Any]:
-        """The fields as a plain dict, ready for ``json.dumps`` (e.g. dataset.json's ``noise``)."""
-        return asdict(self)
+        """The fields as a plain dict, ready for ``json.dumps`` (e.g. dataset.json's ``noise``).
+
+        Nested options (Python or the core's classes) become dicts through their own ``to_dict``.
+        """
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
 
     def check(self) -> None:
         """Raise ``ValueError`` naming the first field whose value is invalid."""
         raise NotImplementedError
+
+
+def _plain(value):
+    """``value`` with nested options and dataclasses turned into dicts (as ``dataclasses.asdict`` does)."""
+    if hasattr(value, "to_dict"):
+        return value.to_dict()
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_plain(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return copy.deepcopy(value)
 
 
 def check_number(options: Options, name: str, *, low: float | None = None, high: float | None = None,

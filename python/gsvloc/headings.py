@@ -89,7 +89,7 @@ def _sphere_features(image: np.ndarray, num_views: int, max_features: int) -> tu
     for k in range(num_views):
         h = 360.0 * k / num_views
         view = grey_image(_core.backproject(image, camera, h, 0.0, 0.0, 0.0))
-        f = _core.extract_features(view, max_features=max_features, root_sift=True)
+        f = _core.extract_features(view, _core.SiftOptions(max_features=max_features, root_sift=True))
         if len(f) == 0:
             continue
         xy = f.xy.astype(np.float64)
@@ -178,7 +178,7 @@ def match_bearings(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.85) 
                                  np.ascontiguousarray(d, np.float32))
     if len(desc_a) < 2 or len(desc_b) < 2:
         return np.zeros((0, 2), np.int64)
-    return _core.match_features(n(desc_a), n(desc_b), ratio, cross_check=True).indices
+    return _core.match_features(n(desc_a), n(desc_b), _core.MatchOptions(ratio=ratio, cross_check=True)).indices
 
 
 def estimate_pano_headings(panoramas: Sequence[Any], *, radius_m: float = 40.0, max_neighbours: int = 3,

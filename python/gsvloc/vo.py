@@ -25,7 +25,7 @@ from gsvloc.geometry import quat_wxyz_from_rotation, rotation_from_quat_wxyz
 from gsvloc.io import grey_image
 from gsvloc.types import PoseSeries
 
-VO_STATUSES = ("ok", "too_few_features", "too_few_tracks", "no_motion", "degenerate", "too_few_inliers",
+VO_STATUSES = ("ok", "too_few_features", "too_few_tracks", "no_motion", "degenerate_geometry", "too_few_inliers",
                "no_scale")
 
 
@@ -154,14 +154,14 @@ def motion_from_tracks(xy_a: np.ndarray, xy_b: np.ndarray, camera: _core.Camera,
     e, mask = cv2.findEssentialMat(xy_a.astype(np.float64), xy_b.astype(np.float64), k, cv2.RANSAC,
                                    options.confidence, options.ransac_threshold_px)
     if e is None or e.shape != (3, 3) or mask is None:
-        return result("degenerate")
+        return result("degenerate_geometry")
     count, r, t, mask = cv2.recoverPose(e, xy_a.astype(np.float64), xy_b.astype(np.float64), k, mask=mask.copy())
     mask = mask.reshape(-1) > 0
     if count < options.min_inliers:
         return result("too_few_inliers", inliers=int(count), mask=mask)
     t = t.reshape(3)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(t))) or np.linalg.norm(t) == 0:
-        return result("degenerate")
+        return result("degenerate_geometry")
     return result("ok", r, t / np.linalg.norm(t), int(count), mask)
 
 

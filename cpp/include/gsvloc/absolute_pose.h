@@ -17,7 +17,7 @@ namespace gsvloc {
 enum class PnpStatus {
   kOk,
   kTooFewPoints,   // Fewer than min_inliers correspondences.
-  kDegenerate,     // RANSAC found no pose (e.g. collinear points).
+  kDegenerateGeometry,     // RANSAC found no pose (e.g. collinear points).
   kTooFewInliers,  // A pose, but supported by fewer than min_inliers points.
 };
 const char* ToString(PnpStatus status);

@@ -111,7 +111,7 @@ enum class BundleStatus {
   kInitializationFailed,  // Neither an essential matrix nor PnP on panorama-triangulated points gave a pose.
   kSolverFailed,          // Ceres returned no usable solution.
   kTooFewInliers,         // A solution, but fewer than min_inliers inlier tracks.
-  kDegenerate,            // Inliers on a line, or a centre the data does not pin down.
+  kDegenerateGeometry,            // Inliers on a line, or a centre the data does not pin down.
 };
 const char* ToString(BundleStatus status);
 

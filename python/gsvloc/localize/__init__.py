@@ -28,7 +28,7 @@
      free, points from 8-point essential matrices (see ``gsvloc.LocalBundle``);
      where the direct Tukey solve gives no pose, a graduated one (Tukey's c
      shrinking to 3) is tried. A pose is kept only when half its tracks are
-     inliers and its horizontal 1-sigma is at most ``max_position_sigma_m``.
+     inliers and its horizontal 1-sigma is at most ``bundle.max_position_sigma_m``.
 
 6. the camera centre converted from the local ENU frame to WGS-84.
 
@@ -172,6 +172,10 @@ def _check_arguments(frame, panoramas, camera, prior, variants) -> tuple[np.ndar
         raise ValueError("localize_frame_variants: variants must hold at least one set of options")
     for other in all_options[1:]:
         differ = [name for name in MATCHING_FIELDS if getattr(other, name) != getattr(all_options[0], name)]
+        differ = [f"{name}.{key}" for name in differ if hasattr(getattr(other, name), "to_dict")
+                  for key, value in getattr(other, name).to_dict().items()
+                  if getattr(getattr(all_options[0], name), key) != value] + \
+            [name for name in differ if not hasattr(getattr(other, name), "to_dict")]
         if differ:
             raise ValueError(f"localize_frame_variants: variants must agree on the matching options (they differ "
                              f"in {', '.join(differ)})")

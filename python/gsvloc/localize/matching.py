@@ -27,7 +27,7 @@ class FrameFeatures:
 
     @classmethod
     def extract(cls, grey: np.ndarray, options: LocalizeOptions) -> "FrameFeatures":
-        features = _core.extract_features(grey, max_features=options.max_features, root_sift=options.root_sift)
+        features = _core.extract_features(grey, options.sift)
         return cls(features, _core.KvldPyramid(grey, num_threads=options.num_threads),
                    first_of_each_location(features.xy))
 
@@ -47,7 +47,7 @@ class ViewMatcher:
     def __init__(self, source: PanoramaSource, camera: _core.Camera, frame: FrameFeatures,
                  options: LocalizeOptions, timings: dict[str, float]) -> None:
         self.source, self.camera, self.frame, self.options, self.timings = source, camera, frame, options, timings
-        self.kvld_options = options.kvld_options()
+        self.matching_options, self.kvld_options = options.matching_options(), options.kvld_options()
         self.unreadable: dict[str, str] = {}  # pano_id -> why its image could not be used
 
     def __call__(self, pano, heading_deg: float, window_deg: tuple[float, float]) -> ViewMatch:
@@ -63,9 +63,7 @@ class ViewMatcher:
         if len(view.features) < 2:
             return ViewMatch(view, 0, none)
         t = time.perf_counter()
-        matches = _core.match_features(self.frame.features, view.features, options.ratio,
-                                       cross_check=options.cross_check, seed=options.seed,
-                                       num_threads=options.num_threads)
+        matches = _core.match_features(self.frame.features, view.features, self.matching_options)
         self.timings["matching"] += (time.perf_counter() - t) * 1e3
         if len(matches) < options.min_matches:
             return ViewMatch(view, len(matches), none)

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Mapping
 
 import numpy as np
 
@@ -64,9 +65,57 @@ class Panorama:
 
 
 
+def _sift_defaults() -> _core.SiftOptions:
+    return _core.SiftOptions(max_features=4000, root_sift=True)
+
+
+def _matching_defaults() -> _core.MatchOptions:
+    # The ratio test is loose (0.9) because the mutual check and K-VLD follow it.
+    return _core.MatchOptions(ratio=0.9, cross_check=True)
+
+
+def _bundle_defaults() -> _core.BundleOptions:
+    # Tuned for phone frames against views of real panoramas: a panorama prior (Street View headings are a few
+    # degrees off), wider rotation bounds, 1.5 px observations, a first Tukey stage at 3 c and stricter acceptance.
+    return _core.BundleOptions(rotation_bound_deg=10.0, pano_position_sigma_m=1.0, pano_heading_sigma_deg=3.0,
+                               pixel_sigma_px=1.5, initial_scale=3.0, min_inliers=8, max_position_sigma_m=3.0)
+
+
+# The core's options nested in LocalizeOptions: field -> (class, the defaults localize_frame starts from).
+STAGE_OPTIONS = {"sift": (_core.SiftOptions, _sift_defaults), "matching": (_core.MatchOptions, _matching_defaults),
+                 "kvld": (_core.KvldOptions, _core.KvldOptions), "bundle": (_core.BundleOptions, _bundle_defaults)}
+
+# Fields that live in a nested stage's options now: old name -> where it is.
+MOVED = {"max_features": "sift.max_features", "root_sift": "sift.root_sift", "ratio": "matching.ratio",
+         "cross_check": "matching.cross_check", "pixel_sigma_px": "bundle.pixel_sigma_px",
+         "position_bound_m": "bundle.position_bound_m", "rotation_bound_deg": "bundle.rotation_bound_deg",
+         "pano_position_sigma_m": "bundle.pano_position_sigma_m",
+         "pano_heading_sigma_deg": "bundle.pano_heading_sigma_deg", "tukey_c": "bundle.tukey_c",
+         "tukey_stages": "bundle.num_stages", "tukey_initial_scale": "bundle.initial_scale",
+         "linear_solver": "bundle.linear_solver", "min_inliers": "bundle.min_inliers",
+         "max_position_sigma_m": "bundle.max_position_sigma_m"}
+
+
 @dataclass(frozen=True)
 class LocalizeOptions(Options):
     """Options of :func:`localize_frame`. Build from kwargs or :meth:`from_dict`.
+
+    Each stage of the core keeps its own options class, nested here under one name:
+    ``sift`` (:class:`gsvloc.SiftOptions`), ``matching`` (:class:`gsvloc.MatchOptions`),
+    ``kvld`` (:class:`gsvloc.KvldOptions`) and ``bundle`` (:class:`gsvloc.BundleOptions`).
+    Give one as an instance (used as it is, copied) or as a dict of its fields (applied
+    over the defaults below), e.g. ``LocalizeOptions(bundle={"tukey_c": 4.0})``. The
+    defaults of ``sift``, ``matching`` and ``bundle`` differ from the classes' own (which
+    are Lowe's and the paper's): RootSIFT; ratio 0.9 with the mutual check;
+    ``rotation_bound_deg`` 10, ``pano_position_sigma_m`` 1, ``pano_heading_sigma_deg`` 3,
+    ``pixel_sigma_px`` 1.5, ``initial_scale`` 3, ``min_inliers`` 8 and
+    ``max_position_sigma_m`` 3.
+
+    Set per frame, and so refused in the nested options when they differ from the class
+    defaults: ``num_threads`` and ``seed`` of matching and K-VLD (this class's
+    ``num_threads`` and ``seed`` serve every stage), the bundle's ``seed``,
+    ``fix_panoramas`` (``method="fixed"``) and ``bearing_sigma_rad`` (the bundle's
+    ``pixel_sigma_px`` over the phone focal, as the views share it).
 
     Convention:
         Metres, degrees and pixels as the field names say.
@@ -92,12 +141,10 @@ class LocalizeOptions(Options):
     view_focal_scale: float = 1.0  # view focal / the phone's focal
     heading_search_step_deg: float = 45.0  # deg, views tried when the heading is unknown or very uncertain
     max_heading_sigma_deg: float = 30.0  # deg, a prior heading less certain than this is searched
-    # Features and matching.
-    max_features: int = 4000  # SIFT features per image
-    root_sift: bool = True  # RootSIFT descriptors (Hellinger distance)
-    ratio: float = 0.9  # Lowe's ratio test (with the mutual check and K-VLD after it)
-    cross_check: bool = True  # keep only mutual nearest neighbours
-    kvld: Mapping[str, Any] | None = None  # gsvloc.KvldOptions fields; None: the reference defaults
+    # Features and matching: SIFT, FLANN with the ratio test, then K-VLD.
+    sift: _core.SiftOptions = field(default_factory=_sift_defaults)
+    matching: _core.MatchOptions = field(default_factory=_matching_defaults)
+    kvld: _core.KvldOptions = field(default_factory=_core.KvldOptions)  # the reference's defaults
     min_matches: int = 8  # K-VLD matches a panorama needs to be used
     # pair_check: each panorama's K-VLD matches are checked against one relative pose (5-point RANSAC on the
     # frame and the view, see _pair_inliers): only the matches that fit it are kept, and a panorama whose pose
@@ -110,30 +157,44 @@ class LocalizeOptions(Options):
     pair_threshold_px: float = 2.0  # px in the frame, Sampson distance of the pair's RANSAC
     pair_keep_px: float = 4.0  # px in the frame, Sampson distance of the matches kept
     pair_max_rotation_deg: float = 10.0  # deg, on top of the heading's uncertainty (tilt, pano heading error)
-    # Geometry.
-    pixel_sigma_px: float = 1.5  # px, observation sigma in the frame and in the views
-    position_bound_m: float = 5.0  # m, bound on each coordinate of a panorama's centre change ("bundle")
-    rotation_bound_deg: float = 10.0  # deg, bound on each coordinate of its rotation change ("bundle")
-    pano_position_sigma_m: float = 1.0  # m, Gaussian prior on panorama centres; 0: none (the paper's BA)
-    pano_heading_sigma_deg: float = 3.0  # deg, Gaussian prior on panorama headings; 0: none
+    # Geometry: the local bundle (its min_inliers is also the tracks a pose needs, its max_position_sigma_m
+    # also bounds the horizontal 1-sigma).
+    bundle: _core.BundleOptions = field(default_factory=_bundle_defaults)
     use_prior_position: bool = True  # the prior's position enters the BA as a Gaussian (sigma from the Prior)
-    tukey_c: float = 3.0  # Tukey biweight constant, in sigmas
-    tukey_stages: int = 1  # graduated robustness: solves with c shrinking from c * tukey_initial_scale to c
-    tukey_initial_scale: float = 3.0  # the first stage's c, in units of tukey_c
-    fallback_tukey_stages: int = 2  # where that gives no pose, solve again with these stages; 0: no second solve
+    # Where the bundle's solve gives no pose, solve again with graduated robustness (these stages, the first
+    # at this scale times tukey_c); 0: no second solve.
+    fallback_tukey_stages: int = 2
     fallback_tukey_initial_scale: float = 4.0
-    linear_solver: str = "dense_schur"  # Ceres linear solver
     solver: str = "ceres"  # "ceres", or "scipy": least_squares on the same problem (comparison only; no covariance)
-    min_inliers: int = 8  # inlier tracks a pose needs
     # At n = 1 nothing triangulates a point from the panoramas alone: the centre comes from the directions in
     # which at least two panoramas see the frame, so two of them must each have this many inliers.
     min_pano_inliers: int = 8
     min_inlier_ratio: float = 0.3  # a pose that most tracks disagree with is not trusted
     max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
-    max_position_sigma_m: float = 3.0  # m, a centre whose largest 1-sigma exceeds this is not pinned down
-    num_threads: int = 0  # feature and K-VLD threads; 0: OpenMP's default
+    num_threads: int = 0  # threads of the views, matching and K-VLD; 0: OpenMP's default
     seed: int = 0  # RANSAC and FLANN seed; results are deterministic
     cache_views: bool = True  # keep views and features in memory (and in a store's feature cache)
+
+    def __new__(cls, *args, **kwargs):
+        for key in kwargs:
+            if key in MOVED:
+                raise TypeError(f"{cls.__name__}: {key!r} is now {MOVED[key]!r} "
+                                f"(e.g. {cls.__name__}({MOVED[key].split('.')[0]}={{{MOVED[key].split('.')[1]!r}: ...}}))")
+        return super().__new__(cls, *args, **kwargs)
+
+    def __post_init__(self) -> None:
+        for name, (kind, defaults) in STAGE_OPTIONS.items():
+            value = getattr(self, name)
+            if value is None:
+                value = defaults()
+            elif isinstance(value, Mapping):
+                value = kind(**{**defaults().to_dict(), **dict(value)})  # TypeError names an unknown key
+            elif isinstance(value, kind):
+                value = copy.copy(value)  # never the caller's object
+            else:
+                raise TypeError(f"LocalizeOptions: {name} must be a gsvloc.{kind.__name__}, a dict of its fields "
+                                f"or None (got {type(value).__name__})")
+            object.__setattr__(self, name, value)
 
     def check(self) -> None:
         if self.method not in ("bundle", "fixed"):
@@ -157,55 +218,64 @@ class LocalizeOptions(Options):
         check_number(self, "view_focal_scale", low=0.1, high=4.0)
         check_number(self, "heading_search_step_deg", low=1.0, high=180.0)
         check_number(self, "max_heading_sigma_deg", low=0.0)
-        check_number(self, "max_features", low=16, integer=True)
-        check_number(self, "ratio", low=0.0, high=1.0, low_open=True)
-        for name in ("root_sift", "cross_check"):
-            if not isinstance(getattr(self, name), bool):
-                fail(self, name, "must be a bool")
-        if self.kvld is not None and not isinstance(self.kvld, (Mapping, _core.KvldOptions)):
-            fail(self, "kvld", "must be a mapping of gsvloc.KvldOptions fields, a KvldOptions or None")
         check_number(self, "min_matches", low=8, integer=True)
         if not isinstance(self.pair_check, bool):
             fail(self, "pair_check", "must be a bool")
         check_number(self, "pair_threshold_px", low=0.0, low_open=True)
         check_number(self, "pair_keep_px", low=0.0, low_open=True)
         check_number(self, "pair_max_rotation_deg", low=0.0, high=180.0)
-        check_number(self, "pixel_sigma_px", low=0.0, low_open=True)
-        check_number(self, "position_bound_m", low=0.0)
-        check_number(self, "rotation_bound_deg", low=0.0, high=90.0)
-        check_number(self, "pano_position_sigma_m", low=0.0)
-        check_number(self, "pano_heading_sigma_deg", low=0.0)
         if not isinstance(self.use_prior_position, bool):
             fail(self, "use_prior_position", "must be a bool")
-        check_number(self, "tukey_c", low=0.0, low_open=True)
-        check_number(self, "tukey_stages", low=1, high=10, integer=True)
-        check_number(self, "tukey_initial_scale", low=1.0)
         check_number(self, "fallback_tukey_stages", low=0, high=10, integer=True)
         check_number(self, "fallback_tukey_initial_scale", low=1.0)
-        _core.BundleOptions(linear_solver=self.linear_solver)  # raises ValueError naming the choices
-        check_number(self, "min_inliers", low=3, integer=True)
         check_number(self, "min_pano_inliers", low=1, integer=True)
         check_number(self, "min_inlier_ratio", low=0.0, high=1.0)
         check_number(self, "max_rms_reprojection_px", low=0.0, low_open=True)
-        check_number(self, "max_position_sigma_m", low=0.0, low_open=True)
         check_number(self, "num_threads", low=0, high=256, integer=True)
-        check_number(self, "seed", low=0, high=2**32 - 1, integer=True)
+        check_number(self, "seed", low=0, high=2**31 - 1, integer=True)
+        for name in STAGE_OPTIONS:
+            try:
+                getattr(self, name).check()
+            except ValueError as exc:
+                raise ValueError(f"LocalizeOptions.{name}: {exc}") from None
+        if self.sift.max_features < 16:
+            fail(self, "sift", "must keep at least 16 features (max_features)")
+        if self.bundle.min_inliers < 3:
+            fail(self, "bundle", "must need at least 3 inliers (min_inliers)")
+        set_per_frame = [("matching", "num_threads"), ("matching", "seed"), ("kvld", "num_threads"),
+                         ("bundle", "seed"), ("bundle", "fix_panoramas"), ("bundle", "bearing_sigma_rad")]
+        for name, key in set_per_frame:
+            default = getattr(STAGE_OPTIONS[name][0](), key)
+            if getattr(getattr(self, name), key) != default:
+                fail(self, name, f"sets {key}, which localize_frame sets per frame (from "
+                     f"{'method' if key == 'fix_panoramas' else 'bundle.pixel_sigma_px' if key == 'bearing_sigma_rad' else key})")
+
+    def matching_options(self) -> _core.MatchOptions:
+        """A copy of ``matching`` with this call's threads and seed."""
+        return _replaced(self.matching, num_threads=self.num_threads, seed=self.seed)
 
     def kvld_options(self) -> _core.KvldOptions:
-        """A new KvldOptions from ``kvld`` (never the caller's object) with this ``num_threads``."""
-        values = self.kvld or {}
-        if isinstance(values, _core.KvldOptions):
-            values = {name: getattr(values, name) for name in dir(values)
-                      if not name.startswith("_") and name != "check"}
-        return _core.KvldOptions(**{**dict(values), "num_threads": self.num_threads})
+        """A copy of ``kvld`` with this call's threads."""
+        return _replaced(self.kvld, num_threads=self.num_threads)
+
+    def bundle_options(self, camera: _core.Camera) -> _core.BundleOptions:
+        """A copy of ``bundle`` for a frame of ``camera``: the method, the seed and the bearing sigma set."""
+        return _replaced(self.bundle, bearing_sigma_rad=self.bundle.pixel_sigma_px / camera.fx,
+                         fix_panoramas=self.method == "fixed", seed=self.seed)
+
+
+def _replaced(options, **values):
+    out = copy.copy(options)
+    for key, value in values.items():
+        setattr(out, key, value)
+    return out
 
 
 MATCHING_FIELDS = ("num_panoramas", "search_radius_m", "heading_step_deg", "view_near_m", "view_margin_deg",
                    "view_hfov_deg", "max_view_off_axis_deg", "max_view_width_px", "view_focal_scale",
-                   "heading_search_step_deg", "max_heading_sigma_deg", "max_features", "root_sift", "ratio",
-                   "cross_check", "kvld", "min_matches", "pair_check", "pair_threshold_px", "pair_keep_px",
-                   "pair_max_rotation_deg", "num_threads", "seed",
-                   "cache_views")
+                   "heading_search_step_deg", "max_heading_sigma_deg", "sift", "matching", "kvld", "min_matches",
+                   "pair_check", "pair_threshold_px", "pair_keep_px", "pair_max_rotation_deg", "num_threads",
+                   "seed", "cache_views")
 
 
 def check_real(owner: str, name: str, value, low: float, high: float, low_open: bool = False) -> float:

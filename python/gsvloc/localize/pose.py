@@ -29,7 +29,7 @@ def solve(m: Tracks, options: LocalizeOptions) -> FrameResult:
         return _solve_n(m, options, max(options.min_common_panoramas, 2 if options.method == "fixed" else 1))
     lowest = max(options.auto_lowest_n, 2 if options.method == "fixed" else 1)
     counts = _track_counts(m)
-    need = max(options.auto_min_tracks, options.min_inliers)
+    need = max(options.auto_min_tracks, options.bundle.min_inliers)
     enough = [n for n in range(lowest, len(counts) + 1) if counts[n - 1] >= need]
     if not enough:
         n = max(lowest, min(len(counts), 2))
@@ -65,9 +65,9 @@ def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "") ->
     obs_track = new_index[obs_track[keep_obs]]
     obs_pano, obs_bearing = obs_pano[keep_obs], obs_bearing[keep_obs]
     uses = [dataclasses.replace(u, num_tracks=int(np.sum(obs_pano == p))) for p, u in enumerate(uses)]
-    if len(frame_ids) < options.min_inliers:
+    if len(frame_ids) < options.bundle.min_inliers:
         return failed("too_few_tracks", f"{len(frame_ids)} tracks are matched in at least {n_min} panoramas "
-                      f"(need {options.min_inliers}){note}", origin, uses, len(frame_ids))
+                      f"(need {options.bundle.min_inliers}){note}", origin, uses, len(frame_ids))
 
     # 5. Geometry.
     t0 = time.perf_counter()
@@ -76,24 +76,16 @@ def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "") ->
     prior_sigma = prior.position_sigma_m if options.use_prior_position else 0.0
     bundle = _core.LocalBundle(camera, pano_centers, pano_rotations, pixels, obs_track, obs_pano, obs_bearing,
                                prior_center, prior_sigma)
-    bundle_options = _core.BundleOptions(
-        position_bound_m=options.position_bound_m, rotation_bound_deg=options.rotation_bound_deg,
-        pano_position_sigma_m=options.pano_position_sigma_m, pano_heading_sigma_deg=options.pano_heading_sigma_deg,
-        pixel_sigma_px=options.pixel_sigma_px, bearing_sigma_rad=options.pixel_sigma_px / camera.fx,
-        tukey_c=options.tukey_c, num_stages=options.tukey_stages, initial_scale=options.tukey_initial_scale,
-        linear_solver=options.linear_solver, min_inliers=options.min_inliers,
-        max_position_sigma_m=options.max_position_sigma_m,
-        seed=options.seed, fix_panoramas=options.method == "fixed")
+    bundle_options = options.bundle_options(camera)
     fixed = options.method == "fixed"
     init = bundle.initialize_from_panoramas(bundle_options) if fixed else bundle.initialize(bundle_options)
     if init.status != "ok":
         timings["geometry"] = (time.perf_counter() - t0) * 1e3
-        status = "degenerate_geometry" if init.status == "initialization_failed" else "too_few_tracks"
-        return failed(status, f"{options.method} initialisation: {init.status}", origin, uses,
+        return failed(init.status, f"{options.method} initialisation: {init.status}", origin, uses,
                       len(frame_ids))
     # A direct robust solve first; where it gives no pose, graduated robustness (Tukey's c shrinking from
     # fallback_tukey_initial_scale * c), which pulls in a start that is several sigmas off.
-    attempts = [(options.tukey_stages, options.tukey_initial_scale)]
+    attempts = [(bundle_options.num_stages, bundle_options.initial_scale)]
     if options.fallback_tukey_stages > 0 and options.solver == "ceres":  # SciPy: the same single solve, compared
         attempts.append((options.fallback_tukey_stages, options.fallback_tukey_initial_scale))
     for stages, scale in attempts:
@@ -141,9 +133,7 @@ def _attempt(m: Tracks, options: LocalizeOptions, bundle, init, bundle_options, 
     else:
         solved = bundle.solve_from(init, bundle_options)
     if solved.status != "ok":
-        status = {"too_few_tracks": "too_few_tracks", "solver_failed": "solver_failed",
-                  "degenerate": "degenerate_geometry"}.get(solved.status, "too_few_inliers")
-        return solved, (status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)")
+        return solved, (solved.status, f"local bundle: {solved.status} ({solved.num_inliers} inliers)")
     tracks = len(solved.inlier)
     if solved.num_inliers < options.min_inlier_ratio * tracks:
         return solved, ("too_few_inliers", f"{solved.num_inliers} of {tracks} tracks are inliers (need "
@@ -160,8 +150,8 @@ def _attempt(m: Tracks, options: LocalizeOptions, bundle, init, bundle_options, 
         if not np.all(np.isfinite(horizontal)):
             return solved, ("degenerate_geometry", "the position covariance could not be computed")
         sigma = float(np.sqrt(max(np.linalg.eigvalsh(horizontal)[-1], 0.0)))
-        if sigma > options.max_position_sigma_m:
+        if sigma > options.bundle.max_position_sigma_m:
             return solved, ("degenerate_geometry", f"the data does not pin the position down: its largest "
-                            f"horizontal 1-sigma is {sigma:.1f} m (at most {options.max_position_sigma_m:g} m)")
+                            f"horizontal 1-sigma is {sigma:.1f} m (at most {options.bundle.max_position_sigma_m:g} m)")
     return solved, None
 

@@ -11,8 +11,8 @@ import numpy as np
 from gsvloc import _core
 from gsvloc.geo import LocalFrame, wrap_deg
 
-STATUSES = ("ok", "no_panorama_in_range", "too_few_matches", "too_few_tracks", "degenerate_geometry",
-            "solver_failed", "too_few_inliers", "implausible_solution")
+STATUSES = ("ok", "no_panorama_in_range", "too_few_matches", "too_few_tracks", "initialization_failed",
+            "degenerate_geometry", "solver_failed", "too_few_inliers", "implausible_solution")
 
 
 

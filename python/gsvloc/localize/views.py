@@ -82,7 +82,10 @@ def clear_view_cache() -> None:
 def _view_key(camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float], pano_heading_deg: float,
               options: LocalizeOptions) -> str:
     """The cache key of a view: it depends on the panorama's heading metadata as well as on the view."""
-    return (f"view-v{_VIEW_CACHE_VERSION}/sift{options.max_features}{'r' if options.root_sift else ''}/h{heading_deg:.3f}/ph{pano_heading_deg:.6f}/"
+    sift = options.sift
+    return (f"view-v{_VIEW_CACHE_VERSION}/sift{sift.max_features}{'r' if sift.root_sift else ''}"
+            f"o{sift.num_octave_layers}c{sift.contrast_threshold:g}e{sift.edge_threshold:g}s{sift.sigma:g}/"
+            f"h{heading_deg:.3f}/ph{pano_heading_deg:.6f}/"
             f"w{window_deg[0]:g},{window_deg[1]:g}/m{options.view_margin_deg:g}/s{options.view_focal_scale:g}/"
             f"max{options.max_view_width_px}/{camera.width}x{camera.height}/f{camera.fx:.4f},{camera.fy:.4f}/"
             f"c{camera.cx:.4f},{camera.cy:.4f}")
@@ -212,7 +215,7 @@ class PanoramaSource:
         rendered = _core.backproject(pano_image, cam, heading_deg, 0.0, 0.0, float(pano.heading_deg),
                                      num_threads=options.num_threads)
         grey = grey_image(rendered)
-        features = _core.extract_features(grey, max_features=options.max_features, root_sift=options.root_sift)
+        features = _core.extract_features(grey, options.sift)
         view = View(heading_deg, cam, grey, features)
         if options.cache_views:
             VIEWS.put(memory_key, view)
