@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 import gsvloc
-from gsvloc import ins
+from gsvloc import fusion
+from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY
+from gsvloc.geometry import exp_so3, heading_deg_of
 
 from conftest import SHARED_DATA, shared_file
 
@@ -35,7 +37,7 @@ def gnss_rmse(segment, gps) -> float:
 
 def test_imu_speed_and_phone_gnss_beat_phone_gnss_alone(segment):
     gps = segment.gnss_qcom
-    track = ins.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_qcom_course, speed=segment.speed)
+    track = fusion.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_qcom_course, speed=segment.speed)
     fused = horizontal_rmse(segment, track.t_s, track.position_m)
     alone = gnss_rmse(segment, gps)
     assert alone == pytest.approx(3.98, abs=0.05)
@@ -47,8 +49,8 @@ def test_imu_and_ublox_are_not_worse_than_ublox_alone(segment):
     alone = gnss_rmse(segment, gps)
     assert alone == pytest.approx(1.47, abs=0.02)  # the figure, fixes at their logged times
     for speed in (None, segment.speed):
-        track = ins.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_ublox_course, speed=speed,
-                                  gps_latency_s=segment.gnss_ublox_latency_s)
+        track = fusion.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_ublox_course, speed=speed,
+                                     gps_latency_s=segment.gnss_ublox_latency_s)
         fused = horizontal_rmse(segment, track.t_s, track.position_m)
         assert fused <= alone, (fused, alone)
         assert not track.rejected("gps")
@@ -57,8 +59,8 @@ def test_imu_and_ublox_are_not_worse_than_ublox_alone(segment):
 def test_gnss_outage_error_stays_bounded(segment):
     gps = segment.gnss_ublox
     t0 = float(gps.t_s[0]) + 25.0
-    track = ins.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_ublox_course,
-                              speed=segment.speed, gps_outage_s=(t0, t0 + 10.0))
+    track = fusion.fuse_imu_gnss(segment.imu, gps, segment.frame, course=segment.gnss_ublox_course,
+                                 speed=segment.speed, gps_outage_s=(t0, t0 + 10.0))
     ref = segment.reference
     ref_enu = segment.frame.to_enu(ref.lat_deg, ref.lon_deg, ref.alt_m)
     inside = (track.t_s >= t0) & (track.t_s <= t0 + 10.0)
@@ -71,22 +73,22 @@ def test_gnss_outage_error_stays_bounded(segment):
 
 def stationary_imu(seconds: float, rate_hz: float = 100.0):
     t = np.arange(0.0, seconds, 1.0 / rate_hz)
-    accel = np.tile([0.0, 0.0, -ins.GRAVITY_M_S2], (len(t), 1))
+    accel = np.tile([0.0, 0.0, -fusion.GRAVITY_M_S2], (len(t), 1))
     return gsvloc.types.ImuSamples(t, accel, np.zeros((len(t), 3)))
 
 
 def test_mechanisation_at_rest_stays_put_and_level():
     imu = stationary_imu(10.0)
-    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 30.0, imu.accel_m_s2[:100])
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 30.0, imu.accel_m_s2[:100])
     for k in range(1, len(imu.t_s)):
         ekf.predict(imu.t_s[k], imu.gyro_rad_s[k - 1], imu.gyro_rad_s[k], imu.accel_m_s2[k - 1], imu.accel_m_s2[k])
     assert np.linalg.norm(ekf.position_m) < 1e-6
-    assert ins.heading_deg_of(ekf.rotation) == pytest.approx(30.0, abs=1e-9)
+    assert heading_deg_of(ekf.rotation) == pytest.approx(30.0, abs=1e-9)
     np.testing.assert_allclose(ekf.rotation.T @ ekf.rotation, np.eye(3), atol=1e-12)
     # Covariance: symmetric, positive semi-definite, growing.
     c = ekf.covariance
     assert np.allclose(c, c.T) and np.linalg.eigvalsh(c).min() > -1e-12
-    assert c[3, 3] > 5.0 ** 2
+    assert c[POSITION, POSITION][0, 0] > 5.0 ** 2
 
 
 def test_turning_at_constant_speed_is_integrated():
@@ -95,19 +97,19 @@ def test_turning_at_constant_speed_is_integrated():
     omega = speed / radius
     t = np.arange(0.0, 20.0, 1.0 / rate)
     gyro = np.tile([0.0, 0.0, omega], (len(t), 1))  # positive z (down): turning right
-    accel = np.tile([0.0, speed * omega, -ins.GRAVITY_M_S2], (len(t), 1))
-    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.array([0.0, speed, 0.0]), 0.0)
+    accel = np.tile([0.0, speed * omega, -fusion.GRAVITY_M_S2], (len(t), 1))
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.array([0.0, speed, 0.0]), 0.0)
     for k in range(1, len(t)):
         ekf.predict(t[k], gyro[k - 1], gyro[k], accel[k - 1], accel[k])
     angle = omega * t[-1]
     expected = radius * np.array([1.0 - math.cos(angle), math.sin(angle)])
     assert np.linalg.norm(ekf.position_m[:2] - expected) < 0.05
-    assert ins.heading_deg_of(ekf.rotation) == pytest.approx(math.degrees(angle) % 360.0, abs=0.01)
+    assert heading_deg_of(ekf.rotation) == pytest.approx(math.degrees(angle) % 360.0, abs=0.01)
 
 
 def test_gating_rejects_an_outlier_fix_and_reports_it():
     imu = stationary_imu(2.0)
-    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=ins.InsOptions(init_position_sigma_m=1.0))
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=fusion.InsOptions(init_position_sigma_m=1.0))
     for k in range(1, len(imu.t_s)):
         ekf.predict(imu.t_s[k], imu.gyro_rad_s[k - 1], imu.gyro_rad_s[k], imu.accel_m_s2[k - 1], imu.accel_m_s2[k])
         if k % 10 == 0:
@@ -121,7 +123,7 @@ def test_gating_rejects_an_outlier_fix_and_reports_it():
 
 
 def test_paper_state_is_the_ned_quaternion_position_and_velocity():
-    ekf = ins.InsEkf.start(0.0, np.array([3.0, 4.0, 1.0]), np.array([1.0, 2.0, 0.0]), 90.0)
+    ekf = fusion.InsEkf.start(0.0, np.array([3.0, 4.0, 1.0]), np.array([1.0, 2.0, 0.0]), 90.0)
     q0, q1, q2, q3, pn, pe, vn, ve = ekf.paper_state()
     assert (pn, pe, vn, ve) == (4.0, 3.0, 2.0, 1.0)
     # Heading 90 (east) in NED: a rotation of 90 deg about down.
@@ -130,10 +132,10 @@ def test_paper_state_is_the_ned_quaternion_position_and_velocity():
 
 
 def test_repeated_rejections_reset_only_when_no_fix_agrees():
-    options = ins.InsOptions(init_position_sigma_m=1.0, max_rejections=3)
+    options = fusion.InsOptions(init_position_sigma_m=1.0, max_rejections=3)
 
     def settled():
-        ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=options)
+        ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=options)
         for _ in range(5):
             ekf.update_gps(np.zeros(3), 1.0)
         return ekf
@@ -152,13 +154,13 @@ def test_repeated_rejections_reset_only_when_no_fix_agrees():
 
 
 def test_heading_update_pulls_the_heading():
-    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 10.0)
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 10.0)
     ekf.update_heading(14.0, 1.0)
-    assert 13.0 < ins.heading_deg_of(ekf.rotation) <= 14.0
+    assert 13.0 < heading_deg_of(ekf.rotation) <= 14.0
 
 
 def test_bad_input_raises():
-    ekf = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0)
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0)
     with pytest.raises(ValueError, match="time must increase"):
         ekf.predict(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
     with pytest.raises(ValueError, match="covariance"):
@@ -166,9 +168,17 @@ def test_bad_input_raises():
     with pytest.raises(ValueError, match="covariance"):
         ekf.update_position(np.array([np.nan, 0, 0]), np.eye(3))
     with pytest.raises(TypeError, match="closest field is 'speed_sigma_m_s'"):
-        ins.InsOptions(speed_sigma=1.0)
+        fusion.InsOptions(speed_sigma=1.0)
     with pytest.raises(ValueError, match="gate_probability"):
-        ins.InsOptions(gate_probability=0.0).check()
+        fusion.InsOptions(gate_probability=0.0).check()
+
+
+def test_the_former_module_name_gives_the_same_objects():
+    from gsvloc import geometry, ins
+
+    for name in ins.__all__:
+        assert getattr(ins, name) is getattr(fusion, name, getattr(geometry, name, None)), name
+    assert ins._exp is exp_so3
 
 
 def test_raw_logs_with_nan_duplicate_and_out_of_order_rows_are_cleaned(segment):
@@ -182,18 +192,21 @@ def test_raw_logs_with_nan_duplicate_and_out_of_order_rows_are_cleaned(segment):
     t = np.insert(t, 301, t[250])            # a late packet
     accel = np.insert(accel, 301, accel[250], axis=0)
     gyro = np.insert(gyro, 301, gyro[250], axis=0)
-    report = ins.clean_samples(t, accel, gyro)
+    report = fusion.clean_samples(t, accel, gyro)
     assert (report.num_non_finite, report.num_duplicates, report.num_out_of_order) == (1, 1, 1)
     assert report.num_kept == len(imu.t_s) - 1
     cleaned = gsvloc.types.ImuSamples(t[report.kept], accel[report.kept], gyro[report.kept])
-    clean = ins.fuse_imu_gnss(cleaned, segment.gnss_qcom, segment.frame, course=segment.gnss_qcom_course,
-                              speed=segment.speed)
-    reference = ins.fuse_imu_gnss(imu, segment.gnss_qcom, segment.frame, course=segment.gnss_qcom_course,
-                                  speed=segment.speed)
+    clean = fusion.fuse_imu_gnss(cleaned, segment.gnss_qcom, segment.frame, course=segment.gnss_qcom_course,
+                                 speed=segment.speed)
+    reference = fusion.fuse_imu_gnss(imu, segment.gnss_qcom, segment.frame, course=segment.gnss_qcom_course,
+                                     speed=segment.speed)
     # One dropped sample in 6000 changes the fused track by millimetres.
     assert np.max(np.abs(clean.position_at(reference.t_s[500:-500]) - reference.position_m[500:-500])) < 0.05
     with pytest.raises(ValueError, match="column 0"):
-        ins.clean_samples(t, accel[:-1])
+        fusion.clean_samples(t, accel[:-1])
+
+
+NAVIGATION = slice(ATTITUDE.start, VELOCITY.stop)  # attitude, position and velocity
 
 
 def _log_so3(r: np.ndarray) -> np.ndarray:
@@ -214,7 +227,7 @@ def test_filter_is_consistent_on_simulated_drives():
     gps_options = sensors.GpsOptions(horizontal_sigma_m=2.0, vertical_sigma_m=6.0, correlation_time_s=1e-3,
                                      multipath_rate_per_min=0.0, dropout_rate_per_min=0.0, reported_accuracy_m=2.0,
                                      reported_accuracy_scatter=0.0)
-    options = ins.InsOptions(
+    options = fusion.InsOptions(
         gyro_noise_rad_s_sqrt_hz=imu_options.gyro_noise_rad_s_sqrt_hz,
         accel_noise_m_s2_sqrt_hz=imu_options.accel_noise_m_s2_sqrt_hz,
         gyro_bias_walk_rad_s2_sqrt_hz=imu_options.gyro_bias_walk_rad_s2_sqrt_hz,
@@ -234,11 +247,12 @@ def test_filter_is_consistent_on_simulated_drives():
         gps, _ = sensors.simulate_gps(drive, frame, gps_options, rng, antenna_frd_m=(0.0, 0.0, 0.0))
         truth = drive.state_at(imu.t_s)
         rotation = trajectory.enu_from_body(truth.heading_deg)
-        p0 = ins.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=options).covariance
-        dx = rng.multivariate_normal(np.zeros(15), p0)  # the start's error, drawn from its covariance
-        ekf = ins.InsEkf(options, float(imu.t_s[0]), ins._exp(-dx[0:3]) @ rotation[0], truth.position_enu[0] - dx[3:6],
-                         truth.velocity_enu[0] - dx[6:9], imu_truth.gyro_bias_rad_s[0] - dx[9:12],
-                         imu_truth.accel_bias_m_s2[0] - dx[12:15], covariance=p0.copy())
+        p0 = fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=options).covariance
+        dx = rng.multivariate_normal(np.zeros(DIM), p0)  # the start's error, drawn from its covariance
+        ekf = fusion.InsEkf(options, float(imu.t_s[0]), exp_so3(-dx[ATTITUDE]) @ rotation[0],
+                            truth.position_enu[0] - dx[POSITION], truth.velocity_enu[0] - dx[VELOCITY],
+                            imu_truth.gyro_bias_rad_s[0] - dx[GYRO_BIAS], imu_truth.accel_bias_m_s2[0] - dx[ACCEL_BIAS],
+                            covariance=p0.copy())
         fixes = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m)
         g, run = 1, []
         for k in range(1, len(imu.t_s)):
@@ -251,8 +265,9 @@ def test_filter_is_consistent_on_simulated_drives():
                                     imu_truth.gyro_bias_rad_s[k] - ekf.gyro_bias_rad_s,
                                     imu_truth.accel_bias_m_s2[k] - ekf.accel_bias_m_s2])
                 c = ekf.covariance
-                run.append([e[b:b + 3] @ np.linalg.solve(c[b:b + 3, b:b + 3], e[b:b + 3]) for b in (0, 3, 6)]
-                           + [e[:9] @ np.linalg.solve(c[:9, :9], e[:9]), e @ np.linalg.solve(c, e)])
+                run.append([e[b] @ np.linalg.solve(c[b, b], e[b]) for b in (ATTITUDE, POSITION, VELOCITY)]
+                           + [e[NAVIGATION] @ np.linalg.solve(c[NAVIGATION, NAVIGATION], e[NAVIGATION]),
+                              e @ np.linalg.solve(c, e)])
         nees.append(np.array(run))
     epochs = min(len(r) for r in nees)
     average = np.stack([r[:epochs] for r in nees]).mean(axis=0)  # (epochs, 5), averaged over the runs

@@ -1,0 +1,171 @@
+"""The error-state EKF: the nominal state, its covariance and the update of every measurement model.
+
+:class:`InsEkf` holds the nominal state and the (DIM, DIM) error-state
+covariance (:mod:`gsvloc.fusion.state`); :meth:`InsEkf.predict` is the strapdown
+prediction (:mod:`gsvloc.fusion.propagation`) and each ``update_*`` method
+applies one model of :mod:`gsvloc.fusion.measurements` through the gated
+Joseph-form update (:mod:`gsvloc.fusion.update`).
+
+Convention:
+    Local ENU (metres) about the drive's origin. Body axes are the device's: x
+    forward, y right, z down (FRD). Specific force in m/s^2, rates in rad/s.
+    Heading is clockwise from north. Quaternions are (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gsvloc.fusion import measurements
+from gsvloc.fusion.options import InsOptions
+from gsvloc.fusion.propagation import GRAVITY_M_S2, propagate
+from gsvloc.fusion.state import DIM, initial_covariance
+from gsvloc.fusion.update import UpdateReport, gated_update, update_position_fix
+from gsvloc.geometry import ENU_FROM_NED, enu_from_body, quat_wxyz_from_rotation
+
+
+@dataclass
+class InsEkf:
+    """The error-state EKF. Build with :meth:`start`, then :meth:`predict` and the ``update_*`` methods.
+
+    Attributes:
+        t_s: time of the state.
+        rotation: (3, 3) enu_from_body.
+        position_m, velocity_m_s: (3,) ENU.
+        gyro_bias_rad_s, accel_bias_m_s2: (3,) body-frame biases.
+        covariance: (15, 15) error-state covariance, laid out as :mod:`gsvloc.fusion.state` says.
+        reports: every update, accepted or rejected.
+    """
+
+    options: InsOptions
+    t_s: float
+    rotation: np.ndarray
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    gyro_bias_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_bias_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    covariance: np.ndarray = field(default_factory=lambda: np.eye(DIM))
+    reports: list[UpdateReport] = field(default_factory=list)
+    rejections_in_a_row: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def start(cls, t_s: float, position_m, velocity_m_s, heading_deg: float, accel_m_s2=None,
+              options: InsOptions | None = None, forward_accel_m_s2: float = 0.0) -> InsEkf:
+        """A filter at rest or moving steadily: roll and pitch from the mean specific force (if given).
+
+        While the vehicle speeds up or brakes, the specific force leans by its forward
+        acceleration (about 9 deg at 1.5 m/s^2): give that acceleration (e.g. from the
+        change of the GNSS or CAN speed over the samples) as ``forward_accel_m_s2``. It is
+        taken off the forward axis before levelling, and half of it is added to the
+        roll/pitch sigma, as the uncertainty of that correction.
+
+        Args:
+            t_s: the start time.
+            position_m, velocity_m_s: (3,) initial ENU position and velocity.
+            heading_deg: initial heading of the body x axis (e.g. the GNSS course).
+            accel_m_s2: (N, 3) specific-force samples around the start (levelling), or None (level).
+            options: :class:`InsOptions`.
+        """
+        options = options or InsOptions()
+        options.check()
+        pitch = roll = 0.0
+        tilt_sigma = math.radians(options.init_attitude_sigma_deg)
+        if accel_m_s2 is not None:
+            f = np.mean(np.asarray(accel_m_s2, np.float64).reshape(-1, 3), axis=0)
+            f[0] -= forward_accel_m_s2
+            tilt_sigma = math.hypot(tilt_sigma, 0.5 * abs(forward_accel_m_s2) / GRAVITY_M_S2)
+            # At steady motion f = -g in body axes: FRD (0, 0, -g) when level.
+            pitch = math.degrees(math.atan2(f[0], math.hypot(f[1], f[2])))
+            roll = math.degrees(math.atan2(-f[1], -f[2]))
+        return cls(options, float(t_s), enu_from_body(heading_deg, pitch, roll), np.asarray(position_m, float).copy(),
+                   np.asarray(velocity_m_s, float).copy(), covariance=initial_covariance(options, tilt_sigma))
+
+    @property
+    def quat_wxyz(self) -> np.ndarray:
+        """The attitude ``enu_from_body`` as a unit quaternion (w, x, y, z), w >= 0.
+
+        The attitude is kept as a rotation matrix, re-orthonormalised after every step
+        and update (the matrix form of renormalising the quaternion).
+        """
+        return quat_wxyz_from_rotation(self.rotation)
+
+    def paper_state(self) -> np.ndarray:
+        """The paper's state [q0 q1 q2 q3 pN pE vN vE]: the quaternion of ``ned_from_body``, NED position, velocity."""
+        q = quat_wxyz_from_rotation(ENU_FROM_NED @ self.rotation)  # the swap is its own inverse: ned_from_enu
+        p, v = self.position_m, self.velocity_m_s
+        return np.array([*q, p[1], p[0], v[1], v[0]])
+
+    def predict(self, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> None:
+        """Propagate from ``self.t_s`` to ``t_s`` with two consecutive IMU samples (trapezoid rule).
+
+        A gap longer than ``max_dt_s`` is bridged in equal sub-steps with the same samples.
+        """
+        propagate(self, t_s, gyro_a, gyro_b, accel_a, accel_b)
+
+    # ------------------------------------------------------------------ updates
+
+    def update_position(self, position_m, covariance_m2, kind: str = "gps") -> UpdateReport:
+        """A position fix (GNSS, or a street-view fix's centre) with its (3, 3) or (2, 2) ENU covariance."""
+        return update_position_fix(self, measurements.position(self, position_m, covariance_m2, kind))
+
+    def update_gps(self, position_m, horizontal_accuracy_m: float, latency_s: float = 0.0) -> UpdateReport:
+        """A GNSS fix: ENU position with its 1-sigma horizontal accuracy (vertical: a multiple of it).
+
+        ``latency_s``: the fix was logged this long after the time it is the position of.
+        """
+        return update_position_fix(self, measurements.gnss_position(self, position_m, horizontal_accuracy_m,
+                                                                    latency_s))
+
+    def update_heading(self, heading_deg: float, sigma_deg: float, kind: str = "heading") -> UpdateReport:
+        """The heading of the body x axis (e.g. from a street-view fix and the camera mount)."""
+        return gated_update(self, measurements.heading(self, heading_deg, sigma_deg, kind))
+
+    def update_body_velocity(self, velocity_body_m_s, sigma_m_s, kind: str) -> UpdateReport:
+        """Velocity in body axes (e.g. speed along x; zero lateral and vertical): ``z = R^T v``."""
+        return gated_update(self, measurements.body_velocity(self, velocity_body_m_s, sigma_m_s, kind))
+
+    def update_speed(self, speed_m_s: float) -> UpdateReport:
+        """Vehicle speed (CAN) along the body x axis, with zero lateral/vertical velocity when enabled."""
+        return gated_update(self, measurements.speed(self, speed_m_s))
+
+    def update_nonholonomic(self) -> UpdateReport:
+        """A car does not slide sideways or jump: zero lateral and vertical body velocity."""
+        return gated_update(self, measurements.nonholonomic(self))
+
+    def update_zero_velocity(self, sigma_m_s: float) -> UpdateReport:
+        """A standstill: zero velocity on every body axis."""
+        return gated_update(self, measurements.zero_velocity(self, sigma_m_s))
+
+    def update_vo_velocity(self, velocity_device_m_s, sigma_m_s: float, sigma_fraction: float) -> UpdateReport:
+        """A VO velocity in device axes (:func:`gsvloc.fusion.measurements.vo_device_velocity`)."""
+        return gated_update(self, measurements.vo_velocity(self, velocity_device_m_s, sigma_m_s, sigma_fraction))
+
+    def update_streetview(self, camera_enu, enu_from_cam, covariance_m2, cam_from_device, cam_in_device, *,
+                          use_altitude: bool = True, heading_sigma_deg: float = 0.0) -> UpdateReport:
+        """A street-view fix of the camera: the device's position and, once that is accepted, its heading.
+
+        Args:
+            camera_enu: (3,) the fix's camera centre, ENU.
+            enu_from_cam: (3, 3) the fix's camera attitude.
+            covariance_m2: (3, 3) the fix's covariance
+                (:func:`gsvloc.fusion.measurements.streetview_covariance`).
+            cam_from_device, cam_in_device: the camera mount (rotation; centre in device axes).
+            use_altitude: the fix has an altitude (else east/north only).
+            heading_sigma_deg: 1-sigma of the heading update; 0: no heading update.
+
+        Returns:
+            The report of the position update.
+        """
+        device, enu_from_device = measurements.device_pose_of_camera(camera_enu, enu_from_cam, cam_from_device,
+                                                                    cam_in_device)
+        report = update_position_fix(self, measurements.streetview_position(self, device, covariance_m2,
+                                                                            use_altitude))
+        if report.accepted and heading_sigma_deg > 0:
+            gated_update(self, measurements.streetview_heading(self, enu_from_device, heading_sigma_deg))
+        return report
+
+
+__all__ = ["InsEkf"]

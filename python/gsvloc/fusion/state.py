@@ -1,0 +1,81 @@
+"""The error state of the INS/EKF: its layout, its initial covariance and how an estimated error is applied.
+
+The nominal state (kept by :class:`gsvloc.fusion.InsEkf`) is ``enu_from_body``,
+ENU position and velocity and the body-frame gyroscope and accelerometer biases.
+The error state is 15-dimensional, in the order of the slices below, with
+``R_true = Exp(dtheta) R_est`` and every other block additive. Every index into
+the error state or its covariance goes through these names.
+
+Convention:
+    ATTITUDE: rad, about the ENU axes (its third element, about up, is minus the
+    heading error: heading is clockwise). POSITION: m, ENU. VELOCITY: m/s, ENU.
+    GYRO_BIAS: rad/s, body axes (FRD). ACCEL_BIAS: m/s^2, body axes (FRD).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gsvloc.geometry import exp_so3, nearest_rotation
+
+ATTITUDE = slice(0, 3)
+POSITION = slice(3, 6)
+VELOCITY = slice(6, 9)
+GYRO_BIAS = slice(9, 12)
+ACCEL_BIAS = slice(12, 15)
+DIM = 15  # the size of the error state
+ATTITUDE_UP = ATTITUDE.start + 2  # the attitude error about ENU up (minus the heading error)
+
+
+def position_slice(n: int) -> slice:
+    """The first ``n`` position errors: east, north (n = 2), and up (n = 3)."""
+    return slice(POSITION.start, POSITION.start + n)
+
+
+def initial_covariance(options, tilt_sigma_rad: float) -> np.ndarray:
+    """The (DIM, DIM) covariance of a filter's start: roll/pitch ``tilt_sigma_rad``, the rest from ``options``.
+
+    Args:
+        options: :class:`gsvloc.fusion.InsOptions`.
+        tilt_sigma_rad: 1-sigma of roll and pitch.
+    """
+    p = np.zeros((DIM, DIM))
+    p[ATTITUDE, ATTITUDE] = np.diag([tilt_sigma_rad ** 2, tilt_sigma_rad ** 2,
+                                     math.radians(options.init_heading_sigma_deg) ** 2])
+    p[POSITION, POSITION] = np.eye(3) * options.init_position_sigma_m ** 2
+    p[VELOCITY, VELOCITY] = np.eye(3) * options.init_velocity_sigma_m_s ** 2
+    p[GYRO_BIAS, GYRO_BIAS] = np.eye(3) * options.init_gyro_bias_sigma_rad_s ** 2
+    p[ACCEL_BIAS, ACCEL_BIAS] = np.eye(3) * options.init_accel_bias_sigma_m_s2 ** 2
+    return p
+
+
+def inject(ekf, dx: np.ndarray) -> None:
+    """Apply an estimated error ``dx`` (DIM,) to the nominal state of ``ekf`` (the rotation re-orthonormalised)."""
+    ekf.rotation = nearest_rotation(exp_so3(dx[ATTITUDE]) @ ekf.rotation)
+    ekf.position_m = ekf.position_m + dx[POSITION]
+    ekf.velocity_m_s = ekf.velocity_m_s + dx[VELOCITY]
+    ekf.gyro_bias_rad_s = ekf.gyro_bias_rad_s + dx[GYRO_BIAS]
+    ekf.accel_bias_m_s2 = ekf.accel_bias_m_s2 + dx[ACCEL_BIAS]
+
+
+def horizontal_sigma_m(position_covariance_m2: np.ndarray) -> float:
+    """RMS of the east and north 1-sigmas of a (2, 2) or (3, 3) ENU position covariance."""
+    c = position_covariance_m2
+    return float(np.sqrt(0.5 * (c[0, 0] + c[1, 1])))
+
+
+def position_covariance(covariance: np.ndarray) -> np.ndarray:
+    """The (3, 3) ENU position block of a (DIM, DIM) error-state covariance."""
+    return covariance[POSITION, POSITION]
+
+
+def heading_sigma_deg(covariance: np.ndarray) -> float:
+    """The 1-sigma of the heading of a (DIM, DIM) error-state covariance, degrees."""
+    return math.degrees(math.sqrt(covariance[ATTITUDE_UP, ATTITUDE_UP]))
+
+
+__all__ = ["ACCEL_BIAS", "ATTITUDE", "ATTITUDE_UP", "DIM", "GYRO_BIAS", "POSITION", "VELOCITY",
+           "heading_sigma_deg", "horizontal_sigma_m", "initial_covariance", "inject", "position_covariance",
+           "position_slice"]

@@ -1,0 +1,127 @@
+"""The one measurement update of the EKF: chi-square gated, Joseph form.
+
+Every measurement model (:mod:`gsvloc.fusion.measurements`) gives a
+:class:`Measurement`: its residual, its Jacobian in the error state and its noise
+covariance. :func:`gated_update` tests the residual's normalised innovation
+squared (NIS) against a chi-square quantile and, when it passes, applies the
+Kalman gain with Joseph's covariance update (symmetrised) and injects the error
+into the nominal state. A rejected update is reported, not applied. Position
+fixes go through :func:`update_position_fix`, which adds the reset after
+repeated rejections.
+
+Convention:
+    The error-state layout is :mod:`gsvloc.fusion.state`'s. NIS is
+    ``y^T S^-1 y`` with ``S = H P H^T + R``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from statistics import NormalDist
+
+import numpy as np
+
+from gsvloc.fusion.state import DIM, VELOCITY, inject, position_slice
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A linearised measurement: ``y = z - h(x)``, ``H = dh/d(error state)``, noise ``R``.
+
+    Attributes:
+        kind: its name in the reports ("gps", "speed", "vo", ...).
+        residual: (m,) the innovation ``y``.
+        jacobian: (m, DIM) ``H``.
+        noise: (m, m) ``R``.
+    """
+
+    kind: str
+    residual: np.ndarray
+    jacobian: np.ndarray
+    noise: np.ndarray
+
+
+@dataclass
+class UpdateReport:
+    """One measurement update: what it was, its Mahalanobis distance squared and whether it was applied."""
+
+    t_s: float
+    kind: str
+    nis: float
+    accepted: bool
+    reset: bool = False  # applied after max_rejections rejections in a row, with the covariance inflated
+
+
+@functools.lru_cache(maxsize=None)
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square quantile of the gate, once per (probability, dof)."""
+    if probability >= 1.0:
+        return math.inf
+    # Wilson-Hilferty approximation, accurate to ~1% for these tails.
+    z = NormalDist().inv_cdf(probability)
+    return dof * (1.0 - 2.0 / (9.0 * dof) + z * math.sqrt(2.0 / (9.0 * dof))) ** 3
+
+
+def gated_update(ekf, measurement: Measurement) -> UpdateReport:
+    """Gate ``measurement`` on its NIS (``ekf.options.gate_probability``) and, if it passes, apply it to ``ekf``.
+
+    The report is appended to ``ekf.reports`` and returned; a singular innovation
+    covariance or a NIS beyond the gate leaves the filter as it was.
+    """
+    kind, y, h, r = measurement.kind, measurement.residual, measurement.jacobian, measurement.noise
+    s = h @ ekf.covariance @ h.T + r
+    s = 0.5 * (s + s.T)
+    try:
+        s_inv = np.linalg.inv(s)
+    except np.linalg.LinAlgError:
+        report = UpdateReport(ekf.t_s, kind, math.inf, False)
+        ekf.reports.append(report)
+        return report
+    nis = float(y @ s_inv @ y)
+    gate = chi2_quantile(ekf.options.gate_probability, len(y))
+    if not math.isfinite(nis) or nis > gate:
+        report = UpdateReport(ekf.t_s, kind, nis, False)
+        ekf.reports.append(report)
+        return report
+    k = ekf.covariance @ h.T @ s_inv
+    dx = k @ y
+    i_kh = np.eye(DIM) - k @ h
+    ekf.covariance = i_kh @ ekf.covariance @ i_kh.T + k @ r @ k.T  # Joseph form
+    ekf.covariance = 0.5 * (ekf.covariance + ekf.covariance.T)
+    inject(ekf, dx)
+    report = UpdateReport(ekf.t_s, kind, nis, True)
+    ekf.reports.append(report)
+    return report
+
+
+def update_position_fix(ekf, measurement: Measurement) -> UpdateReport:
+    """A position fix through :func:`gated_update`, with the reset after ``max_rejections`` rejections.
+
+    When ``ekf.options.max_rejections`` fixes of this kind were rejected with no
+    position fix of any kind accepted since, the fixes keep disagreeing with the
+    state and the state is what is wrong: the position covariance is inflated by
+    this fix's innovation and noise, the velocity covariance by a quarter of its
+    squared length plus 1 m^2/s^2, and the fix is then gated as usual.
+    """
+    kind, y, c = measurement.kind, measurement.residual, measurement.noise
+    limit = ekf.options.max_rejections
+    if limit and ekf.rejections_in_a_row.get(kind, 0) >= limit:
+        # Make room for this fix (and the velocity that led astray), then update as usual.
+        pos = position_slice(len(y))
+        ekf.covariance[pos, pos] += np.outer(y, y) + c
+        ekf.covariance[VELOCITY, VELOCITY] += np.eye(3) * (float(y @ y) / 4.0 + 1.0)
+        report = gated_update(ekf, measurement)
+        report.reset = True
+    else:
+        report = gated_update(ekf, measurement)
+    if report.accepted:
+        # Any accepted position fix says the state is fine: earlier rejections were the fixes' fault.
+        ekf.rejections_in_a_row.clear()
+    else:
+        ekf.rejections_in_a_row[kind] = ekf.rejections_in_a_row.get(kind, 0) + 1
+    return report
+
+
+__all__ = ["Measurement", "UpdateReport", "chi2_quantile", "gated_update", "update_position_fix"]
