@@ -1,0 +1,269 @@
+"""What a run of :func:`gsvloc.localize_sequence` writes: rows, updates, the summary, trajectories, tracks, plots.
+
+``frames.csv`` has one row per source and frame (:class:`SequenceRow`,
+:data:`FRAME_COLUMNS`), ``updates.csv`` one row per filter update
+(:data:`UPDATE_COLUMNS`). Both are appended and flushed row by row
+(:class:`RunWriter`), so an interrupted run keeps every row it wrote.
+:func:`run_summary` is the content of ``summary.json``; :func:`write_outputs`
+writes the trajectories (TUM), tracks (GeoJSON, GPX, KML) and plots.
+
+Convention:
+    Geodetic rows in WGS-84 (lat, lon, alt); ENU metres about the drive's
+    frame; headings clockwise from north; TUM files hold the camera centre
+    and ``enu_from_cam`` (written in TUM's x, y, z, w order by
+    :func:`gsvloc.report.write_tum`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+import gsvloc
+from gsvloc.drive import Drive, drive_ape
+from gsvloc.evaluate import error_stats
+from gsvloc.fusion.update import UpdateReport
+from gsvloc.plots import plot_errors, plot_trajectory
+from gsvloc.readers import USED_STATUSES  # the statuses whose rows count in the metrics, tracks and plots
+from gsvloc.report import Track, write_geojson, write_gpx, write_kml, write_tum
+
+FRAME_COLUMNS = ["frame", "t_s", "source", "status", "lat_deg", "lon_deg", "alt_m", "heading_deg", "sigma_m",
+                 "num_inliers", "error_m", "message"]
+UPDATE_COLUMNS = ["t_s", "kind", "nis", "accepted"]
+# Status of a "fused" row: the filter has a state, but no position update (GNSS or street view)
+# was accepted within COASTING_AFTER_S.
+COASTING_AFTER_S = 2.0
+FUSED_STATUSES = ("ok", "coasting", "not_initialized", "no_imu")
+# Everything a run may write into its folder; a run refuses a folder that holds any of them.
+OUTPUT_FILES = ("frames.csv", "updates.csv", "summary.json", "trajectory_fused.tum", "trajectory_streetview.tum",
+                "trajectory_gps.tum", "tracks.geojson", "tracks.gpx", "tracks.kml", "trajectory.png", "errors.png")
+
+
+@dataclass(frozen=True)
+class SequenceRow:
+    """One row of ``frames.csv`` (see :data:`FRAME_COLUMNS`)."""
+
+    frame: int
+    t_s: float
+    source: str  # "fused", "gps", "streetview" or "vo"
+    status: str
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_m: float = math.nan
+    heading_deg: float = math.nan
+    sigma_m: float = math.nan  # horizontal 1-sigma (RMS of the east and north sigmas)
+    num_inliers: int = 0
+    error_m: float = math.nan  # horizontal distance to the ground truth at t_s
+    message: str = ""
+
+
+@dataclass
+class SequenceResult:
+    """What :func:`gsvloc.localize_sequence` computed.
+
+    Attributes:
+        rows: every row of ``frames.csv``, in the order written.
+        updates: every filter update, accepted or rejected.
+        summary: the content of ``summary.json`` (metrics, counts, options, versions).
+        out_dir: where it was written, or None.
+    """
+
+    rows: list[SequenceRow]
+    updates: list[UpdateReport]
+    summary: dict
+    out_dir: Path | None
+
+    def of(self, source: str) -> list[SequenceRow]:
+        """The rows of one source."""
+        return [r for r in self.rows if r.source == source]
+
+    def rmse_m(self, source: str) -> float:
+        """Horizontal RMSE against the ground truth of one source's rows that have an error (NaN if none)."""
+        err = np.array([r.error_m for r in self.of(source) if math.isfinite(r.error_m)])
+        return float(np.sqrt(np.mean(err ** 2))) if len(err) else math.nan
+
+    def statuses(self, source: str) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for r in self.of(source):
+            counts[r.status] = counts.get(r.status, 0) + 1
+        return counts
+
+
+class CsvAppender:
+    """A CSV file written row by row, each row flushed as soon as it is complete."""
+
+    def __init__(self, path: Path, columns: list[str]) -> None:
+        self.path = path
+        self._file = open(path, "x", newline="", encoding="utf-8")
+        self._writer = csv.writer(self._file, lineterminator="\n")
+        self._writer.writerow(columns)
+        self._file.flush()
+
+    def write(self, values) -> None:
+        self._writer.writerow([_cell(v) for v in values])
+        self._file.flush()
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+
+
+def _cell(value) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value).replace(",", ";").replace("\n", " ")
+
+
+class RunWriter:
+    """The rows of a run, kept in memory and, with an output folder, appended to ``frames.csv`` and ``updates.csv``.
+
+    Raises:
+        FileExistsError: the folder already holds one of :data:`OUTPUT_FILES`.
+    """
+
+    def __init__(self, out_dir: Path | None) -> None:
+        self.rows: list[SequenceRow] = []
+        self.frames_csv = self.updates_csv = None
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            for name in OUTPUT_FILES:
+                if (out_dir / name).exists():
+                    raise FileExistsError(f"localize_sequence: {out_dir / name} exists; a run never overwrites "
+                                          f"one (choose another output folder)")
+            self.frames_csv = CsvAppender(out_dir / "frames.csv", FRAME_COLUMNS)
+            self.updates_csv = CsvAppender(out_dir / "updates.csv", UPDATE_COLUMNS)
+
+    def row(self, row: SequenceRow) -> None:
+        self.rows.append(row)
+        if self.frames_csv is not None:
+            self.frames_csv.write([getattr(row, c) for c in FRAME_COLUMNS])
+
+    def update(self, report: UpdateReport) -> None:
+        if self.updates_csv is not None:
+            self.updates_csv.write([report.t_s, report.kind, report.nis, report.accepted])
+
+    def close(self) -> None:
+        for f in (self.frames_csv, self.updates_csv):
+            if f is not None:
+                f.close()
+
+
+def _used(rows: list[SequenceRow], source: str) -> list[SequenceRow]:
+    """The rows of ``source`` with a position that counts (:data:`USED_STATUSES`)."""
+    return [r for r in rows if r.source == source and r.status in USED_STATUSES and math.isfinite(r.lat_deg)]
+
+
+def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateReport], options_dict: dict, *,
+                elapsed_s: float, interrupted: bool, filter_start_t_s: float | None,
+                filter_started_from: str | None, filter_start_error: str) -> dict:
+    """The content of ``summary.json``: per-source counts, errors and APE, updates, cleaning, options, versions."""
+    sources = {}
+    for source in ("fused", "gps", "streetview", "vo"):
+        of_source = [r for r in rows if r.source == source]
+        counts: dict[str, int] = {}
+        for r in of_source:
+            counts[r.status] = counts.get(r.status, 0) + 1
+        entry = {"rows": len(of_source), "statuses": counts}
+        used = _used(rows, source)
+        if drive.polyline_enu is not None and source != "vo":
+            entry["error"] = error_stats([r.error_m for r in used]).to_dict()
+        if drive.truth_t is not None and used:
+            enu = drive.frame.to_enu([r.lat_deg for r in used], [r.lon_deg for r in used],
+                                     [r.alt_m for r in used]).reshape(-1, 3)
+            entry["ape"] = drive_ape(drive, np.array([r.t_s for r in used]), enu)
+        sources[source] = entry
+    kinds: dict[str, dict[str, int]] = {}
+    for r in reports:
+        k = kinds.setdefault(r.kind, {"accepted": 0, "rejected": 0})
+        k["accepted" if r.accepted else "rejected"] += 1
+    return {
+        "drive": drive.name,
+        "num_frames": drive.num_frames,
+        "frames_processed": len({r.frame for r in rows if r.source == "fused"}),
+        "interrupted": interrupted,
+        "elapsed_s": elapsed_s,
+        "filter_start_t_s": filter_start_t_s,
+        "filter_started_from": filter_started_from,
+        "filter_start_error": filter_start_error,
+        "error_metric": ("the paper's: horizontal distance from each estimate to the nearest segment of the "
+                         "ground-truth polyline, metres (error.*); ape.*: time-aligned horizontal APE"),
+        "sources": sources,
+        "updates": kinds,
+        "cleaning": {name: {"input": r.num_input, "non_finite": r.num_non_finite, "duplicates": r.num_duplicates,
+                            "out_of_order": r.num_out_of_order} for name, r in drive.cleaning.items()},
+        "options": _jsonable(options_dict),
+        "versions": {"gsvloc": gsvloc.__version__, "numpy": np.__version__, "opencv_python": cv2.__version__,
+                     "native": _jsonable(gsvloc.build_info())},
+    }
+
+
+def write_outputs(out: Path, drive: Drive, rows: list[SequenceRow],
+                  poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]]) -> dict[str, str]:
+    """Trajectories (TUM), tracks (GeoJSON, GPX, KML) and plots of what was computed; returns the files.
+
+    Args:
+        out: the output folder.
+        drive: the :class:`Drive`.
+        rows: the run's rows.
+        poses: per source, ``(t_s, camera centre ENU, quat_wxyz of enu_from_cam)`` for its TUM file.
+    """
+    files = {}
+    for source, source_poses in poses.items():
+        if source_poses:
+            t, p, q = (np.array(v) for v in zip(*source_poses))
+            files[f"{source}_tum"] = write_tum(out / f"trajectory_{source}.tum", t, p, q).name
+    gps_rows = [r for r in rows if r.source == "gps" and r.status == "ok"]
+    if gps_rows:
+        t = np.array([r.t_s for r in gps_rows])
+        p = drive.frame.to_enu([r.lat_deg for r in gps_rows], [r.lon_deg for r in gps_rows],
+                               [r.alt_m for r in gps_rows]).reshape(-1, 3)
+        files["gps_tum"] = write_tum(out / "trajectory_gps.tum", t, p).name
+    tracks, enu_tracks, errors = {}, {}, {}
+    if drive.polyline_enu is not None:
+        lat, lon, _ = drive.frame.to_geodetic(np.column_stack([drive.polyline_enu, np.zeros(len(drive.polyline_enu))]))
+        tracks["ground_truth"] = Track(np.atleast_1d(lat), np.atleast_1d(lon))
+    for source in ("gps", "streetview", "fused"):
+        used = _used(rows, source)
+        if not used:
+            continue
+        lat, lon, alt, t = (np.array([getattr(r, k) for r in used]) for k in ("lat_deg", "lon_deg", "alt_m", "t_s"))
+        tracks[source] = Track(lat, lon, alt, t)
+        enu_tracks[source] = drive.frame.to_enu(lat, lon, alt).reshape(-1, 3)[:, :2]
+        errors[source] = (t - float(drive.imu.t_s[0]), np.array([r.error_m for r in used]))
+    if tracks:
+        files["geojson"] = write_geojson(out / "tracks.geojson", tracks).name
+        files["gpx"] = write_gpx(out / "tracks.gpx", tracks).name
+        files["kml"] = write_kml(out / "tracks.kml", tracks, name=drive.name).name
+    if enu_tracks:
+        files["trajectory_plot"] = plot_trajectory(out / "trajectory.png", enu_tracks, drive.polyline_enu,
+                                                   title=drive.name).name
+        if drive.polyline_enu is not None:
+            files["error_plot"] = plot_errors(out / "errors.png", errors, xlabel="time from the start (s)",
+                                              title=f"{drive.name}: distance to the ground-truth polyline").name
+    return files
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    return repr(value)
+
+
+__all__ = ["COASTING_AFTER_S", "FRAME_COLUMNS", "FUSED_STATUSES", "OUTPUT_FILES", "UPDATE_COLUMNS", "CsvAppender",
+           "RunWriter", "SequenceResult", "SequenceRow", "run_summary", "write_outputs"]
