@@ -40,6 +40,7 @@ add_library(gsvloc_core STATIC
   cpp/src/build_info.cc
   cpp/src/camera.cc
   cpp/src/features.cc
+  cpp/src/geodesy.cc
   cpp/src/geometry.cc
   cpp/src/kvld.cc
   cpp/src/kvld_graph.cc
@@ -74,6 +75,7 @@ if(GSVLOC_BUILD_PYTHON)
     cpp/bindings/bind_bundle.cc
     cpp/bindings/bind_camera.cc
     cpp/bindings/bind_features.cc
+    cpp/bindings/bind_geodesy.cc
     cpp/bindings/bind_kvld.cc
     cpp/bindings/bind_render.cc
     cpp/bindings/helpers.cc

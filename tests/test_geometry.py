@@ -78,3 +78,30 @@ def test_bad_inputs_raise():
         gsvloc.estimate_camera_pose(np.full((8, 3), np.nan), np.zeros((8, 2)), camera)
     with pytest.raises(ValueError, match="confidence"):
         gsvloc.estimate_camera_pose(np.zeros((8, 3)), np.zeros((8, 2)), camera, gsvloc.PnpOptions(confidence=1.0))
+
+
+def test_local_frame_agrees_with_an_independent_geodesy_library():
+    import pymap3d
+
+    frame = gsvloc.LocalFrame(50.1109, 8.6821, 112.0)  # Frankfurt
+    rng = np.random.default_rng(0)
+    lat = 50.1109 + rng.normal(0.0, 0.02, 500)
+    lon = 8.6821 + rng.normal(0.0, 0.02, 500)
+    alt = rng.normal(100.0, 20.0, 500)
+    enu = frame.to_enu(lat, lon, alt)
+    reference = np.stack(pymap3d.geodetic2enu(lat, lon, alt, 50.1109, 8.6821, 112.0, deg=True), axis=-1)
+    np.testing.assert_allclose(enu, reference, atol=1e-6)
+    back = frame.to_geodetic(enu)
+    np.testing.assert_allclose(back[0], lat, atol=1e-10)
+    np.testing.assert_allclose(back[1], lon, atol=1e-10)
+    np.testing.assert_allclose(back[2], alt, atol=1e-6)
+    ecef = gsvloc._core.ecef_from_geodetic(np.column_stack([lat, lon, alt]))
+    np.testing.assert_allclose(ecef, np.stack(pymap3d.geodetic2ecef(lat, lon, alt, deg=True), axis=-1), atol=1e-6)
+    np.testing.assert_allclose(gsvloc._core.geodetic_from_ecef(ecef)[:, 0], lat, atol=1e-10)
+    # Shapes follow the inputs; an unknown position stays unknown; a latitude beyond the pole is an error.
+    assert frame.to_enu(50.0, 8.0).shape == (3,) and frame.to_enu(lat.reshape(20, 25), lon.reshape(20, 25)).shape \
+        == (20, 25, 3)
+    assert frame.to_geodetic(np.zeros((0, 2)))[0].shape == (0,)
+    assert np.isnan(frame.to_enu(np.nan, 8.0)).all()
+    with pytest.raises(ValueError, match="latitude must be in"):
+        frame.to_enu(91.0, 8.0)

@@ -11,6 +11,7 @@
 namespace gsvloc {
 namespace bindings {
 
+void BindGeodesy(pybind11::module_& m);      // bind_geodesy.cc: WGS-84 <-> ENU, ECEF.
 void BindCamera(pybind11::module_& m);       // bind_camera.cc: Camera.
 void BindRender(pybind11::module_& m);       // bind_render.cc: Scene.
 void BindBackproject(pybind11::module_& m);  // bind_backproject.cc: backproject, panorama geometry.

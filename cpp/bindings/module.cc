@@ -47,6 +47,7 @@ PYBIND11_MODULE(_core, m) {
 
   // Registration order matters where a signature names another binding's
   // type (Camera before backproject, Features before kvld_filter, ...).
+  gsvloc::bindings::BindGeodesy(m);
   gsvloc::bindings::BindCamera(m);
   gsvloc::bindings::BindRender(m);
   gsvloc::bindings::BindBackproject(m);

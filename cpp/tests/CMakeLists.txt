@@ -9,6 +9,7 @@ add_executable(gsvloc_tests
   camera_test.cc
   cost_functions_test.cc
   features_test.cc
+  geodesy_test.cc
   kvld_test.cc
   render_test.cc
 )

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'MatchOptions', 'Matches', 'PnpOptions', 'PnpResult', 'Scene', 'SiftOptions', 'Triangulation', 'TriangulationOptions', 'backproject', 'build_info', 'enu_direction_from_pano_pixel', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'triangulate_from_panoramas']
+__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'MatchOptions', 'Matches', 'PnpOptions', 'PnpResult', 'Scene', 'SiftOptions', 'Triangulation', 'TriangulationOptions', 'backproject', 'build_info', 'ecef_from_geodetic', 'enu_direction_from_pano_pixel', 'enu_from_geodetic', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'geodetic_from_ecef', 'geodetic_from_enu', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'triangulate_from_panoramas']
 class GsvlocError(RuntimeError):
     pass
 class Camera:
@@ -1167,6 +1167,11 @@ def build_info() -> dict[str, str]:
         dict with keys gsvloc, eigen, ceres, opencv (runtime), flann,
         geographiclib, openmp and compiler.
     """
+def ecef_from_geodetic(points: typing.Any) -> numpy.ndarray:
+    """
+    Earth-centred, Earth-fixed metres of WGS-84 (lat_deg, lon_deg, alt_m) rows
+    (GeographicLib's Geocentric).
+    """
 def enu_direction_from_pano_pixel(uv: typing.Any, pano_width: typing.SupportsInt | typing.SupportsIndex, pano_height: typing.SupportsInt | typing.SupportsIndex, pano_heading_deg: typing.SupportsFloat | typing.SupportsIndex = 0.0) -> numpy.ndarray:
     """
     Unit ENU directions of continuous panorama pixel coordinates.
@@ -1180,6 +1185,18 @@ def enu_direction_from_pano_pixel(uv: typing.Any, pano_width: typing.SupportsInt
     
     Returns:
         (N, 3) or (3,) float64 unit directions in ENU.
+    """
+def enu_from_geodetic(points: typing.Any, origin: typing.Any) -> numpy.ndarray:
+    """
+    Local East-North-Up coordinates of WGS-84 points (GeographicLib's LocalCartesian).
+    
+    Args:
+        points: (N, 3) or (3,) rows of (lat_deg, lon_deg, alt_m), alt ellipsoidal.
+        origin: (lat_deg, lon_deg, alt_m) of the frame's origin.
+    
+    Returns:
+        (N, 3) or (3,) ENU metres. A row with a non-finite value gives NaN; a
+        latitude outside [-90, 90] raises ValueError.
     """
 def enu_from_pano(heading_deg: typing.SupportsFloat | typing.SupportsIndex, pitch_deg: typing.SupportsFloat | typing.SupportsIndex = 0.0, roll_deg: typing.SupportsFloat | typing.SupportsIndex = 0.0) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
     """
@@ -1221,6 +1238,16 @@ def extract_features(image: typing.Any, options: typing.Any = None) -> Features:
     
     Returns:
         gsvloc.Features, strongest first; deterministic.
+    """
+def geodetic_from_ecef(ecef: typing.Any) -> numpy.ndarray:
+    """
+    WGS-84 (lat_deg, lon_deg, alt_m) rows of ECEF points: the inverse of
+    ecef_from_geodetic.
+    """
+def geodetic_from_enu(enu: typing.Any, origin: typing.Any) -> numpy.ndarray:
+    """
+    WGS-84 (lat_deg, lon_deg, alt_m) rows of local ENU points: the inverse of
+    enu_from_geodetic.
     """
 def kvld_filter(image_a: typing.Any, image_b: typing.Any, features_a: Features, features_b: Features, matches: Matches, options: typing.Any = None) -> KvldResult:
     """

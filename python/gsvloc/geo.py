@@ -1,4 +1,4 @@
-"""Geodesy: WGS-84 geodetic coordinates and a local ENU frame, through pymap3d.
+"""Geodesy: WGS-84 geodetic coordinates and a local ENU frame, through GeographicLib in the core.
 
 Convention:
     Geodetic order is (lat_deg, lon_deg, alt_m) on WGS-84 (alt is ellipsoidal
@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
+
+from gsvloc import _core
 
 
 @dataclass(frozen=True)
@@ -34,8 +35,8 @@ class LocalFrame:
         lat = np.asarray(lat_deg, dtype=np.float64)
         lon = np.asarray(lon_deg, dtype=np.float64)
         alt = np.full(np.broadcast(lat, lon).shape, self.alt_m) if alt_m is None else np.asarray(alt_m, np.float64)
-        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, self.lat_deg, self.lon_deg, self.alt_m, deg=True)
-        return np.stack(np.broadcast_arrays(e, n, u), axis=-1)
+        points = np.stack(np.broadcast_arrays(lat, lon, alt), axis=-1)
+        return _core.enu_from_geodetic(points.reshape(-1, 3), self._origin).reshape(points.shape)
 
     def to_geodetic(self, enu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lat_deg, lon_deg, alt_m) of ENU points given as (..., 3) or (..., 2) (up = 0)."""
@@ -43,9 +44,14 @@ class LocalFrame:
         if enu.shape[-1] not in (2, 3):
             raise ValueError(f"LocalFrame.to_geodetic: enu must have shape (..., 2) or (..., 3) (got {enu.shape})")
         up = enu[..., 2] if enu.shape[-1] == 3 else np.zeros(enu.shape[:-1])
-        lat, lon, alt = pymap3d.enu2geodetic(enu[..., 0], enu[..., 1], up, self.lat_deg, self.lon_deg, self.alt_m,
-                                             deg=True)
-        return np.asarray(lat), np.asarray(lon), np.asarray(alt)
+        points = np.concatenate([enu[..., :2], up[..., None]], axis=-1)
+        lat, lon, alt = np.moveaxis(_core.geodetic_from_enu(points.reshape(-1, 3), self._origin)
+                                    .reshape(points.shape), -1, 0)
+        return lat, lon, alt
+
+    @property
+    def _origin(self) -> tuple[float, float, float]:
+        return (float(self.lat_deg), float(self.lon_deg), float(self.alt_m))
 
 
 def wrap_deg(angle_deg):
