@@ -39,6 +39,30 @@ inline void Scatter(const float* weights, const std::int32_t* bins, int begin, i
   if (k < end) hist0[bins[k]] += weights[k];
 }
 
+// The rows of a disk of radius r about row yc that lie inside the level's
+// one-pixel border, [*y_lo, *y_hi]; false when there are none (also for a NaN
+// centre).
+__attribute__((always_inline)) inline bool DiskRows(const KvldPyramid::Level& level, float yc, float r,
+                                                    int* y_lo, int* y_hi) {
+  const float lo = std::max(1.0f, std::ceil(yc - r));
+  const float hi = std::min(static_cast<float>(level.height - 2), std::floor(yc + r));
+  if (!(lo <= hi)) return false;
+  *y_lo = static_cast<int>(lo);
+  *y_hi = static_cast<int>(hi);
+  return true;
+}
+
+// Row y of that disk: the squared row offset from the centre and the disk's
+// half-width on the row; false when the row misses the disk.
+__attribute__((always_inline)) inline bool DiskRow(int y, float yc, float r2, float* fy2, float* half) {
+  const float fy = static_cast<float>(y) - yc;
+  *fy2 = fy * fy;
+  const float rest = r2 - *fy2;
+  if (rest < 0.0f) return false;
+  *half = std::sqrt(rest);
+  return true;
+}
+
 // Accumulates one disk's 24-bin histogram of gradient directions relative to
 // main_bins, weighted by the Gaussian of the distance to (xc, yc) times the
 // gradient norm, into hist0 and hist1 (alternate pixels, which shortens the
@@ -51,21 +75,16 @@ __attribute__((always_inline)) inline void DiskHistogram(
   constexpr int kChunk = 32;
   const float r2 = r * r;
   const float inv_spread = 1.0f / (kGaussianSpread * r2);
-  const float y_lo = std::max(1.0f, std::ceil(yc - r));
-  const float y_hi = std::min(static_cast<float>(level.height - 2),
-                              std::floor(yc + r));
-  if (!(y_lo <= y_hi)) return;  // Also false for NaN.
+  int y_lo, y_hi;
+  if (!DiskRows(level, yc, r, &y_lo, &y_hi)) return;
   const float x_min = 1.0f;
   const float x_max = static_cast<float>(level.width - 2);
   const int w = level.width;
   alignas(32) float weights[kChunk];
   alignas(32) std::int32_t bins[kChunk];
-  for (int y = static_cast<int>(y_lo); y <= static_cast<int>(y_hi); ++y) {
-    const float fy = static_cast<float>(y) - yc;
-    const float fy2 = fy * fy;
-    const float rest = r2 - fy2;
-    if (rest < 0.0f) continue;
-    const float half = std::sqrt(rest);
+  for (int y = y_lo; y <= y_hi; ++y) {
+    float fy2, half;
+    if (!DiskRow(y, yc, r2, &fy2, &half)) continue;
     const float x_lo = std::max(x_min, std::ceil(xc - half));
     const float x_hi = std::min(x_max, std::floor(xc + half));
     if (!(x_lo <= x_hi)) continue;
@@ -100,10 +119,8 @@ __attribute__((always_inline)) inline void DiskHistogramNarrow(
     float main_bins, float* __restrict hist0, float* __restrict hist1) {
   const float r2 = r * r;
   const float inv_spread = 1.0f / (kGaussianSpread * r2);
-  const float y_lo = std::max(1.0f, std::ceil(yc - r));
-  const float y_hi = std::min(static_cast<float>(level.height - 2),
-                              std::floor(yc + r));
-  if (!(y_lo <= y_hi)) return;  // Also false for NaN.
+  int y_lo, y_hi;
+  if (!DiskRows(level, yc, r, &y_lo, &y_hi)) return;
   const int w = level.width;
   // First column of the lanes: the disk's first column, kept inside the row.
   const float first = std::min(std::max(std::ceil(xc - r), 0.0f),
@@ -120,12 +137,10 @@ __attribute__((always_inline)) inline void DiskHistogramNarrow(
   const float x_max = static_cast<float>(w - 2) - first;
   alignas(32) float weights[kLanes];
   alignas(32) std::int32_t bins[kLanes];
-  for (int y = static_cast<int>(y_lo); y <= static_cast<int>(y_hi); ++y) {
-    const float fy = static_cast<float>(y) - yc;
-    const float fy2 = fy * fy;
+  for (int y = y_lo; y <= y_hi; ++y) {
+    float fy2, half;
+    if (!DiskRow(y, yc, r2, &fy2, &half)) continue;
     const float rest = r2 - fy2;
-    if (rest < 0.0f) continue;
-    const float half = std::sqrt(rest);
     const float k_lo = std::max(x_min, std::ceil(xc - half) - first);
     const float k_hi = std::min(x_max, std::floor(xc + half) - first);
     if (!(k_lo <= k_hi)) continue;
