@@ -38,6 +38,7 @@ add_library(gsvloc_core STATIC
   cpp/src/absolute_pose.cc
   cpp/src/backproject.cc
   cpp/src/build_info.cc
+  cpp/src/bundle_init.cc
   cpp/src/camera.cc
   cpp/src/features.cc
   cpp/src/geodesy.cc
