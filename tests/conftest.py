@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
 import pytest
+
+from gsvloc.sim.simulate import SimulationOptions, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
@@ -43,3 +46,22 @@ def taipei_pano() -> np.ndarray:
 def taipei_small(taipei_pano) -> np.ndarray:
     """The real panorama reduced to 2048x1024 for the many-pose tests."""
     return cv2.resize(taipei_pano, (2048, 1024), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="session")
+def simulated_drive(tmp_path_factory) -> Callable[[SimulationOptions], Path]:
+    """``simulated_drive(options)``: the folder of the drive ``options`` simulates, made once per session.
+
+    Modules asking for the same options share one folder: treat it as read-only.
+    """
+    drives: dict[str, Path] = {}
+
+    def folder(options: SimulationOptions) -> Path:
+        key = repr(options)
+        if key not in drives:
+            out = tmp_path_factory.mktemp("drive") / "drive"
+            simulate(out, options, progress=False, photo_dir=SHARED_DATA)
+            drives[key] = out
+        return drives[key]
+
+    return folder

@@ -9,10 +9,8 @@ import pytest
 
 import gsvloc
 from gsvloc.geo import wrap_deg
-from gsvloc.sim.simulate import SimulationOptions, simulate
+from gsvloc.sim.simulate import SimulationOptions
 from gsvloc.sim.trajectory import RouteOptions
-
-from conftest import SHARED_DATA
 
 pytestmark = [pytest.mark.integration]
 
@@ -24,10 +22,8 @@ FRAMES = list(range(0, 26, 2))  # frames along the straights and the first turn
 
 
 @pytest.fixture(scope="module")
-def drive(tmp_path_factory):
-    out = tmp_path_factory.mktemp("localize") / "drive"
-    simulate(out, DRIVE, progress=False, photo_dir=SHARED_DATA)
-    return gsvloc.Dataset.open(out)
+def drive(simulated_drive):
+    return gsvloc.Dataset.open(simulated_drive(DRIVE))
 
 
 def panoramas_of(dataset, truth: bool):

@@ -14,7 +14,7 @@ import pytest
 import gsvloc
 from gsvloc import cli, sequence
 from gsvloc.sequence import FRAME_COLUMNS, FUSED_STATUSES, SequenceOptions, localize_sequence
-from gsvloc.sim.simulate import SimulationOptions, simulate
+from gsvloc.sim.simulate import SimulationOptions
 from gsvloc.sim.trajectory import RouteOptions
 
 from conftest import SHARED_DATA, shared_file
@@ -28,10 +28,8 @@ DRIVE = SimulationOptions(seed=3, route=RouteOptions(length_m=250.0, num_turns=2
 
 
 @pytest.fixture(scope="module")
-def drive_path(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sequence") / "drive"
-    simulate(out, DRIVE, progress=False, photo_dir=SHARED_DATA)
-    return out
+def drive_path(simulated_drive):
+    return simulated_drive(DRIVE)
 
 
 @pytest.fixture(scope="module")
