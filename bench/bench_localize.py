@@ -60,7 +60,6 @@ def main() -> None:
         ds = gsvloc.Dataset.open(Path(tmp) / "drive")
         panoramas = [gsvloc.Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
                                      image_path=ds.panorama_path(r.pano_id)) for r in ds.panoramas]
-        gt = ds.ground_truth
         frames = list(range(min(args.frames, ds.num_frames)))
         print(f"{len(frames)} frames {ds.camera.width}x{ds.camera.height}, 4 panoramas of 4096x2048 per frame, "
               f"threads={args.threads or 'default'}\n")

@@ -132,8 +132,10 @@ __all__ = [
     "triangulate_from_panoramas",
     "virtual_cam_angles",
     "evaluate",
+    "headings",
     "ins",
     "plots",
+    "protocol",
     "report",
     "vo",
 ]
