@@ -22,7 +22,7 @@ import numpy as np
 
 from gsvloc._core import Camera
 from gsvloc.dataset import Dataset
-from gsvloc.evaluate import ape
+from gsvloc.evaluate import APE_MAX_DT_S, ape_summary
 from gsvloc.fusion.cleaning import CleaningReport, cleaned_gps, cleaned_imu
 from gsvloc.geo import LocalFrame
 from gsvloc.io import InputError
@@ -34,7 +34,6 @@ from gsvloc.types import GpsFixes, ImuSamples, PoseSeries
 if TYPE_CHECKING:
     from gsvloc.sequence import SequenceOptions
 
-APE_MAX_DT_S = 0.01  # nearest-timestamp association of the APE, as evo's default
 
 
 @dataclass
@@ -94,15 +93,12 @@ class Drive:
 def drive_ape(drive: Drive, t_s: np.ndarray, enu: np.ndarray, alignment: str = "none") -> dict:
     """Horizontal APE of estimates against the drive's timestamped ground truth, as a JSON-ready dict.
 
-    Nearest-timestamp association within :data:`APE_MAX_DT_S` (evo's default). When no
-    estimate has a ground-truth time that near, the dict holds ``error`` instead of figures.
+    :func:`gsvloc.evaluate.ape_summary` on the drive's truth: nearest-timestamp association
+    within :data:`APE_MAX_DT_S` (evo's default); when no estimate has a ground-truth time
+    that near, the dict holds ``error`` instead of figures.
     """
-    try:
-        result = ape(t_s, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment=alignment,
-                     max_dt_s=APE_MAX_DT_S)
-    except ValueError as exc:  # e.g. no estimate within max_dt_s of a ground-truth time
-        return {"error": str(exc)}
-    return {"description": result.describe(), **result.stats.to_dict()}
+    return ape_summary(t_s, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment=alignment,
+                       max_dt_s=APE_MAX_DT_S)
 
 
 def open_drive(source: Dataset | Comma2k19Segment | str | os.PathLike, options: SequenceOptions | None = None, *,
