@@ -270,6 +270,10 @@ Each field's docstring gives its units.
                      "initialize(): Sampson error of an 8-point RANSAC inlier, pixels in the phone frame.")
       .def_readwrite("essential_iterations", &gsvloc::BundleOptions::essential_iterations,
                      "initialize(): RANSAC iterations per (frame, panorama) pair.")
+      .def_readwrite("max_start_prior_sigmas", &gsvloc::BundleOptions::max_start_prior_sigmas,
+                     "initialize(): a start further from the phone prior than this many of its sigmas "
+                     "(horizontally) is not used (PnP falls back to the best pair's start, else the "
+                     "initialisation fails); 3.72 is the 99.9 % gate of 2 degrees of freedom; 0: off.")
       .def_readwrite("min_pair_matches", &gsvloc::BundleOptions::min_pair_matches,
                      "initialize(): a pair needs this many tracks (and inliers) for an essential matrix.")
       .def_readwrite("seed", &gsvloc::BundleOptions::seed,

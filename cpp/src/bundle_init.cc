@@ -199,6 +199,14 @@ double MaxTriangulationRms(const BundleOptions& options) {
   return options.tukey_c * options.bearing_sigma_rad + pano_rotation_deg * kDegToRad;
 }
 
+// Whether a start centre lies outside the phone prior's gate (never without
+// a prior or with the gate off).
+bool OutsidePriorGate(const BundleInput& input, const BundleOptions& options, const Eigen::Vector3d& center_enu) {
+  if (input.prior_position_sigma_m <= 0.0 || options.max_start_prior_sigmas <= 0.0) return false;
+  const double distance = (center_enu - input.prior_center_enu).head<2>().norm();
+  return distance > options.max_start_prior_sigmas * input.prior_position_sigma_m;
+}
+
 }  // namespace
 
 BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& options) {
@@ -316,6 +324,15 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
   // The metric points come first; the pair-scaled ones only when those fail.
   PnpResult pnp = PoseFromPoints(input, init.points_enu, has_metric, options, nullptr);
   if (pnp.status != PnpStatus::kOk) pnp = PoseFromPoints(input, init.points_enu, init.valid, options, nullptr);
+  // A PnP start far outside the prior comes from points that the panoramas'
+  // metadata errors put in the wrong place; the pair's own start is used then.
+  if (pnp.status == PnpStatus::kOk && OutsidePriorGate(input, options, pnp.center_enu)) {
+    pnp.status = PnpStatus::kDegenerateGeometry;
+  }
+  if (source >= 0 && pnp.status != PnpStatus::kOk && OutsidePriorGate(input, options, init.center_enu)) {
+    init.status = BundleStatus::kInitializationFailed;
+    return init;
+  }
   if (pnp.status != PnpStatus::kOk && source < 0) {
     init.status = BundleStatus::kInitializationFailed;
     return init;
@@ -364,7 +381,7 @@ BundleInit InitializeFromPanoramas(const BundleInput& input, const BundleOptions
   }
   std::vector<int> inliers;
   const PnpResult pnp = PoseFromPoints(input, init.points_enu, triangulated, options, &inliers);
-  if (pnp.status != PnpStatus::kOk) {
+  if (pnp.status != PnpStatus::kOk || OutsidePriorGate(input, options, pnp.center_enu)) {
     init.status = BundleStatus::kInitializationFailed;
     return init;
   }

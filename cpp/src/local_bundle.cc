@@ -548,6 +548,9 @@ bool BundleOptions::Check(std::string* error) const {
   if (!positive(essential_threshold_px)) return fail("essential_threshold_px must be finite and > 0");
   if (essential_iterations < 1) return fail("essential_iterations must be >= 1");
   if (min_pair_matches < 8) return fail("min_pair_matches must be >= 8 (the 8-point algorithm)");
+  if (!(max_start_prior_sigmas >= 0.0) || !std::isfinite(max_start_prior_sigmas)) {
+    return fail("max_start_prior_sigmas must be finite and >= 0");
+  }
   return true;
 }
 

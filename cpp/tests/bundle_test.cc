@@ -308,6 +308,7 @@ TEST(BundleOptions, DefaultsAreValidAndEachBadValueIsNamed) {
     add("essential_threshold_px", [](BundleOptions* o) { o->essential_threshold_px = 0.0; });
     add("essential_iterations", [](BundleOptions* o) { o->essential_iterations = 0; });
     add("min_pair_matches", [](BundleOptions* o) { o->min_pair_matches = 7; });
+    add("max_start_prior_sigmas", [](BundleOptions* o) { o->max_start_prior_sigmas = -1.0; });
     return out;
   }();
   const BundleScene scene = MakeBundleScene(20, 0.0, 1);
@@ -840,4 +841,32 @@ TEST(LocalBundle, FixedPoseStartFromPanoramaTriangulationAndPnp) {
 }
 
 }  // namespace
+// A start far outside the phone prior's gate is not used: with the true pose
+// 40 m from a prior of sigma 5 m (gate 3.72 sigma = 18.6 m) neither
+// initialisation gives a start; within the gate, with the gate off or
+// without a prior both do.
+TEST(LocalBundle, StartsOutsideThePriorGateAreNotUsed) {
+  BundleScene scene = MakeBundleScene(80, 0.2, 11);
+  BundleOptions fixed;
+  fixed.fix_panoramas = true;
+  const BundleOptions free = FreePanoramasWithPrior();
+  const auto statuses = [&](const Eigen::Vector3d& prior_offset, double sigma_m, double gate) {
+    BundleInput input = scene.input;
+    input.prior_center_enu = scene.center_enu + prior_offset;
+    input.prior_position_sigma_m = sigma_m;
+    BundleOptions f = fixed, b = free;
+    f.max_start_prior_sigmas = b.max_start_prior_sigmas = gate;
+    return std::make_pair(InitializeFromPanoramas(input, f).status, InitializeLocalBundle(input, b).status);
+  };
+  const auto failed = std::make_pair(BundleStatus::kInitializationFailed, BundleStatus::kInitializationFailed);
+  const auto ok = std::make_pair(BundleStatus::kOk, BundleStatus::kOk);
+  EXPECT_EQ(statuses(Eigen::Vector3d(40.0, 0.0, 0.0), 5.0, 3.72), failed);
+  EXPECT_EQ(statuses(Eigen::Vector3d(0.0, -30.0, 0.0), 5.0, 3.72), failed);
+  EXPECT_EQ(statuses(Eigen::Vector3d(10.0, 0.0, 0.0), 5.0, 3.72), ok);
+  EXPECT_EQ(statuses(Eigen::Vector3d(40.0, 0.0, 0.0), 5.0, 0.0), ok);
+  EXPECT_EQ(statuses(Eigen::Vector3d(40.0, 0.0, 0.0), 0.0, 3.72), ok);
+  // Height does not count: the prior constrains east and north only.
+  EXPECT_EQ(statuses(Eigen::Vector3d(0.0, 0.0, 40.0), 5.0, 3.72), ok);
+}
+
 }  // namespace gsvloc

@@ -830,6 +830,14 @@ class BundleOptions:
     def max_position_sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
+    def max_start_prior_sigmas(self) -> float:
+        """
+        initialize(): a start further from the phone prior than this many of its sigmas (horizontally) is not used (PnP falls back to the best pair's start, else the initialisation fails); 3.72 is the 99.9 % gate of 2 degrees of freedom; 0: off.
+        """
+    @max_start_prior_sigmas.setter
+    def max_start_prior_sigmas(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
     def min_depth_m(self) -> float:
         """
         Points nearer the initial phone pose (or behind it) are dropped, metres.

@@ -101,6 +101,12 @@ struct BundleOptions {
   double essential_threshold_px = 3.0; // px (phone), Sampson error of an 8-point RANSAC inlier.
   int essential_iterations = 400;      // RANSAC iterations per (frame, panorama) pair.
   int min_pair_matches = 15;           // A pair needs this many tracks (and inliers) for an essential matrix.
+  // A start whose centre lies further from the phone prior than this many of
+  // its sigmas (horizontally) is not used: the PnP start then falls back to
+  // the best pair's, or the initialisation fails. 3.72 is the 99.9 % gate of
+  // two degrees of freedom; 0 switches the gate off (and so does a prior
+  // sigma of 0).
+  double max_start_prior_sigmas = 3.72;
   unsigned int seed = 0;               // RANSAC seed; results are deterministic.
   bool Check(std::string* error) const;
 };
