@@ -1,7 +1,7 @@
 """Drives as :func:`gsvloc.localize_sequence` sees them, whatever their source.
 
 :func:`open_drive` adapts a :class:`gsvloc.Dataset` (a simulated or recorded
-drive in gsvloc's format), a :class:`gsvloc.readers.Comma2k19Segment` (IMU, GNSS
+drive in gsvloc's format), a :class:`gsvloc.types.Comma2k19Segment` (IMU, GNSS
 and speed, no images), or a folder holding either, into a :class:`Drive`, with
 its logs cleaned (:func:`gsvloc.fusion.clean_samples`).
 
@@ -27,9 +27,9 @@ from gsvloc.fusion.cleaning import CleaningReport, cleaned_gps, cleaned_imu
 from gsvloc.geo import LocalFrame
 from gsvloc.io import InputError
 from gsvloc.localize import Panorama
-from gsvloc.readers import Comma2k19Segment, GnssCourse, SpeedSamples, read_comma2k19
+from gsvloc.readers import read_comma2k19
 from gsvloc.store import PanoramaStore
-from gsvloc.types import GpsFixes, ImuSamples, PoseSeries
+from gsvloc.types import Comma2k19Segment, GnssCourse, GpsFixes, ImuSamples, PoseSeries, SpeedSamples
 
 if TYPE_CHECKING:
     from gsvloc.sequence import SequenceOptions

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gsvloc.readers import GnssCourse
+from gsvloc.types import GnssCourse
 from gsvloc.types import GpsFixes, ImuSamples
 
 

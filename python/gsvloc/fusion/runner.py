@@ -18,7 +18,7 @@ from gsvloc.fusion.state import POSITION
 from gsvloc.fusion.update import UpdateReport
 from gsvloc.geo import LocalFrame
 from gsvloc.geometry import heading_deg_of
-from gsvloc.readers import GnssCourse, SpeedSamples
+from gsvloc.types import GnssCourse, SpeedSamples
 from gsvloc.types import GpsFixes, ImuSamples
 
 MIN_START_SPEED_M_S = 2.0  # a course below this speed gives no heading to start from
@@ -64,7 +64,7 @@ def course_from_fixes(gps: GpsFixes, frame: LocalFrame, *, min_baseline_m: float
     Differencing cancels most of a receiver's slowly varying error.
 
     Returns:
-        A :class:`gsvloc.readers.GnssCourse` row-aligned with ``gps``.
+        A :class:`gsvloc.types.GnssCourse` row-aligned with ``gps``.
     """
     enu = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m)[:, :2]
     t = np.asarray(gps.t_s, float)
@@ -101,8 +101,8 @@ class InsRunner:
         imu: :class:`gsvloc.types.ImuSamples` (device FRD axes).
         gps: :class:`gsvloc.types.GpsFixes`.
         frame: the :class:`gsvloc.LocalFrame` of the ENU coordinates.
-        course: the GNSS course (:class:`gsvloc.readers.GnssCourse`), or None.
-        speed: the vehicle speed (:class:`gsvloc.readers.SpeedSamples`, e.g. CAN), or None.
+        course: the GNSS course (:class:`gsvloc.types.GnssCourse`), or None.
+        speed: the vehicle speed (:class:`gsvloc.types.SpeedSamples`, e.g. CAN), or None.
         options: :class:`InsOptions`.
         gps_outage_s: ``(t0, t1)``: GNSS fixes in this time span are dropped.
         gps_latency_s: a fix logged at ``t`` is the position at ``t - gps_latency_s``; it is
