@@ -325,19 +325,14 @@ BundleInit InitializeLocalBundle(const BundleInput& input, const BundleOptions& 
   PnpResult pnp = PoseFromPoints(input, init.points_enu, has_metric, options, nullptr);
   if (pnp.status != PnpStatus::kOk) pnp = PoseFromPoints(input, init.points_enu, init.valid, options, nullptr);
   // A PnP start far outside the prior comes from points that the panoramas'
-  // metadata errors put in the wrong place; the pair's own start is used then.
-  if (pnp.status == PnpStatus::kOk && OutsidePriorGate(input, options, pnp.center_enu)) {
-    pnp.status = PnpStatus::kDegenerateGeometry;
-  }
-  if (source >= 0 && pnp.status != PnpStatus::kOk && OutsidePriorGate(input, options, init.center_enu)) {
+  // metadata errors put in the wrong place; the pair's own start is used then,
+  // if it lies inside the gate.
+  const bool use_pnp = pnp.status == PnpStatus::kOk && !OutsidePriorGate(input, options, pnp.center_enu);
+  if (!use_pnp && (source < 0 || OutsidePriorGate(input, options, init.center_enu))) {
     init.status = BundleStatus::kInitializationFailed;
     return init;
   }
-  if (pnp.status != PnpStatus::kOk && source < 0) {
-    init.status = BundleStatus::kInitializationFailed;
-    return init;
-  }
-  if (pnp.status == PnpStatus::kOk) {
+  if (use_pnp) {
     init.enu_from_cam = pnp.enu_from_cam;
     init.center_enu = pnp.center_enu;
     const Camera& cam = input.camera;

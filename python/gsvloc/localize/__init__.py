@@ -170,12 +170,10 @@ def _check_arguments(frame, panoramas, camera, prior, variants) -> tuple[np.ndar
     all_options = [LocalizeOptions.coerce(v, "localize_frame") for v in variants]
     if not all_options:
         raise ValueError("localize_frame_variants: variants must hold at least one set of options")
+    first = _matching_values(all_options[0])
     for other in all_options[1:]:
-        differ = [name for name in MATCHING_FIELDS if getattr(other, name) != getattr(all_options[0], name)]
-        differ = [f"{name}.{key}" for name in differ if hasattr(getattr(other, name), "to_dict")
-                  for key, value in getattr(other, name).to_dict().items()
-                  if getattr(getattr(all_options[0], name), key) != value] + \
-            [name for name in differ if not hasattr(getattr(other, name), "to_dict")]
+        values = _matching_values(other)
+        differ = [key for key, value in first.items() if values[key] != value]
         if differ:
             raise ValueError(f"localize_frame_variants: variants must agree on the matching options (they differ "
                              f"in {', '.join(differ)})")
@@ -185,6 +183,16 @@ def _check_arguments(frame, panoramas, camera, prior, variants) -> tuple[np.ndar
     if prior is None and source.store is not None:
         raise ValueError("localize_frame: a PanoramaStore needs a prior to search near")
     return grey, all_options, source
+
+
+def _matching_values(options: LocalizeOptions) -> dict[str, Any]:
+    """The :data:`MATCHING_FIELDS` of ``options``, a nested stage's fields as ``"sift.max_features"``."""
+    values: dict[str, Any] = {}
+    for name in MATCHING_FIELDS:
+        value = getattr(options, name)
+        nested = value.to_dict() if hasattr(value, "to_dict") else None
+        values.update({f"{name}.{k}": v for k, v in nested.items()} if nested is not None else {name: value})
+    return values
 
 
 def _check_frame(frame, camera: _core.Camera) -> np.ndarray:
