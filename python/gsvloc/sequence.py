@@ -48,6 +48,7 @@ from gsvloc.io import InputError, write_json_atomic
 from gsvloc.localize import FrameResult, LocalizeOptions, Prior, localize_frame, virtual_cam_angles
 from gsvloc.outputs import (COASTING_AFTER_S, FRAME_COLUMNS, FUSED_STATUSES, OUTPUT_FILES, UPDATE_COLUMNS, RunWriter,
                             SequenceResult, SequenceRow, run_summary, write_outputs)
+from gsvloc.progress import progress as show_progress
 from gsvloc.vo import VisualOdometry, VoOptions, translation_norm_between
 
 
@@ -422,9 +423,7 @@ def localize_sequence(dataset, options: SequenceOptions | Mapping[str, Any] | No
     start = time.perf_counter()
     interrupted = True
     try:
-        from tqdm import tqdm
-
-        for i in tqdm(range(count), desc=drive.name, unit="frame", disable=not progress, dynamic_ncols=True):
+        for i in show_progress(range(count), drive.name, "frame", enabled=progress):
             run.frame(i)
         interrupted = False
     finally:

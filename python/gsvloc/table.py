@@ -34,6 +34,7 @@ from gsvloc.evaluate import distance_to_polyline, error_stats
 from gsvloc.io import InputError, write_bytes_atomic, write_json_atomic
 from gsvloc.ins import course_from_fixes, enu_from_body
 from gsvloc.localize import LocalizeOptions, Prior, localize_frame_variants, virtual_cam_angles
+from gsvloc.progress import progress as show_progress
 from gsvloc.report import write_csv_atomic
 
 STRATEGIES = (
@@ -131,8 +132,6 @@ def reproduce_table(dataset, *, every: int = 10, ns: Sequence[int] = (1, 2, 3, 4
         InputError: the drive lacks images, panoramas, GNSS or ground truth.
         ValueError: bad arguments.
     """
-    from tqdm import tqdm
-
     from gsvloc.sequence import open_drive
 
     if not isinstance(every, int) or isinstance(every, bool) or every < 1:
@@ -161,8 +160,7 @@ def reproduce_table(dataset, *, every: int = 10, ns: Sequence[int] = (1, 2, 3, 4
                     for _, fields in STRATEGIES for n in ns]
     errors: dict[tuple[str, int], list[float]] = {(s, n): [] for s, _ in STRATEGIES for n in ns}
     times: dict[tuple[str, int], list[float]] = {key: [] for key in errors}
-    for i, prior in tqdm(list(zip(frames, priors)), desc="table", unit="frame", disable=not progress,
-                         dynamic_ncols=True):
+    for i, prior in show_progress(list(zip(frames, priors)), "table", "frame", enabled=progress):
         # One matching stage per frame; each cell solves its own geometry on the same matches.
         results = localize_frame_variants(drive.image(i), drive.panoramas, drive.camera, prior, cell_options)
         for key, result in zip(cells_order, results):

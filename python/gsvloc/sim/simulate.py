@@ -29,6 +29,7 @@ import numpy as np
 import gsvloc
 from gsvloc.dataset import DatasetWriter
 from gsvloc.geo import LocalFrame, wrap_deg
+from gsvloc.progress import Progress
 from gsvloc.readers import PanoramaTruth, quat_wxyz_from_rotation
 from gsvloc._options import Options, check_number
 from gsvloc.sim.sensors import (ArkitOptions, GpsOptions, ImuOptions, PanoramaErrorOptions, perturb_panoramas,
@@ -138,10 +139,8 @@ def cam_from_device(mount_yaw_deg: float, mount_pitch_deg: float) -> np.ndarray:
     return enu_from_cam.T @ enu_from_body(0.0)
 
 
-def _progress(total: int, desc: str, enabled: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="img", disable=not enabled, leave=False, dynamic_ncols=True)
+def _progress(total: int, desc: str, enabled: bool) -> Progress:
+    return Progress(total, desc, "img", enabled=enabled)
 
 
 def simulate(out_dir: str | Path, options: SimulationOptions = SimulationOptions(), *, progress: bool = True,
