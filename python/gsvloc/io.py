@@ -7,6 +7,7 @@ renames it into place, so an interrupted run never leaves a truncated file.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -46,6 +47,32 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes, durable: bool = Tru
             pass
         raise
     return path
+
+
+def json_value(value: Any) -> Any:
+    """``value`` as plain JSON data: dicts, lists, str, int, float, bool and None.
+
+    NumPy arrays become (nested) lists and NumPy scalars Python numbers; NaN and
+    infinities become None (strict JSON has neither); paths become strings; objects
+    with a ``to_dict()`` are converted through it. Anything else is its ``repr``.
+    """
+    if isinstance(value, dict):
+        return {str(k): json_value(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_value(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_value(value.tolist())
+    if isinstance(value, np.generic):
+        return json_value(value.item())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (str, int, bool)) or value is None:
+        return value
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if callable(getattr(value, "to_dict", None)):
+        return json_value(value.to_dict())
+    return repr(value)
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:

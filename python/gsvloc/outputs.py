@@ -17,10 +17,12 @@ Convention:
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -29,6 +31,7 @@ import gsvloc
 from gsvloc.drive import Drive, drive_ape
 from gsvloc.evaluate import error_stats
 from gsvloc.fusion.update import UpdateReport
+from gsvloc.io import json_value
 from gsvloc.plots import plot_errors, plot_trajectory
 from gsvloc.readers import USED_STATUSES  # the statuses whose rows count in the metrics, tracks and plots
 from gsvloc.report import Track, write_geojson, write_gpx, write_kml, write_tum
@@ -93,6 +96,36 @@ class SequenceResult:
         for r in self.of(source):
             counts[r.status] = counts.get(r.status, 0) + 1
         return counts
+
+    def sources(self) -> list[str]:
+        """The sources that have rows, in the order they first appear."""
+        return list(dict.fromkeys(r.source for r in self.rows))
+
+    def __repr__(self) -> str:
+        parts = []
+        for source in self.sources():
+            rows = self.of(source)
+            ok = sum(r.status == "ok" for r in rows)
+            rmse = self.rmse_m(source)
+            parts.append(f"{source} {ok}/{len(rows)} ok" + (f", RMSE {rmse:.2f} m" if math.isfinite(rmse) else ""))
+        where = f", out_dir={str(self.out_dir)!r}" if self.out_dir is not None else ""
+        return f"SequenceResult({'; '.join(parts) or 'no rows'}; {len(self.updates)} updates{where})"
+
+    def __str__(self) -> str:
+        """A few lines for a person: per source, the rows, the statuses and the RMSE."""
+        lines = ["SequenceResult" + (f" in {self.out_dir}" if self.out_dir is not None else "")]
+        for source in self.sources():
+            statuses = ", ".join(f"{k} {v}" for k, v in sorted(self.statuses(source).items()))
+            lines.append(f"  {source:<10} {len(self.of(source))} rows ({statuses}), RMSE {self.rmse_m(source):.3f} m")
+        accepted = sum(u.accepted for u in self.updates)
+        lines.append(f"  updates    {len(self.updates)}, {accepted} accepted")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything as JSON data (``json.dumps`` takes it; NaN is None): rows, updates, summary, out_dir."""
+        return json_value({"rows": [dataclasses.asdict(r) for r in self.rows],
+                           "updates": [dataclasses.asdict(u) for u in self.updates],
+                           "summary": self.summary, "out_dir": None if self.out_dir is None else str(self.out_dir)})
 
 
 class CsvAppender:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 import numpy as np
 
 from gsvloc import _core
 from gsvloc.geo import LocalFrame, wrap_deg
+from gsvloc.io import json_value
 
 STATUSES = ("ok", "no_panorama_in_range", "too_few_matches", "too_few_tracks", "initialization_failed",
             "degenerate_geometry", "solver_failed", "too_few_inliers", "implausible_solution")
@@ -81,6 +84,72 @@ class FrameResult:
     def position_sigma_m(self) -> float:
         """Horizontal 1-sigma uncertainty, m: sqrt of the mean of the E and N variances (NaN if unknown)."""
         return float(math.sqrt(0.5 * (self.position_covariance[0, 0] + self.position_covariance[1, 1])))
+
+    def __repr__(self) -> str:
+        used = f"n={self.min_common_panoramas}, {len(self.panoramas)} panoramas"
+        total = self.timings_ms.get("total", math.nan)
+        if not self.ok:
+            return f"FrameResult(status={self.status!r}, {used}, {total:.0f} ms, message={self.message!r})"
+        return (f"FrameResult(status='ok', lat_deg={self.lat_deg:.7f}, lon_deg={self.lon_deg:.7f}, "
+                f"heading_deg={self.heading_deg:.2f}, sigma_m={self.position_sigma_m():.2f}, "
+                f"inliers={self.num_inliers}/{self.num_tracks}, {used}, {total:.0f} ms)")
+
+    def summary(self) -> str:
+        """A few lines for a person: the status or the pose, its uncertainty, each panorama's part, the timings."""
+        lines = [f"FrameResult: {self.status}" + (f" ({self.message})" if self.message else "")]
+        if self.ok:
+            lines.append(f"  position   {self.lat_deg:.7f}, {self.lon_deg:.7f} deg, alt {self.alt_m:.2f} m, "
+                         f"1-sigma {self.position_sigma_m():.2f} m")
+            lines.append(f"  rotation   heading {self.heading_deg:.2f}, pitch {self.pitch_deg:.2f}, "
+                         f"roll {self.roll_deg:.2f} deg")
+            lines.append(f"  fit        {self.num_inliers} of {self.num_tracks} tracks inliers, "
+                         f"RMS {self.rms_reprojection_px:.2f} px")
+        lines.append(f"  method     {self.method}, n = {self.min_common_panoramas}")
+        for use in self.panoramas:
+            lines.append(f"  panorama   {use.pano_id} at {use.distance_m:.1f} m: {use.num_matches} matches, "
+                         f"{use.num_kvld} after K-VLD, {use.num_tracks} tracks, {use.num_inliers} inliers")
+        lines.append("  timings    " + ", ".join(f"{k} {v:.0f} ms" for k, v in self.timings_ms.items()))
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field as JSON data (``json.dumps`` takes it; NaN is None); :meth:`from_dict` reads it back.
+
+        Convention:
+            Arrays are nested lists, rows first; ``enu_origin`` is ``{lat_deg, lon_deg,
+            alt_m}`` or None; ``panoramas`` a list of :class:`PanoramaUse` fields.
+        """
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        values["enu_origin"] = (None if self.enu_origin is None else
+                                {"lat_deg": self.enu_origin.lat_deg, "lon_deg": self.enu_origin.lon_deg,
+                                 "alt_m": self.enu_origin.alt_m})
+        values["panoramas"] = [dataclasses.asdict(use) for use in self.panoramas]
+        return json_value(values)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> FrameResult:
+        """The result that :meth:`to_dict` described (None read back as NaN).
+
+        Raises:
+            ValueError: a field is missing or unknown, or an array has the wrong shape.
+        """
+        names = [f.name for f in dataclasses.fields(cls)]
+        missing, unknown = set(names) - set(values), set(values) - set(names)
+        if missing or unknown:
+            raise ValueError(f"FrameResult.from_dict: missing fields {sorted(missing)}, unknown {sorted(unknown)}")
+        out = dict(values)
+        for name in ("lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg", "rms_reprojection_px"):
+            out[name] = math.nan if out[name] is None else float(out[name])
+        for name, shape in (("center_enu", (3,)), ("enu_from_cam", (3, 3)), ("position_covariance", (3, 3))):
+            array = np.array(out[name], dtype=object)
+            array = np.where(np.equal(array, None), np.nan, array).astype(np.float64)
+            if array.shape != shape:
+                raise ValueError(f"FrameResult.from_dict: {name} must have shape {shape} (got {array.shape})")
+            out[name] = array
+        origin = out["enu_origin"]
+        out["enu_origin"] = None if origin is None else LocalFrame(origin["lat_deg"], origin["lon_deg"], origin["alt_m"])
+        out["panoramas"] = tuple(PanoramaUse(**use) for use in out["panoramas"])
+        out["timings_ms"] = {k: math.nan if v is None else float(v) for k, v in out["timings_ms"].items()}
+        return cls(**out)
 
 
 def virtual_cam_angles(enu_from_cam: np.ndarray) -> tuple[float, float, float]:
