@@ -14,14 +14,19 @@ import copy
 import difflib
 import math
 import numbers
-from dataclasses import fields, is_dataclass
-from typing import Any, Mapping
+from dataclasses import Field, fields, is_dataclass
+from typing import Any, ClassVar, Mapping, TypeVar
 
 import numpy as np
+
+_OptionsT = TypeVar("_OptionsT", bound="Options")
 
 
 class Options:
     """Mixin for frozen option dataclasses: strict construction, ``check()``, ``to_dict()``."""
+
+    # Every subclass is a dataclass; this tells the type checker so (dataclasses.fields).
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
 
     def __new__(cls, *args, **kwargs):
         names = [f.name for f in fields(cls)]
@@ -33,7 +38,7 @@ class Options:
         return super().__new__(cls)
 
     @classmethod
-    def coerce(cls, value, owner: str):
+    def coerce(cls: type[_OptionsT], value: object, owner: str) -> _OptionsT:
         """The options ``value`` stands for (None: the defaults; a mapping; an instance), checked.
 
         Raises:
@@ -41,16 +46,18 @@ class Options:
             ValueError: a field's value is invalid.
         """
         if value is None:
-            value = cls()
+            options = cls()
         elif isinstance(value, Mapping):
-            value = cls.from_dict(value)
-        elif not isinstance(value, cls):
+            options = cls.from_dict(value)
+        elif isinstance(value, cls):
+            options = value
+        else:
             raise TypeError(f"{owner}: options must be a {cls.__name__}, a dict or None (got {type(value).__name__})")
-        value.check()
-        return value
+        options.check()
+        return options
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any]):
+    def from_dict(cls: type[_OptionsT], values: Mapping[str, Any]) -> _OptionsT:
         """Build the options from a mapping of field names to values (e.g. parsed JSON)."""
         return cls(**dict(values))
 
