@@ -15,12 +15,16 @@ import numpy as np
 import pytest
 
 import gsvloc.io
+from gsvloc.geo import LocalFrame
 from gsvloc.io import InputError
 from gsvloc.report import (
     GPX_NAMESPACE,
     KML_NAMESPACE,
+    KML_STYLES,
     Track,
+    gpx_segments,
     read_tum,
+    read_tum_origin,
     write_csv_atomic,
     write_geojson,
     write_gpx,
@@ -120,6 +124,40 @@ def test_tum_reader_of_a_missing_file_raises_input_error(tmp_path):
         read_tum(tmp_path / "missing.txt")
 
 
+def test_tum_header_georeferences_the_file_and_leaves_the_data_lines_as_they_were(tmp_path):
+    t, position = [10.0, 10.05], [[1.0, 2.0, 3.0], [1.5, 2.5, 3.25]]
+    origin = LocalFrame(37.123456789012344, -122.98765432101234, -30.125)
+    plain = write_tum(tmp_path / "plain.tum", t, position)
+    geo = write_tum(tmp_path / "geo.tum", t, position, origin=origin, comments=["time: boot seconds"])
+    lines = geo.read_text().splitlines()
+    assert lines[0] == "# timestamp tx ty tz qx qy qz qw"
+    assert lines[1] == ("# enu_origin: lat_deg=37.123456789012344 lon_deg=-122.98765432101234 alt_m=-30.125 "
+                        "datum=WGS-84 height=ellipsoidal")
+    assert lines[2].startswith("# frame: tx ty tz are metres in the local ENU frame about enu_origin (x east")
+    assert lines[3] == "# time: boot seconds"
+    # evo skips the lines starting with "#"; every other line is as without the header.
+    assert _data_lines(geo) == _data_lines(plain) == [line for line in lines if not line.startswith("#")]
+    for a, b in zip(read_tum(geo), read_tum(plain)):
+        np.testing.assert_array_equal(a, b)
+    assert read_tum_origin(geo) == origin  # exactly: repr round-trips
+    assert read_tum_origin(plain) is None
+
+
+def test_tum_origin_reader_names_the_line_of_a_bad_origin(tmp_path):
+    path = tmp_path / "bad.tum"
+    path.write_text("# timestamp tx ty tz qx qy qz qw\n# enu_origin: lat_deg=abc lon_deg=1 alt_m=2\n"
+                    "1 2 3 4 0 0 0 1\n")
+    with pytest.raises(InputError, match=re.escape(str(path)) + " line 2: expected '# enu_origin: lat_deg=LAT"):
+        read_tum_origin(path)
+    path.write_text("# enu_origin: lat_deg=91.0 lon_deg=1.0 alt_m=2.0\n")
+    with pytest.raises(InputError, match=r"line 1: LocalFrame: lat_deg must be in \[-90, 90\]"):
+        read_tum_origin(path)
+    with pytest.raises(ValueError, match=r"write_tum: comments\[0\] holds a line break"):
+        write_tum(tmp_path / "x.tum", [0.0], [[0.0, 0.0, 0.0]], comments=["two\nlines"])
+    with pytest.raises(TypeError, match="write_tum: origin must be a gsvloc.geo.LocalFrame"):
+        write_tum(tmp_path / "x.tum", [0.0], [[0.0, 0.0, 0.0]], origin=(1.0, 2.0, 3.0))
+
+
 # ---------------------------------------------------------------------------------------------
 # GeoJSON, GPX, KML
 
@@ -181,16 +219,82 @@ def test_gpx_times_are_utc_iso8601_from_t0(tmp_path, tracks):
         write_gpx(tmp_path / "naive.gpx", tracks, t0_utc=datetime(2024, 5, 1))
 
 
-def test_kml_has_its_namespace_and_lon_lat_alt_coordinates(tmp_path, tracks):
+def test_kml_has_its_namespace_and_lon_lat_coordinates_clamped_to_the_ground(tmp_path, tracks):
     root = ET.parse(write_kml(tmp_path / "out.kml", tracks)).getroot()
     assert root.tag == KML + "kml"
     placemarks = root.findall(f"{KML}Document/{KML}Placemark")
     assert [p.findtext(KML + "name") for p in placemarks] == ["estimate", "truth"]
     estimate = placemarks[0].findtext(f"{KML}LineString/{KML}coordinates").split()
     assert estimate == ["11.1,48.1", "11.2,48.2", "11.4,48.4"]
-    truth = placemarks[1].find(KML + "LineString")
-    assert truth.findtext(KML + "coordinates").split(" ") == ["11.0,48.0,500.0", "11.5,48.5,510.25"]
-    assert truth.findtext(KML + "altitudeMode") == "absolute"
+    # Ellipsoidal heights are not heights above the geoid: no height is written, every line is clamped.
+    for placemark in placemarks:
+        line = placemark.find(KML + "LineString")
+        assert line.findtext(KML + "altitudeMode") == "clampToGround" and line.findtext(KML + "tessellate") == "1"
+        assert all(len(pair.split(",")) == 2 for pair in line.findtext(KML + "coordinates").split(" "))
+    assert placemarks[1].findtext(f"{KML}LineString/{KML}coordinates").split(" ") == ["11.0,48.0", "11.5,48.5"]
+    # A NaN height no longer drops the point.
+    one = {"t": Track([48.0, 48.1, 48.2], [11.0, 11.1, 11.2], alt_m=[1.0, np.nan, 3.0])}
+    line = ET.parse(write_kml(tmp_path / "nan.kml", one)).getroot().find(f"{KML}Document/{KML}Placemark")
+    assert len(line.findtext(f"{KML}LineString/{KML}coordinates").split(" ")) == 3
+
+
+def test_kml_gives_each_track_its_own_line_style(tmp_path):
+    tracks = {name: Track([48.0, 48.1], [11.0, 11.1]) for name in ("ground_truth", "gps", "streetview", "fused",
+                                                                     "other", "another")}
+    root = ET.parse(write_kml(tmp_path / "out.kml", tracks, styles={"another": ("123456", 5)})).getroot()
+    document = root.find(KML + "Document")
+    styles = {s.get("id"): s for s in document.findall(KML + "Style")}
+    placemarks = document.findall(KML + "Placemark")
+    assert [child.tag for child in document][:2] == [KML + "name", KML + "Style"]  # styles before the features
+    colours = {}
+    for placemark in placemarks:
+        url = placemark.findtext(KML + "styleUrl")
+        assert url.startswith("#") and url[1:] in styles
+        style = styles[url[1:]]
+        colours[placemark.findtext(KML + "name")] = (style.findtext(f"{KML}LineStyle/{KML}color"),
+                                                     float(style.findtext(f"{KML}LineStyle/{KML}width")))
+    assert len({c for c, _ in colours.values()}) == len(tracks)  # distinct colours
+    assert colours["fused"] == ("ff2ca02c", KML_STYLES["fused"][1])  # RRGGBB 2ca02c in aabbggrr: ff 2c a0 2c
+    assert colours["gps"] == ("ff0e7fff", KML_STYLES["gps"][1])  # ff7f0e: aa=ff bb=0e gg=7f rr=ff
+    assert colours["another"] == ("ff563412", 5.0)
+    assert colours["fused"][1] > colours["gps"][1]
+    with pytest.raises(ValueError, match=r"write_kml: styles\['gps'\] must be \(colour 'RRGGBB', width > 0\)"):
+        write_kml(tmp_path / "bad.kml", tracks, styles={"gps": ("red", 2.0)})
+
+
+def test_gpx_segments_split_at_gaps_in_time():
+    t = np.concatenate([np.arange(0.0, 5.0, 0.1), np.arange(15.0, 20.0, 0.1)])  # a 10 s outage
+    assert gpx_segments(t) == [slice(0, 50), slice(50, 100)]
+    # 5 x the median step counts where it exceeds 2 s: a 1 Hz track splits at 6 s, not at 3 s.
+    assert gpx_segments([0.0, 1.0, 2.0, 5.0, 6.0, 12.0, 13.0]) == [slice(0, 5), slice(5, 7)]
+    assert gpx_segments([0.0, 1.0, 2.0, 3.0]) == [slice(0, 4)]
+    # Median step 0.5 s: the threshold is max(2, 2.5) = 2.5 s, and a step must exceed it.
+    assert gpx_segments([0.0, 0.5, 1.0, 3.5]) == [slice(0, 4)]
+    assert gpx_segments([0.0, 0.5, 1.0, 3.6]) == [slice(0, 3), slice(3, 4)]
+    assert gpx_segments([4.0]) == [slice(0, 1)] and gpx_segments([]) == []
+
+
+def test_gpx_starts_a_new_segment_at_a_gap_and_times_every_point(tmp_path):
+    t = np.concatenate([np.arange(0.0, 3.0, 0.1), np.arange(13.0, 16.0, 0.1)])
+    lat = 37.0 + 1e-5 * np.arange(len(t))
+    tracks = {"gps": Track(lat, np.full(len(t), -122.0), np.full(len(t), 5.0), t),
+              "untimed": Track([37.0, 37.1], [-122.0, -122.1])}
+    t0 = datetime(2018, 8, 2, 16, 0, 0, tzinfo=timezone.utc)
+    root = ET.parse(write_gpx(tmp_path / "out.gpx", tracks, t0_utc=t0)).getroot()
+    gps, untimed = root.findall(GPX + "trk")
+    segments = gps.findall(GPX + "trkseg")
+    assert [len(s.findall(GPX + "trkpt")) for s in segments] == [30, 30]
+    times = [p.findtext(GPX + "time") for s in segments for p in s.findall(GPX + "trkpt")]
+    assert times[0] == "2018-08-02T16:00:00.000000Z" and times[30] == "2018-08-02T16:00:13.000000Z"
+    parsed = [datetime.strptime(x, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=timezone.utc) for x in times]
+    assert [(p - t0).total_seconds() for p in parsed] == pytest.approx(t.tolist(), abs=1e-6)
+    assert len(untimed.findall(GPX + "trkseg")) == 1
+    # Without t0_utc the gap still splits the track; no time is written.
+    root = ET.parse(write_gpx(tmp_path / "untimed.gpx", tracks)).getroot()
+    assert len(root.findall(f"{GPX}trk")[0].findall(GPX + "trkseg")) == 2
+    assert root.find(f".//{GPX}time") is None
+    with pytest.raises(ValueError, match="write_gpx: min_gap_s must be > 0 and gap_factor >= 1"):
+        write_gpx(tmp_path / "bad.gpx", tracks, min_gap_s=0.0)
 
 
 def test_kml_track_with_one_point_has_no_line(tmp_path):
