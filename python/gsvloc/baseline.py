@@ -327,18 +327,19 @@ class _Objective:
 
     def sparsity(self) -> scipy.sparse.csr_matrix:
         """Which parameters each residual depends on (the block structure)."""
-        rows, cols = [], []
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
         u = len(self.used_index)
         point_cols = None if self.fix_points else 6 + self.num_free_pano + 3 * np.arange(u)[:, None] + np.arange(3)
         # Phone blocks: phi, C and the block's point.
         phone_rows = 2 * np.arange(u)[:, None] + np.arange(2)
         for r in range(2):
-            own = [np.tile(np.arange(6), (u, 1))]
+            blocks = [np.tile(np.arange(6), (u, 1))]
             if point_cols is not None:
-                own.append(point_cols)
-            own = np.hstack(own)
-            rows.append(np.repeat(phone_rows[:, r], own.shape[1]))
-            cols.append(own.ravel())
+                blocks.append(point_cols)
+            phone_cols = np.hstack(blocks)
+            rows.append(np.repeat(phone_rows[:, r], phone_cols.shape[1]))
+            cols.append(phone_cols.ravel())
         # Panorama blocks: the panorama's free coordinates and the point.
         pano_cols = np.full(self.free_pano.shape, -1)
         pano_cols[self.free_pano] = 6 + np.arange(self.num_free_pano)
@@ -361,8 +362,8 @@ class _Objective:
             rows.append(start + len(prior_cols) + np.arange(2))
             cols.append(np.array([3, 4]))
         m = start + len(prior_cols) + (2 if self.phone_prior_sigma > 0.0 else 0)
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
-        return scipy.sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(m, self.n))
+        all_rows, all_cols = np.concatenate(rows), np.concatenate(cols)
+        return scipy.sparse.csr_matrix((np.ones(len(all_rows)), (all_rows, all_cols)), shape=(m, self.n))
 
 
 def _used_tracks(problem: BundleProblem, enu_from_cam, center_enu, points_enu, valid, options) -> np.ndarray:
@@ -551,6 +552,7 @@ def solve_local_bundle_scipy(problem: BundleProblem, enu_from_cam, center_enu, p
         elapsed += time.perf_counter() - start
         x = res.x
         njev += int(res.njev or 0)
+    assert res is not None  # options.check() asks for 1 to 10 stages
     cam_from_enu, center, deltas, solved_points = objective.unpack(x)
     out_points = points.copy()
     out_points[objective.used_index] = solved_points + objective.origin

@@ -38,8 +38,8 @@ def run_benchmark(dataset: str | os.PathLike, *, num_frames: int = 20, progress:
     if not isinstance(num_frames, int) or num_frames < 2:
         raise ValueError(f"run_benchmark: num_frames must be an integer >= 2 (got {num_frames!r})")
     drive = open_drive(dataset)
-    if drive.image is None or drive.panoramas is None:
-        raise ValueError(f"run_benchmark: {drive.name} needs frames and panoramas")
+    if drive.image is None or drive.camera is None or drive.panoramas is None:
+        raise ValueError(f"run_benchmark: {drive.name} needs frames, their camera and panoramas")
     count = min(num_frames, drive.num_frames)
     frames = list(np.linspace(0, drive.num_frames - 1, count).round().astype(int))
     priors = gps_priors(drive, frames)

@@ -22,10 +22,11 @@ from __future__ import annotations
 import json
 import math
 import operator
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -322,13 +323,14 @@ class Dataset:
 # Writing
 
 
-def _csv_text(columns: Mapping[str, type], values: Sequence[Sequence]) -> str:
+def _csv_text(columns: Mapping[str, type], values: Sequence[Iterable[Any]]) -> str:
     """CSV text with a header of ``columns`` and one column per entry of ``values``.
 
     Floats are written as ``repr(float)``, the shortest text that reads back to
     the same double, so a write/read round trip is exact.
     """
-    format_cell = {float: lambda v: repr(float(v)), int: lambda v: str(int(v)), str: str}
+    format_cell: dict[type, Callable[[Any], str]] = {float: lambda v: repr(float(v)), int: lambda v: str(int(v)),
+                                                     str: str}
     cells = [[format_cell[kind](v) for v in column] for kind, column in zip(columns.values(), values)]
     return "\n".join([",".join(columns), *(",".join(row) for row in zip(*cells))]) + "\n"
 
@@ -378,9 +380,10 @@ class DatasetWriter:
         (``repr``), quaternions as (w, x, y, z).
     """
 
-    def __init__(self, path: str | Path, *, camera: Camera, enu_origin: LocalFrame, rates_hz: Mapping[str, float],
-                 cam_from_device_quat_wxyz: Sequence[float] = DEFAULT_CAM_FROM_DEVICE_QUAT_WXYZ,
-                 cam_from_device_translation_m: Sequence[float] = (0.0, 0.0, 0.0),
+    def __init__(self, path: str | os.PathLike[str], *, camera: Camera, enu_origin: LocalFrame,
+                 rates_hz: Mapping[str, float],
+                 cam_from_device_quat_wxyz: Sequence[float] | np.ndarray = DEFAULT_CAM_FROM_DEVICE_QUAT_WXYZ,
+                 cam_from_device_translation_m: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
                  noise: Mapping[str, Mapping] | None = None, name: str | None = None,
                  generator: Mapping | None = None):
         root = Path(path)
@@ -406,7 +409,7 @@ class DatasetWriter:
         self.meta = meta
         write_json_atomic(root / META_FILE, meta)
 
-    def _write_table(self, name: str, columns: Mapping[str, type], values: Sequence[Sequence],
+    def _write_table(self, name: str, columns: Mapping[str, type], values: Sequence[Iterable[Any]],
                      parse: Callable[[str, str], Any]) -> Path:
         text = _csv_text(columns, values)
         parse(text, name)

@@ -238,8 +238,9 @@ def estimate_pano_headings(panoramas: Sequence[Any], *, radius_m: float = 40.0, 
                 continue
             baseline = enu[j] - enu[i]
             from_baseline = math.degrees(math.atan2(baseline[0], baseline[1])) - rel.baseline_azimuth_deg
-            if headings[q.pano_id] is not None:
-                from_yaw = headings[q.pano_id] - rel.yaw_deg
+            known = headings[q.pano_id]
+            if known is not None:
+                from_yaw = known - rel.yaw_deg
                 if abs(float(wrap_deg(from_yaw - from_baseline))) > max_spread_deg:
                     rejected.append(q.pano_id)  # the pose disagrees with the metadata: a wrong match set
                     continue

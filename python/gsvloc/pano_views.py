@@ -17,7 +17,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -92,7 +92,9 @@ def render_views(pano: str | os.PathLike, out_dir: str | os.PathLike, size: tupl
     camera = _core.Camera.from_fov(hfov_deg, width, height)
     out = Path(out_dir)
     say(f"panorama {pano}: {image.shape[1]}x{image.shape[0]}, {1 if image.ndim == 2 else image.shape[2]} channel(s)")
-    views, images, times_ms = [], [], []
+    views: list[dict[str, Any]] = []
+    images: list[np.ndarray] = []
+    times_ms: list[float] = []
     for name, heading_deg, pitch_deg, roll_deg in DEMO_VIEWS:
         start = time.perf_counter()
         view = _core.backproject(image, camera, heading_deg, pitch_deg, roll_deg, pano_heading_deg)

@@ -100,7 +100,10 @@ def degrade(image: np.ndarray, options: ProtocolOptions, rng: np.random.Generato
     ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality])
     if not ok:  # pragma: no cover - cv2 encodes any uint8 image
         raise RuntimeError("degrade: JPEG encoding failed")
-    out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    decoded = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    if decoded is None:  # pragma: no cover - cv2 decodes what it encoded
+        raise RuntimeError("degrade: JPEG decoding failed")
+    out = decoded
     if options.noise_sigma > 0:
         out = np.clip(out + rng.normal(0.0, options.noise_sigma, out.shape), 0, 255).astype(np.uint8)
     return out
@@ -199,7 +202,7 @@ def run_query(query: Query, camera: _core.Camera | None = None,
     result = localize_frame(query.image, list(query.database), camera, query.prior, options)
     seconds = time.perf_counter() - t0
     error, heading_error, inside = math.nan, math.nan, False
-    if result.ok:
+    if result.ok and result.enu_origin is not None:  # an ok result always has its frame
         truth = result.enu_origin.to_enu(query.lat_deg, query.lon_deg)
         d = result.center_enu[:2] - truth[:2]
         error = float(np.hypot(*d))

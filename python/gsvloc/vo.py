@@ -102,7 +102,7 @@ def _options(options) -> VoOptions:
 
 def detect_corners(grey: np.ndarray, options: VoOptions, mask: np.ndarray | None = None) -> np.ndarray:
     """FAST corners, the strongest of each grid cell, as an (N, 2) float32 array."""
-    detector = cv2.FastFeatureDetector_create(threshold=options.fast_threshold, nonmaxSuppression=True)
+    detector = cv2.FastFeatureDetector.create(threshold=options.fast_threshold, nonmaxSuppression=True)
     keypoints = detector.detect(grey, mask)
     if not keypoints:
         return np.zeros((0, 2), np.float32)
@@ -123,11 +123,13 @@ def track(grey_a: np.ndarray, grey_b: np.ndarray, xy_a: np.ndarray, options: VoO
     """KLT tracks of ``xy_a`` from a to b with a forward-backward check: (kept mask, xy_b)."""
     if len(xy_a) == 0:
         return np.zeros(0, bool), np.zeros((0, 2), np.float32)
-    params = dict(winSize=(options.klt_window_px, options.klt_window_px), maxLevel=options.klt_levels,
-                  criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    window = (options.klt_window_px, options.klt_window_px)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
     p0 = xy_a.reshape(-1, 1, 2).astype(np.float32)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(grey_a, grey_b, p0, None, **params)
-    back, st2, _ = cv2.calcOpticalFlowPyrLK(grey_b, grey_a, p1, None, **params)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(grey_a, grey_b, p0, None, winSize=window, maxLevel=options.klt_levels,
+                                          criteria=criteria)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(grey_b, grey_a, p1, None, winSize=window, maxLevel=options.klt_levels,
+                                            criteria=criteria)
     fb = np.linalg.norm(back.reshape(-1, 2) - xy_a, axis=1)
     xy_b = p1.reshape(-1, 2)
     h, w = grey_b.shape
@@ -155,14 +157,15 @@ def motion_from_tracks(xy_a: np.ndarray, xy_b: np.ndarray, camera: _core.Camera,
                                    options.confidence, options.ransac_threshold_px)
     if e is None or e.shape != (3, 3) or mask is None:
         return result("degenerate_geometry")
-    count, r, t, mask = cv2.recoverPose(e, xy_a.astype(np.float64), xy_b.astype(np.float64), k, mask=mask.copy())
-    mask = mask.reshape(-1) > 0
+    count, r, t, pose_mask = cv2.recoverPose(e, xy_a.astype(np.float64), xy_b.astype(np.float64), k,
+                                             mask=mask.copy())
+    inlier = pose_mask.reshape(-1) > 0
     if count < options.min_inliers:
-        return result("too_few_inliers", inliers=int(count), mask=mask)
+        return result("too_few_inliers", inliers=int(count), mask=inlier)
     t = t.reshape(3)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(t))) or np.linalg.norm(t) == 0:
         return result("degenerate_geometry")
-    return result("ok", r, t / np.linalg.norm(t), int(count), mask)
+    return result("ok", r, t / np.linalg.norm(t), int(count), inlier)
 
 
 def relative_motion(image_a: np.ndarray, image_b: np.ndarray, camera: _core.Camera,
@@ -309,7 +312,7 @@ class VisualOdometry:
                              f"{self.camera.width}x{self.camera.height}")
         if not math.isfinite(t_s) or (self._t is not None and t_s <= self._t):
             raise ValueError(f"VisualOdometry.add: t_s must be finite and increase (got {t_s} after {self._t})")
-        if self._grey is None:
+        if self._grey is None or self._t is None:  # the first frame (both are set together)
             self._start(grey, t_s)
             return VoStep(t_s, "ok", self._rotation.copy(), self._center.copy(), None, math.nan)
         options = self.options
@@ -330,18 +333,19 @@ class VisualOdometry:
         survivors = xy_b[kept][inliers] if motion.ok else xy_b[kept]
         self._grey, self._t, self._xy = grey, t_s, survivors.astype(np.float32)
         if len(self._xy) < options.min_tracks:
-            self._redetect()
+            self._redetect(grey)
         return VoStep(t_s, status, self._rotation.copy(), self._center.copy(), motion, scale)
 
     def _start(self, grey: np.ndarray, t_s: float) -> None:
         self._grey, self._t = grey, t_s
         self._xy = detect_corners(grey, self.options)
 
-    def _redetect(self) -> None:
-        mask = np.full(self._grey.shape, 255, np.uint8)
+    def _redetect(self, grey: np.ndarray) -> None:
+        """Add corners of ``grey`` (the latest frame) away from the tracked points."""
+        mask = np.full(grey.shape, 255, np.uint8)
         for x, y in self._xy.astype(int):
             cv2.circle(mask, (int(x), int(y)), 8, 0, -1)
-        fresh = detect_corners(self._grey, self.options, mask)
+        fresh = detect_corners(grey, self.options, mask)
         self._xy = np.concatenate([self._xy, fresh]).astype(np.float32)
 
 

@@ -50,10 +50,10 @@ def clean_samples(t_s, *columns) -> CleaningReport:
     t = np.asarray(t_s, dtype=np.float64).reshape(-1)
     n = len(t)
     finite = np.isfinite(t)
-    for i, c in enumerate(columns):
+    for k, c in enumerate(columns):
         a = np.asarray(c, dtype=np.float64)
         if a.shape[:1] != (n,):
-            raise ValueError(f"clean_samples: column {i} has {a.shape[:1]} rows, t_s has {n}")
+            raise ValueError(f"clean_samples: column {k} has {a.shape[:1]} rows, t_s has {n}")
         finite &= np.all(np.isfinite(a.reshape(n, -1)), axis=1)
     kept = np.zeros(n, bool)
     duplicates = out_of_order = 0

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path, PurePosixPath
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -214,9 +214,9 @@ def _panorama_records(table: Table, folder: Path | None, validate_only: bool = F
                   "is not an ISO 8601 date (YYYY-MM or YYYY-MM-DD) or empty")
     if validate_only:
         return []
-    return [PanoramaRecord(**{column: table[column][i] if kind is str else float(table[column][i])
-                              for column, kind in PANORAMAS_COLUMNS.items()})
-            for i in range(len(table))]
+    rows: list[dict[str, Any]] = [{column: table[column][i] if kind is str else float(table[column][i])
+                                   for column, kind in PANORAMAS_COLUMNS.items()} for i in range(len(table))]
+    return [PanoramaRecord(**row) for row in rows]
 
 
 def parse_panoramas_csv(text: str, name: str = "panoramas/panoramas.csv",

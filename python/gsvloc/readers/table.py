@@ -16,10 +16,11 @@ Convention:
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Callable, Literal, Mapping, Sequence, Union
 
 import numpy as np
 
@@ -55,7 +56,11 @@ def _parse_optional_float(cell: str) -> float:
     return math.nan if cell == "" else _parse_float(cell)
 
 
-_CELL_PARSERS = {float: _parse_float, int: _parse_int, str: str, "optional": _parse_optional_float}
+# A column's cell type: float, int or str, or "optional" (a float column whose empty cells are NaN).
+ColumnKind = Union[type, Literal["optional"]]
+
+_CELL_PARSERS: dict[ColumnKind, Callable[[str], Any]] = {float: _parse_float, int: _parse_int, str: str,
+                                                         "optional": _parse_optional_float}
 
 
 def _first_bad(ok) -> int | None:
@@ -110,7 +115,7 @@ class Table:
 
 
 def _table(name: str, header: Sequence[str], rows: Sequence[tuple[int, Sequence[str]]],
-           columns: Mapping[str, type]) -> Table:
+           columns: Mapping[str, ColumnKind]) -> Table:
     """Parse the required ``columns`` out of tokenized ``rows`` of (line, cells), in file order."""
     for column in columns:
         if column not in header:
@@ -129,13 +134,14 @@ def _table(name: str, header: Sequence[str], rows: Sequence[tuple[int, Sequence[
     return Table(name, np.array([line for line, _ in rows], dtype=np.int64), arrays)
 
 
-def parse_csv(text: str, name: str, columns: Mapping[str, type]) -> Table:
+def parse_csv(text: str, name: str, columns: Mapping[str, ColumnKind]) -> Table:
     """Parse a dataset CSV table: one header line, comma separated, no quoting.
 
     Args:
         text: the file's text.
         name: the file's name in error messages (e.g. ``imu.csv``).
-        columns: required column names and their cell type (float, int or str).
+        columns: required column names and their cell type (float, int or str, or
+            "optional": a float whose empty cells are NaN).
             Other columns of the file are ignored.
 
     Raises:
@@ -177,7 +183,7 @@ def _parse_whitespace(text: str, name: str, fields: Sequence[str]) -> Table:
     return _table(name, list(fields), rows, dict.fromkeys(fields, float))
 
 
-def read_text(path: str | Path, name: str | None = None) -> str:
+def read_text(path: str | os.PathLike[str], name: str | None = None) -> str:
     """The UTF-8 text of ``path`` (a leading BOM is dropped).
 
     Raises:

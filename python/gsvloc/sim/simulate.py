@@ -19,6 +19,7 @@ Convention:
 from __future__ import annotations
 
 import concurrent.futures
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -107,8 +108,8 @@ class SimulationOptions(Options):
     @classmethod
     def from_dict(cls, values) -> SimulationOptions:
         """Build from a (JSON) dict; nested option groups are dicts too."""
-        groups = {"route": RouteOptions, "imu": ImuOptions, "gps": GpsOptions, "arkit": ArkitOptions,
-                  "panoramas": PanoramaErrorOptions}
+        groups: dict[str, type[Options]] = {"route": RouteOptions, "imu": ImuOptions, "gps": GpsOptions,
+                                            "arkit": ArkitOptions, "panoramas": PanoramaErrorOptions}
         values = dict(values)
         for name, kind in groups.items():
             if name in values and isinstance(values[name], dict):
@@ -143,8 +144,8 @@ def _progress(total: int, desc: str, enabled: bool) -> Progress:
     return Progress(total, desc, "img", enabled=enabled)
 
 
-def simulate(out_dir: str | Path, options: SimulationOptions = SimulationOptions(), *, progress: bool = True,
-             photo_dir: str | Path | None = None,
+def simulate(out_dir: str | os.PathLike[str], options: SimulationOptions = SimulationOptions(), *,
+             progress: bool = True, photo_dir: str | os.PathLike[str] | None = None,
              log: Callable[[str], None] | None = None) -> SimulationReport:
     """Simulate a drive and write it as a dataset folder.
 

@@ -239,7 +239,8 @@ def make_route(options: RouteOptions, rng: np.random.Generator) -> Route:
             kappa0.append(curvature)
             kappa_rate.append(curvature_rate)
 
-    turn_s, straight_s = [], []
+    turn_s: list[tuple[float, float]] = []
+    straight_s: list[tuple[float, float]] = []
     s = 0.0
     for i in range(n + 1):
         add(straights_m[i], 0.0, 0.0)
@@ -255,9 +256,9 @@ def make_route(options: RouteOptions, rng: np.random.Generator) -> Route:
             add(transition_m, kappa, -kappa / transition_m)
         turn_s.append((s, s + turn_lengths_m[i]))
         s += turn_lengths_m[i]
-    turn_s = np.asarray(turn_s)
+    turns = np.asarray(turn_s)
     return Route(start_heading_deg, lengths, kappa0, kappa_rate, angles_deg, np.full(n, options.turn_radius_m),
-                 turn_s, straight_s, turn_s[stop_turns, 0] - options.stop_before_turn_m)
+                 turns, straight_s, turns[stop_turns, 0] - options.stop_before_turn_m)
 
 
 def _heading_in_0_360(heading_deg):

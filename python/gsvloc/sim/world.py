@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Iterable
 
 import cv2
 import numpy as np
@@ -138,8 +139,7 @@ def photo_crop(photos: list[np.ndarray], rng: np.random.Generator, aspect: float
 
 def _noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) -> np.ndarray:
     """Smooth noise in about [-1, 1]."""
-    n = rng.normal(size=shape).astype(np.float32)
-    n = cv2.GaussianBlur(n, (0, 0), scale_px)
+    n = cv2.GaussianBlur(rng.normal(size=shape).astype(np.float32), (0, 0), scale_px)
     return n / (np.abs(n).max() + 1e-6)
 
 
@@ -247,7 +247,7 @@ def _road_pieces(s: np.ndarray, tangent: np.ndarray, piece_m: float, max_turn_de
 
 
 def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list[np.ndarray],
-                options: WorldOptions = WorldOptions(), stop_s: list[float] = ()) -> World:
+                options: WorldOptions = WorldOptions(), stop_s: Iterable[float] = ()) -> World:
     """Builds the street scene along the (M, 2) ENU polyline of the road centreline.
 
     Args:
