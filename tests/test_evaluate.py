@@ -15,7 +15,9 @@ from gsvloc import cli
 from gsvloc.evaluate import (
     POLYLINE_METRIC,
     ErrorStats,
+    along_cross_track_errors,
     ape,
+    ape_summary,
     distance_to_polyline,
     error_stats,
     evaluate_run,
@@ -349,7 +351,11 @@ def test_nan_estimates_are_dropped_before_association(reference):
 def test_describe_names_the_alignment(reference):
     t, p = reference
     assert ape(t, p, t, p, alignment="se3").describe() == (
-        "APE (translation part, metres), nearest-timestamp association within 0.01 s, alignment: se3 (Umeyama)")
+        "3-D APE (metres; evo_ape's translation part), nearest-timestamp association within 0.01 s, "
+        "alignment: se3 (Umeyama)")
+    assert ape(t, p, t, p, project_to_plane="xy").describe().startswith(
+        "horizontal APE (east/north, metres; evo_ape --project_to_plane xy)")
+    assert ape(t, p[:, :2], t, p[:, :2]).kind == "horizontal" and ape(t, p, t, p).kind == "3d"
     assert "sim3 (Umeyama with scale)" in ape(t, p, t, p, alignment="sim3", max_dt_s=0.05).describe()
     assert "within 0.05 s" in ape(t, p, t, p, max_dt_s=0.05).describe()
     assert ape(t, p, t, p).describe().endswith("alignment: none")
@@ -365,6 +371,7 @@ def test_describe_names_the_alignment(reference):
     ({"p_ref": np.full((5, 3), np.nan)}, r"p_ref must be finite \(row 0"),
     ({"alignment": "SE3"}, r"alignment must be one of none, se3, sim3, origin \(got 'SE3'\)"),
     ({"max_dt_s": -1.0}, r"max_dt_s must be finite and >= 0"),
+    ({"project_to_plane": "xz"}, r"project_to_plane must be None or one of xy \(got 'xz'\)"),
     ({"t_ref": np.arange(5.0) + 100.0}, r"no estimate \(of 5 with a finite position\) lies within"),
 ])
 def test_ape_rejects_bad_input(kwargs, message):
@@ -372,8 +379,161 @@ def test_ape_rejects_bad_input(kwargs, message):
     args.update(kwargs)
     alignment = args.pop("alignment", "none")
     max_dt_s = args.pop("max_dt_s", 0.01)
+    plane = args.pop("project_to_plane", None)
     with pytest.raises(ValueError, match="ape: " + message):
-        ape(**args, alignment=alignment, max_dt_s=max_dt_s)
+        ape(**args, alignment=alignment, max_dt_s=max_dt_s, project_to_plane=plane)
+
+
+# ---------------------------------------------------------------------------------------------
+# ape against evo's procedure, computed independently
+
+
+def _evo_ape_rmse(t_ref, p_ref, t_est, p_est, align: bool, correct_scale: bool, project_xy: bool) -> float:
+    """``evo_ape tum ref est [--align [--correct_scale]] [--project_to_plane xy]``, step by step as evo 1.x does it.
+
+    evo/core/sync.py matching_time_indices: for each stamp of the shorter trajectory, the argmin of
+    the time differences to the longer one, kept within 0.01 s. evo/core/geometry.py
+    umeyama_alignment on the full 3-D positions (m x n matrices, outer-product sum). evo/main_ape.py:
+    "Projection is done after potential 3D alignment & transformation steps" (trajectory.project
+    zeroes z of every pose of both trajectories). metrics.APE translation_part: the norm of each
+    position difference. Written with loops and 4x4 poses, independently of gsvloc.evaluate.
+    """
+    short_is_est = len(t_est) <= len(t_ref)
+    t_short, t_long = (t_est, t_ref) if short_is_est else (t_ref, t_est)
+    pairs = []
+    for i, stamp in enumerate(t_short):
+        diffs = np.abs(np.asarray(t_long) - stamp)
+        j = int(np.argmin(diffs))
+        if diffs[j] <= 0.01:
+            pairs.append((i, j))
+    est_ids = [i if short_is_est else j for i, j in pairs]
+    ref_ids = [j if short_is_est else i for i, j in pairs]
+    x = np.asarray(p_est)[est_ids].T  # 3 x n: the estimate (evo's traj_est.positions_xyz.T)
+    y = np.asarray(p_ref)[ref_ids].T
+    poses = []
+    for column in x.T:
+        pose = np.eye(4)
+        pose[:3, 3] = column
+        poses.append(pose)
+    if align:
+        m, n = x.shape
+        mean_x, mean_y = x.mean(axis=1), y.mean(axis=1)
+        sigma_x = 1.0 / n * np.linalg.norm(x - mean_x[:, None]) ** 2
+        outer_sum = np.zeros((m, m))
+        for k in range(n):
+            outer_sum += np.outer(y[:, k] - mean_y, x[:, k] - mean_x)
+        u, d, v = np.linalg.svd(outer_sum / n)
+        s = np.eye(m)
+        if np.linalg.det(u) * np.linalg.det(v) < 0.0:
+            s[m - 1, m - 1] = -1
+        r = u @ s @ v
+        c = 1.0 / sigma_x * np.trace(np.diag(d) @ s) if correct_scale else 1.0
+        t = mean_y - c * r @ mean_x
+        transform = np.eye(4)
+        transform[:3, :3], transform[:3, 3] = r, t
+        for pose in poses:
+            pose[:3, 3] *= c  # PosePath3D.scale, then transform (left-multiplied)
+        poses = [transform @ pose for pose in poses]
+    ref_positions = y.T.copy()
+    est_positions = np.array([pose[:3, 3] for pose in poses])
+    if project_xy:
+        ref_positions[:, 2] = 0.0
+        est_positions[:, 2] = 0.0
+    errors = [np.linalg.norm(e - r) for e, r in zip(est_positions, ref_positions)]
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
+@pytest.fixture()
+def hilly_drive():
+    """A 60 s drive at 20 Hz over a road that climbs 8 m, and an estimate tilted, shifted, noisy and on 10 Hz."""
+    rng = np.random.default_rng(11)
+    t_ref = np.arange(0.0, 60.0, 0.05)
+    s = 15.0 * t_ref
+    p_ref = np.column_stack([s, 40.0 * np.sin(s / 300.0), 8.0 * np.sin(s / 450.0)])
+    t_est = t_ref[::2] + rng.uniform(-0.004, 0.004, len(t_ref[::2]))
+    tilt = _rotation([1.0, -0.5, 0.2], 0.05)  # about 3 degrees: the heights leak into east/north
+    p_est = (p_ref[::2] @ tilt.T + [1.5, -2.0, 0.7]) * 1.002 + rng.normal(0.0, 0.3, (len(t_est), 3))
+    return t_ref, p_ref, t_est, p_est
+
+
+@pytest.mark.parametrize(("alignment", "align", "correct_scale"),
+                         [("none", False, False), ("se3", True, False), ("sim3", True, True)])
+def test_ape_summary_matches_evo_procedure_to_the_millimetre(hilly_drive, alignment, align, correct_scale):
+    t_ref, p_ref, t_est, p_est = hilly_drive
+    summary = ape_summary(t_est, p_est, t_ref, p_ref, alignment=alignment)
+    assert summary["horizontal"]["count"] == summary["3d"]["count"] == len(t_est)
+    horizontal = _evo_ape_rmse(t_ref, p_ref, t_est, p_est, align, correct_scale, project_xy=True)
+    three_d = _evo_ape_rmse(t_ref, p_ref, t_est, p_est, align, correct_scale, project_xy=False)
+    assert summary["horizontal"]["rmse_m"] == pytest.approx(horizontal, abs=1e-6)
+    assert summary["3d"]["rmse_m"] == pytest.approx(three_d, abs=1e-6)
+    assert summary["3d"]["rmse_m"] > summary["horizontal"]["rmse_m"]
+    if align:
+        # evo fits in 3-D and projects afterwards: a fit on east/north alone differs by millimetres here.
+        planar = ape(t_est, p_est[:, :2], t_ref, p_ref[:, :2], alignment=alignment).stats.rmse_m
+        assert abs(planar - horizontal) > 1e-3
+        assert "fitted on the 3-D positions" in summary["description"]
+
+
+def test_ape_summary_of_planar_positions_has_no_3d_figure(hilly_drive):
+    t_ref, p_ref, t_est, p_est = hilly_drive
+    summary = ape_summary(t_est, p_est[:, :2], t_ref, p_ref[:, :2], alignment="se3")
+    assert set(summary) == {"description", "horizontal"}
+    assert summary["horizontal"]["rmse_m"] == pytest.approx(
+        ape(t_est, p_est[:, :2], t_ref, p_ref[:, :2], alignment="se3").stats.rmse_m)
+    assert ape_summary(t_est + 100.0, p_est, t_ref, p_ref).keys() == {"error"}
+
+
+# ---------------------------------------------------------------------------------------------
+# along_cross_track_errors
+
+
+def test_cross_track_is_signed_left_positive_and_along_track_compares_with_the_truth_at_that_time():
+    east = [[0.0, 0.0], [100.0, 0.0]]  # a road east: left is north
+    truth_t, truth = [0.0, 10.0], [[0.0, 0.0], [100.0, 0.0]]  # 10 m/s
+    points = [[12.0, 2.0], [12.0, -3.0], [7.5, 0.0], [50.0, 1.0]]
+    t_s = [1.0, 1.0, 1.0, 20.0]  # the truth is at 10 m at 1 s; 20 s is past its end
+    station, cross, along = along_cross_track_errors(points, east, t_s, truth_t, truth)
+    assert station.tolist() == pytest.approx([12.0, 12.0, 7.5, 50.0])
+    assert cross.tolist() == pytest.approx([2.0, -3.0, 0.0, 1.0])
+    assert along[:3].tolist() == pytest.approx([2.0, 2.0, -2.5])  # ahead, ahead, behind
+    assert math.isnan(along[3])
+    # Driving west along the same line, left is south.
+    _, cross_west, _ = along_cross_track_errors(points, east[::-1])
+    assert cross_west.tolist() == pytest.approx([-2.0, 3.0, 0.0, -1.0])
+
+
+def test_cross_track_magnitude_is_the_distance_to_the_polyline():
+    rng = np.random.default_rng(2)
+    polyline = np.cumsum(rng.normal(0.0, 10.0, (30, 2)), axis=0)
+    points = polyline[rng.integers(0, 30, 200)] + rng.normal(0.0, 5.0, (200, 2))
+    station, cross, along = along_cross_track_errors(points, polyline)
+    np.testing.assert_allclose(np.abs(cross), distance_to_polyline(points, polyline)[0], atol=1e-9)
+    length = np.sum(np.hypot(*np.diff(polyline, axis=0).T))
+    assert np.all((station >= 0.0) & (station <= length + 1e-9)) and np.isnan(along).all()
+
+
+def test_along_track_on_an_ell_counts_the_arc_length_round_the_corner():
+    # Truth at the corner (10, 0) at t = 1; the estimate is 3 m up the second leg then.
+    station, cross, along = along_cross_track_errors([[10.5, 3.0]], ELL, [1.0], [0.0, 1.0, 2.0],
+                                                     [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    assert station.tolist() == pytest.approx([13.0])
+    assert cross.tolist() == pytest.approx([-0.5])  # east of a road heading north: its right
+    assert along.tolist() == pytest.approx([3.0])
+
+
+def test_along_cross_track_errors_handles_nan_and_rejects_bad_input():
+    station, cross, along = along_cross_track_errors([[1.0, 1.0], [np.nan, 0.0]], ELL, [0.0, 0.0], [0.0, 1.0],
+                                                     [[0.0, 0.0, 5.0], [10.0, 0.0, 5.0]])
+    assert cross[0] == pytest.approx(1.0) and along[0] == pytest.approx(1.0)
+    assert np.isnan([station[1], cross[1], along[1]]).all()
+    with pytest.raises(ValueError, match=r"along_cross_track_errors: points must have shape \(N, 2\)"):
+        along_cross_track_errors(np.zeros((2, 3)), ELL)
+    with pytest.raises(ValueError, match="t_s, truth_t and truth_points must be given together"):
+        along_cross_track_errors([[0.0, 0.0]], ELL, t_s=[0.0])
+    with pytest.raises(ValueError, match=r"truth_t must increase strictly"):
+        along_cross_track_errors([[0.0, 0.0]], ELL, [0.0], [1.0, 0.0], [[0.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(ValueError, match=r"truth_points must have one row per truth_t \(2\) \(got 1\)"):
+        along_cross_track_errors([[0.0, 0.0]], ELL, [0.0], [0.0, 1.0], [[0.0, 0.0]])
 
 
 def test_ape_sim3_of_a_single_point_raises():
@@ -407,7 +567,9 @@ def test_evaluate_run_of_a_known_small_case():
     fused = sources["fused"]
     assert set(fused) == {"polyline", "ape"}
     assert fused["polyline"] == pytest.approx(figures, abs=1e-6)
-    assert fused["ape"] == pytest.approx({**figures, "description": fused["ape"]["description"]}, abs=1e-6)
+    assert set(fused["ape"]) == {"description", "horizontal", "3d"}
+    assert fused["ape"]["horizontal"] == pytest.approx(figures, abs=1e-6)
+    assert fused["ape"]["3d"] == pytest.approx(figures, abs=1e-6)  # at the truth's height: the same
     assert "within 0.01 s, alignment: none" in fused["ape"]["description"]
     assert sources["late"]["polyline"]["max_m"] == pytest.approx(1.0, abs=1e-6)
     assert set(sources["late"]["ape"]) == {"error"} and "max_dt_s=0.01 s" in sources["late"]["ape"]["error"]
@@ -418,20 +580,22 @@ def test_evaluate_run_alignment_tolerance_and_optional_truth():
     estimates = {"fused": _estimates([0.0, 1.0], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]])}
     # origin: shift by (0, -3) so the first pair coincides; the second is then 7 m off.
     aligned = evaluate_run(estimates, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU, alignment="origin")
-    assert aligned["fused"]["ape"]["rmse_m"] == pytest.approx(math.sqrt(49.0 / 2.0), abs=1e-6)
+    assert aligned["fused"]["ape"]["horizontal"]["rmse_m"] == pytest.approx(math.sqrt(49.0 / 2.0), abs=1e-6)
     shifted = {"fused": _estimates([0.05, 1.05], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]])}
     assert "error" in evaluate_run(shifted, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU)["fused"]["ape"]
     assert evaluate_run(shifted, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU,
-                        max_dt_s=0.1)["fused"]["ape"]["count"] == 2
+                        max_dt_s=0.1)["fused"]["ape"]["horizontal"]["count"] == 2
     assert set(evaluate_run(estimates, ROUTE, RUN_FRAME)["fused"]) == {"polyline"}
     assert set(evaluate_run(estimates, None, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU)["fused"]) == {"ape"}
 
 
-def test_evaluate_run_counts_an_unknown_height_as_zero_in_the_ape():
+def test_evaluate_run_counts_an_unknown_height_in_the_horizontal_ape_only():
     known = _estimates([0.0, 1.0], [[10.0, 3.0, 0.0], [50.0, -4.0, 0.0]])
     zero, unknown = (GeoPositions(known.t_s, known.lat_deg, known.lon_deg, np.full(2, h)) for h in (0.0, np.nan))
     runs = [evaluate_run({"s": e}, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU) for e in (zero, unknown)]
-    assert runs[0] == runs[1]
+    assert runs[0]["s"]["polyline"] == runs[1]["s"]["polyline"]
+    assert runs[0]["s"]["ape"]["horizontal"] == runs[1]["s"]["ape"]["horizontal"]
+    assert runs[0]["s"]["ape"]["3d"]["count"] == 2 and set(runs[1]["s"]["ape"]["3d"]) == {"error"}
 
 
 def test_evaluate_run_rejects_bad_input():
@@ -449,7 +613,8 @@ def test_evaluation_lines_print_the_polyline_figures_and_the_ape():
                  "empty": _estimates([], np.zeros((0, 3)))}
     sources = evaluate_run(estimates, ROUTE, RUN_FRAME, truth_t=TRUTH_T, truth_enu=TRUTH_ENU)
     assert evaluation_lines(sources, "none") == [
-        "fused          2 estimates: RMSE 3.54 m, mean 3.50, median 3.50, std 0.50, max 4.00; APE (none) RMSE 3.54 m",
+        "fused          2 estimates: RMSE 3.54 m, mean 3.50, median 3.50, std 0.50, max 4.00; "
+        "APE (none) horizontal RMSE 3.54 m, 3-D 3.54 m",
         "empty          0 estimates"]
 
 

@@ -53,11 +53,11 @@ class DemoReport:
     timings_s: dict[str, float]
 
     def headline(self) -> dict[str, dict[str, float | int | None]]:
-        """Per source (gps, streetview, fused): count, RMSE to the polyline and time-aligned APE RMSE."""
+        """Per source (gps, streetview, fused): count, RMSE to the polyline and time-aligned horizontal APE RMSE."""
         out = {}
         for source in DEMO_SOURCES:
             entry = self.result.summary["sources"][source]
-            error, ape = entry.get("error", {}), entry.get("ape", {})
+            error, ape = entry.get("error", {}), entry.get("ape", {}).get("horizontal", {})
             out[source] = {"count": error.get("count", 0), "rmse_m": error.get("rmse_m"),
                            "ape_rmse_m": ape.get("rmse_m")}
         return out

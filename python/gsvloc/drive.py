@@ -7,7 +7,9 @@ its logs cleaned (:func:`gsvloc.fusion.clean_samples`).
 
 Convention:
     Positions in the drive's local ENU frame, metres; times in seconds on the
-    drive's clock. ``cam_from_device`` maps device (FRD) axes into the camera's
+    drive's clock (:attr:`Drive.clock`: device boot seconds for comma2k19, the
+    dataset's seconds for a gsvloc dataset). "From the start" counts from
+    :attr:`Drive.t_start_s`, the first IMU sample. ``cam_from_device`` maps device (FRD) axes into the camera's
     (OpenCV) axes; ``cam_in_device`` is the camera centre in device axes.
 """
 
@@ -56,6 +58,9 @@ class Drive:
         cleaning: what :func:`gsvloc.fusion.clean_samples` dropped from each log.
         polyline_enu: (M, 2) the ground-truth route (the dataset's polyline, or the
             reference positions), or None.
+        clock: what the drive's ``t_s`` count, in words (e.g. "device boot seconds").
+        utc_minus_t_s: UTC as POSIX seconds minus ``t_s`` (``utc = t_s + utc_minus_t_s``),
+            or None where the drive has no UTC reference.
     """
 
     name: str
@@ -76,10 +81,20 @@ class Drive:
     panoramas: PanoramaStore | Sequence[Panorama] | None
     cleaning: dict[str, CleaningReport] = field(default_factory=dict)
     polyline_enu: np.ndarray | None = None  # (M, 2) the ground-truth route, east/north metres
+    clock: str = "the dataset's seconds (the t_s of its tables)"
+    utc_minus_t_s: float | None = None  # utc (POSIX seconds) = t_s + utc_minus_t_s; None: no UTC reference
 
     @property
     def num_frames(self) -> int:
         return len(self.frame_t)
+
+    @property
+    def t_start_s(self) -> float:
+        """The drive's start on its own clock, seconds: its first IMU sample.
+
+        ``gps_outage_s``, ``t_from_start_s`` and the plots count from it.
+        """
+        return float(self.imu.t_s[0])
 
     def truth_at(self, t_s) -> np.ndarray:
         """(..., 3) ground truth of the camera centre at ``t_s`` (NaN outside it or without one)."""
@@ -91,14 +106,20 @@ class Drive:
 
 
 def drive_ape(drive: Drive, t_s: np.ndarray, enu: np.ndarray, alignment: str = "none") -> dict:
-    """Horizontal APE of estimates against the drive's timestamped ground truth, as a JSON-ready dict.
+    """APE of estimates against the drive's timestamped ground truth, horizontal and 3-D, as a JSON-ready dict.
 
-    :func:`gsvloc.evaluate.ape_summary` on the drive's truth: nearest-timestamp association
-    within :data:`APE_MAX_DT_S` (evo's default); when no estimate has a ground-truth time
-    that near, the dict holds ``error`` instead of figures.
+    :func:`gsvloc.evaluate.ape_summary` on the drive's truth (``"horizontal"``:
+    ``evo_ape --project_to_plane xy``; ``"3d"``: evo's default): nearest-timestamp
+    association within :data:`APE_MAX_DT_S` (evo's default); when no estimate has a
+    ground-truth time that near, the dict holds ``error`` instead of figures.
+
+    Args:
+        drive: the drive, with ``truth_t`` and ``truth_enu``.
+        t_s: (N,) times of the estimates on the drive's clock, seconds.
+        enu: (N, 3) estimated positions in the drive's ENU frame, metres.
+        alignment: one of :data:`gsvloc.evaluate.ALIGNMENTS`.
     """
-    return ape_summary(t_s, enu[:, :2], drive.truth_t, drive.truth_enu[:, :2], alignment=alignment,
-                       max_dt_s=APE_MAX_DT_S)
+    return ape_summary(t_s, enu, drive.truth_t, drive.truth_enu, alignment=alignment, max_dt_s=APE_MAX_DT_S)
 
 
 def open_drive(source: Dataset | Comma2k19Segment | str | os.PathLike, options: SequenceOptions | None = None, *,
@@ -176,7 +197,9 @@ def _drive_of_comma2k19(seg: Comma2k19Segment, receiver: str,
         speed=seg.speed, gps_latency_s=float(getattr(seg, f"gnss_{receiver}_latency_s")), frame_t=ref.t_s.copy(),
         image=None, camera=None, cam_from_device=cam_from_device, cam_in_device=np.zeros(3), arkit=None,
         truth_t=ref.t_s, truth_enu=ref.position_enu(seg.frame), panoramas=panoramas,
-        cleaning={"imu": imu_report, "gps": gps_report}, polyline_enu=ref.position_enu(seg.frame)[:, :2])
+        cleaning={"imu": imu_report, "gps": gps_report}, polyline_enu=ref.position_enu(seg.frame)[:, :2],
+        clock="device boot seconds, shared by all logs of the comma2k19 segment",
+        utc_minus_t_s=getattr(seg, "utc_minus_t_s", None))
 
 
 __all__ = ["APE_MAX_DT_S", "Drive", "drive_ape", "open_drive"]

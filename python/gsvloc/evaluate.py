@@ -7,8 +7,13 @@
   estimated position to the driven route, a dense WGS-84 polyline. It needs no
   time stamps, so it judges where a fix lies, not when.
 - :func:`ape`, absolute position error against a timed reference trajectory,
-  computed as the translation part of evo's ``evo_ape``: nearest-timestamp
-  association, then an optional alignment (none, SE(3), Sim(3), origin).
+  computed as evo's ``evo_ape`` computes its default metric (the translation
+  part): nearest-timestamp association, then an optional alignment (none,
+  SE(3), Sim(3), origin), then the distance in 3-D or, projected onto the
+  east/north plane after the alignment, horizontally
+  (``evo_ape --project_to_plane xy``). :func:`ape_summary` gives both figures.
+- :func:`along_cross_track_errors`, the signed cross-track and along-track
+  components of the error against the ground-truth polyline.
 
 Convention:
     Distances, positions and translations are metres. Local metric work is in
@@ -30,6 +35,7 @@ from gsvloc.geo import LocalFrame
 from gsvloc.types import GeoPositions
 
 ALIGNMENTS = ("none", "se3", "sim3", "origin")
+PLANES = ("xy",)  # what ape(project_to_plane=) takes: evo's --project_to_plane xy (east/north in ENU)
 APE_MAX_DT_S = 0.01  # nearest-timestamp association of the APE, seconds: evo's default --t_max_diff
 POLYLINE_METRIC = "distance from each estimate to the nearest segment of the ground-truth polyline, metres"
 
@@ -178,6 +184,106 @@ def polyline_errors(lat_deg, lon_deg, polyline_lat_lon_deg, frame: LocalFrame | 
     return errors
 
 
+def _project_onto_polyline(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(station_m, cross_m) of finite (N, 2) points on a finite (M, 2) polyline (see along_cross_track_errors)."""
+    _, index = distance_to_polyline(points, polyline)
+    if len(polyline) == 1:
+        offset = points - polyline[0]
+        return np.zeros(len(points)), np.hypot(offset[:, 0], offset[:, 1])
+    delta = np.diff(polyline, axis=0)
+    length = np.hypot(delta[:, 0], delta[:, 1])
+    start_station = np.concatenate([[0.0], np.cumsum(length)])[:-1]
+    d = delta[index]
+    length2 = length[index] ** 2
+    w = points - polyline[index]
+    fraction = np.clip(np.divide(np.einsum("ij,ij->i", w, d), length2, out=np.zeros(len(points)),
+                                 where=length2 > 0), 0.0, 1.0)
+    offset = w - fraction[:, None] * d
+    side = np.sign(d[:, 0] * offset[:, 1] - d[:, 1] * offset[:, 0])  # z of direction x offset: + on the left
+    cross = np.where(side < 0, -1.0, 1.0) * np.hypot(offset[:, 0], offset[:, 1])
+    return start_station[index] + fraction * length[index], cross
+
+
+def along_cross_track_errors(points, polyline, t_s=None, truth_t=None,
+                             truth_points=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Signed cross-track and along-track errors of estimates against the ground-truth polyline.
+
+    Each estimate is projected onto the polyline as :func:`distance_to_polyline`
+    projects it (the nearest segment, the projection clamped to its ends):
+
+    - ``station_m``: the distance along the polyline, from its first vertex, to
+      the estimate's projection;
+    - ``cross_m``: the signed distance from that projection to the estimate,
+      positive to the left of the polyline's direction (the order of its
+      vertices), negative to the right. ``abs(cross_m)`` is the distance of
+      :func:`distance_to_polyline`, the paper's metric;
+    - ``along_m``: where along the road the estimate is, against where the
+      truth was at the same time: ``station_m`` minus the station of the
+      truth's position at ``t_s`` (``truth_points`` interpolated linearly in
+      time, projected in the same way). Positive is ahead of the truth,
+      negative behind. A route that passes one place twice may snap the two
+      projections onto different passes.
+
+    Args:
+        points: (N, 2) estimated positions (east, north), metres; a row with a
+            NaN gives NaN in every output.
+        polyline: (M, 2) vertices (east, north), metres, M >= 1, finite, in route order.
+        t_s: (N,) times of the estimates, seconds, or None.
+        truth_t: (K,) times of the truth, seconds on the estimates' clock,
+            finite and strictly increasing, or None.
+        truth_points: (K, 2) or (K, 3) truth positions (east, north[, up]),
+            metres, or None; only east and north are used.
+
+    Returns:
+        ``(station_m, cross_m, along_m)``, each (N,) float64. ``along_m`` is NaN
+        without a timed truth and where ``t_s`` lies outside ``truth_t``'s span.
+
+    Raises:
+        ValueError: for wrong shapes, a bad polyline, non-finite or
+            non-increasing truth times, or only some of ``t_s``, ``truth_t`` and
+            ``truth_points`` given.
+
+    Convention:
+        Local ENU metres, x east, y north; only the two horizontal axes are
+        used. "Left" is counter-clockwise from the direction of travel seen
+        from above (ENU is right-handed with z up).
+    """
+    owner = "along_cross_track_errors"
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"{owner}: points must have shape (N, 2) (got {p.shape})")
+    route = _finite_2d(owner, "polyline", polyline, (2,), "M")
+    if len(route) == 0:
+        raise ValueError(f"{owner}: polyline must have at least one vertex (got shape {route.shape})")
+    given = [v is not None for v in (t_s, truth_t, truth_points)]
+    if any(given) and not all(given):
+        raise ValueError(f"{owner}: t_s, truth_t and truth_points must be given together or not at all")
+    station = np.full(len(p), np.nan)
+    cross = np.full(len(p), np.nan)
+    along = np.full(len(p), np.nan)
+    ok = np.isfinite(p).all(axis=1)
+    if ok.any():
+        station[ok], cross[ok] = _project_onto_polyline(p[ok], route)
+    if not all(given):
+        return station, cross, along
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.shape != (len(p),):
+        raise ValueError(f"{owner}: t_s must have shape ({len(p)},), one time per point (got {t.shape})")
+    t_truth = _times(owner, "truth_t", truth_t)
+    truth = _finite_2d(owner, "truth_points", truth_points, (2, 3), "K")
+    if len(truth) != len(t_truth):
+        raise ValueError(f"{owner}: truth_points must have one row per truth_t ({len(t_truth)}) "
+                         f"(got {len(truth)})")
+    if len(t_truth) == 0:
+        return station, cross, along
+    truth_now = np.column_stack([np.interp(t, t_truth, truth[:, k], left=np.nan, right=np.nan) for k in (0, 1)])
+    both = ok & np.isfinite(truth_now).all(axis=1)
+    if both.any():
+        truth_station, _ = _project_onto_polyline(truth_now[both], route)
+        along[both] = station[both] - truth_station
+    return station, cross, along
+
+
 def _check_lat_lon(owner: str, name: str, lat: np.ndarray, lon: np.ndarray, rows: np.ndarray | None = None) -> None:
     bad = np.flatnonzero((np.abs(lat) > 90.0) | (np.abs(lon) > 180.0))
     if bad.size:
@@ -253,7 +359,7 @@ def error_stats(errors) -> ErrorStats:
 
 
 # ---------------------------------------------------------------------------------------------
-# Absolute position error (evo_ape, translation part)
+# Absolute position error (evo_ape, translation part, in 3-D or projected onto the xy plane)
 
 
 @dataclass(frozen=True, eq=False)
@@ -262,7 +368,8 @@ class ApeResult:
 
     Attributes:
         stats: statistics of ``errors_m``.
-        errors_m: (K,) distance of each matched estimate, after alignment, to its reference sample.
+        errors_m: (K,) distance of each matched estimate, after alignment, to its reference sample:
+            in D dimensions, or in x and y alone when ``plane`` is "xy".
         est_index: (K,) int64 index of each matched estimate into the inputs ``t_est``/``p_est``.
         ref_index: (K,) int64 index of its reference sample into ``t_ref``/``p_ref``.
         alignment: "none", "se3", "sim3" or "origin".
@@ -271,6 +378,7 @@ class ApeResult:
         translation_m: (D,) translation of the alignment, metres.
         scale: scale of the alignment (1 unless sim3).
         aligned_position_m: (K, D) matched estimates after alignment.
+        plane: "xy" when the errors were measured after projecting onto the xy plane, else None.
 
     Convention:
         The alignment maps the estimate's frame into the reference's:
@@ -288,10 +396,18 @@ class ApeResult:
     translation_m: np.ndarray
     scale: float
     aligned_position_m: np.ndarray
+    plane: str | None = None
+
+    @property
+    def kind(self) -> str:
+        """"horizontal" (projected onto the xy plane, or 2-D input) or "3d"."""
+        return "horizontal" if self.plane == "xy" or self.aligned_position_m.shape[1] == 2 else "3d"
 
     def describe(self) -> str:
         """One line saying what was computed, for a report or a plot title."""
-        return (f"APE (translation part, metres), nearest-timestamp association within {self.max_dt_s:g} s, "
+        what = ("horizontal APE (east/north, metres; evo_ape --project_to_plane xy)" if self.kind == "horizontal"
+                else "3-D APE (metres; evo_ape's translation part)")
+        return (f"{what}, nearest-timestamp association within {self.max_dt_s:g} s, "
                 f"alignment: {_ALIGNMENT_NAMES[self.alignment]}")
 
 
@@ -379,7 +495,8 @@ def umeyama(source, target, with_scale: bool = False) -> tuple[np.ndarray, np.nd
     return rotation, translation, scale
 
 
-def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float = 0.01) -> ApeResult:
+def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float = 0.01,
+        project_to_plane: str | None = None) -> ApeResult:
     """Absolute position error of an estimated trajectory, as evo's ``evo_ape`` computes its translation part.
 
     1. Association, as evo's ``sync.associate_trajectories``: each sample of the
@@ -395,8 +512,16 @@ def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float 
        - ``"origin"``: a translation making the first matched pair coincide
          (``--align_origin``; evo also rotates by the first poses' orientations,
          which positions alone do not carry).
-    3. Errors: the Euclidean distance of each aligned estimate to its reference
-       sample, in 3-D for (N, 3) inputs and 2-D for (N, 2) inputs.
+    3. Projection, with ``project_to_plane="xy"``: as ``evo_ape
+       --project_to_plane xy``, both trajectories are projected onto the xy
+       plane *after* the alignment, which evo computes on the full positions
+       (``evo/main_ape.py``: "Projection is done after potential 3D alignment &
+       transformation steps"). So for (N, 3) inputs the alignment is a 3-D
+       Umeyama fit and only the errors are horizontal; that differs from
+       fitting in 2-D on (N, 2) inputs.
+    4. Errors: the Euclidean distance of each aligned estimate to its reference
+       sample, in 3-D for (N, 3) inputs (in x and y alone when projected) and
+       2-D for (N, 2) inputs.
 
     Args:
         t_est: (N,) estimate times, seconds, finite and strictly increasing.
@@ -405,14 +530,16 @@ def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float 
         p_ref: (M, D) reference positions, metres, finite.
         alignment: "none", "se3", "sim3" or "origin".
         max_dt_s: largest time difference of an associated pair, seconds, >= 0.
+        project_to_plane: None (errors in all D dimensions) or "xy" (errors in
+            x and y after the alignment; ENU's east/north).
 
     Returns:
         An :class:`ApeResult`.
 
     Raises:
         ValueError: for wrong shapes, non-finite or non-increasing times, a
-            non-finite reference, an unknown alignment, a bad ``max_dt_s``, no
-            associated pair, or "sim3" with all matched estimates at one point.
+            non-finite reference, an unknown alignment or plane, a bad ``max_dt_s``,
+            no associated pair, or "sim3" with all matched estimates at one point.
 
     Convention:
         Metres and seconds; both trajectories in one metric frame (e.g. ENU)
@@ -421,6 +548,9 @@ def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float 
     owner = "ape"
     if alignment not in ALIGNMENTS:
         raise ValueError(f"{owner}: alignment must be one of {', '.join(ALIGNMENTS)} (got {alignment!r})")
+    if project_to_plane is not None and project_to_plane not in PLANES:
+        raise ValueError(f"{owner}: project_to_plane must be None or one of {', '.join(PLANES)} "
+                         f"(got {project_to_plane!r})")
     max_dt = float(max_dt_s)
     if not (math.isfinite(max_dt) and max_dt >= 0.0):
         raise ValueError(f"{owner}: max_dt_s must be finite and >= 0 (got {max_dt_s!r})")
@@ -456,7 +586,10 @@ def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float 
     elif alignment == "origin":
         translation = ref[0] - est[0]
     aligned = scale * est @ rotation.T + translation
-    errors = np.linalg.norm(aligned - ref, axis=1)
+    difference = aligned - ref
+    if project_to_plane == "xy":
+        difference = difference[:, :2]  # evo zeroes z of both trajectories: the same distances
+    errors = np.linalg.norm(difference, axis=1)
     return ApeResult(
         stats=error_stats(errors),
         errors_m=errors,
@@ -468,24 +601,69 @@ def ape(t_est, p_est, t_ref, p_ref, *, alignment: str = "none", max_dt_s: float 
         translation_m=translation,
         scale=float(scale),
         aligned_position_m=aligned,
+        plane=project_to_plane,
     )
 
 
 def ape_summary(t_s, position_m, truth_t, truth_m, *, alignment: str = "none",
                 max_dt_s: float = APE_MAX_DT_S) -> dict:
-    """:func:`ape` as a JSON-ready dict: ``description`` and the figures of :meth:`ErrorStats.to_dict`.
+    """:func:`ape` as a JSON-ready dict: the horizontal figure and, for 3-D positions, the 3-D one.
 
-    Where :func:`ape` refuses its input (e.g. no estimate within ``max_dt_s`` of a
-    truth time: two clocks), the dict holds ``error``, the message, instead.
+    - ``"horizontal"``: the error in east/north. For (N, 3) positions it is
+      evo's ``evo_ape tum ref est [--align [--correct_scale]] --project_to_plane xy``:
+      the alignment is fitted in 3-D, then both are projected onto the xy plane
+      (:func:`ape` with ``project_to_plane="xy"``). With alignment "none" or
+      "origin" the height plays no part, so the horizontal figure is computed
+      on the first two columns and an estimate with a NaN height still counts.
+      For (N, 2) positions it is :func:`ape` in 2-D.
+    - ``"3d"`` (for (N, 3) positions only): the error in 3-D, evo's default
+      ``evo_ape tum ref est [--align ...]``. Estimates with a NaN height are left out.
+
+    Each holds the figures of :meth:`ErrorStats.to_dict` (``count``, ``rmse_m``,
+    ``mean_m``, ``median_m``, ``std_m``, ``max_m``). Where :func:`ape` refuses
+    its input (e.g. no estimate within ``max_dt_s`` of a truth time: two
+    clocks), the whole dict holds ``error``, the message, instead; where only
+    the 3-D figure is refused, ``"3d"`` holds ``error``.
+
+    Returns:
+        ``{"description": str, "horizontal": {...}, "3d": {...}}``, or ``{"error": str}``.
 
     Convention:
-        As :func:`ape`: metres and seconds, one frame and one clock for both.
+        As :func:`ape`: metres and seconds, one frame (ENU: x east, y north,
+        z up) and one clock for both.
     """
+    position = np.asarray(position_m, dtype=np.float64)
+    truth = np.asarray(truth_m, dtype=np.float64)
+    three_d = position.ndim == 2 and position.shape[1] == 3 and truth.ndim == 2 and truth.shape[1] == 3
     try:
-        result = ape(t_s, position_m, truth_t, truth_m, alignment=alignment, max_dt_s=max_dt_s)
+        if three_d and alignment in ("se3", "sim3"):
+            horizontal = ape(t_s, position, truth_t, truth, alignment=alignment, max_dt_s=max_dt_s,
+                             project_to_plane="xy")
+        elif three_d:
+            horizontal = ape(t_s, position[:, :2], truth_t, truth[:, :2], alignment=alignment, max_dt_s=max_dt_s)
+        else:
+            horizontal = ape(t_s, position, truth_t, truth, alignment=alignment, max_dt_s=max_dt_s)
     except ValueError as exc:
         return {"error": str(exc)}
-    return {"description": result.describe(), **result.stats.to_dict()}
+    summary: dict = {"description": _ape_description(horizontal, three_d),
+                     "horizontal": horizontal.stats.to_dict()}
+    if three_d:
+        try:
+            summary["3d"] = ape(t_s, position, truth_t, truth, alignment=alignment, max_dt_s=max_dt_s).stats.to_dict()
+        except ValueError as exc:
+            summary["3d"] = {"error": str(exc)}
+    return summary
+
+
+def _ape_description(result: ApeResult, three_d: bool) -> str:
+    text = (f"APE as evo_ape computes its translation part: nearest-timestamp association within "
+            f"{result.max_dt_s:g} s, alignment: {_ALIGNMENT_NAMES[result.alignment]}")
+    if result.alignment in ("se3", "sim3") and three_d:
+        text += " fitted on the 3-D positions"
+    text += "; horizontal: the distance in east/north after the alignment (evo_ape --project_to_plane xy)"
+    if three_d:
+        text += "; 3d: the distance in 3-D (evo_ape's default)"
+    return text
 
 
 def evaluate_run(estimates: Mapping[str, GeoPositions], polyline_lat_lon_deg, frame: LocalFrame, *,
@@ -497,12 +675,15 @@ def evaluate_run(estimates: Mapping[str, GeoPositions], polyline_lat_lon_deg, fr
     - ``"polyline"`` (where a polyline is given): :func:`error_stats` of
       :func:`polyline_errors`, the paper's metric (:data:`POLYLINE_METRIC`);
     - ``"ape"`` (where timestamped truth is given and the source has an estimate):
-      :func:`ape_summary` of the horizontal positions against the truth's,
-      nearest-timestamp association within ``max_dt_s`` and ``alignment``.
+      :func:`ape_summary` of the positions against the truth's,
+      nearest-timestamp association within ``max_dt_s`` and ``alignment``:
+      ``"horizontal"`` and, with a 3-D truth, ``"3d"``.
 
     Args:
         estimates: ``{source: GeoPositions}``, e.g. :func:`gsvloc.readers.read_run_estimates`.
-            A NaN latitude or longitude gives no error; a NaN height counts as 0 in the APE.
+            A NaN latitude or longitude gives no error. A NaN height is taken as 0
+            for the east/north coordinates; such an estimate counts in the horizontal
+            APE (except with a 3-D "se3"/"sim3" alignment) but not in the 3-D one.
         polyline_lat_lon_deg: (M, 2) ground-truth route (lat_deg, lon_deg), or None.
         frame: the local ENU frame of ``truth_enu`` and of the polyline distances.
         truth_t: (K,) times of the ground truth, seconds, on the estimates' clock, or None.
@@ -521,7 +702,8 @@ def evaluate_run(estimates: Mapping[str, GeoPositions], polyline_lat_lon_deg, fr
 
     Convention:
         WGS-84 (lat_deg, lon_deg, alt_m) estimates, ENU about ``frame`` for the
-        truth; metres and seconds; horizontal errors only.
+        truth; metres and seconds. The polyline errors are horizontal; the APE
+        is horizontal and 3-D.
     """
     owner = "evaluate_run"
     if alignment not in ALIGNMENTS:
@@ -534,7 +716,6 @@ def evaluate_run(estimates: Mapping[str, GeoPositions], polyline_lat_lon_deg, fr
         truth_en = np.asarray(truth_enu, dtype=np.float64)
         if truth_en.ndim != 2 or truth_en.shape[1] not in (2, 3):
             raise ValueError(f"{owner}: truth_enu must have shape (K, 2) or (K, 3) (got {truth_en.shape})")
-        truth_en = truth_en[:, :2]
     sources = {}
     for source, est in estimates.items():
         entry = {}
@@ -542,15 +723,17 @@ def evaluate_run(estimates: Mapping[str, GeoPositions], polyline_lat_lon_deg, fr
             entry["polyline"] = error_stats(polyline_errors(est.lat_deg, est.lon_deg, polyline_lat_lon_deg,
                                                             frame)).to_dict()
         if truth_en is not None and len(est):
-            enu = frame.to_enu(est.lat_deg, est.lon_deg, np.nan_to_num(est.alt_m)).reshape(-1, 3)
-            entry["ape"] = ape_summary(est.t_s, enu[:, :2], truth_t, truth_en, alignment=alignment,
-                                       max_dt_s=max_dt_s)
+            alt = np.asarray(est.alt_m, dtype=np.float64)
+            enu = frame.to_enu(est.lat_deg, est.lon_deg, np.nan_to_num(alt)).reshape(-1, 3)
+            enu[np.isnan(alt), 2] = np.nan
+            entry["ape"] = ape_summary(est.t_s, enu[:, :truth_en.shape[1]], truth_t, truth_en,
+                                       alignment=alignment, max_dt_s=max_dt_s)
         sources[source] = entry
     return sources
 
 
 def evaluation_lines(sources: Mapping[str, dict], alignment: str = "none") -> list[str]:
-    """One line per source of :func:`evaluate_run`'s result: the polyline figures and the APE RMSE."""
+    """One line per source of :func:`evaluate_run`'s result: the polyline figures and the APE RMSEs."""
     lines = []
     for source, entry in sources.items():
         p = entry.get("polyline", {"count": 0})
@@ -558,7 +741,11 @@ def evaluation_lines(sources: Mapping[str, dict], alignment: str = "none") -> li
         if p["count"]:
             line += (f": RMSE {p['rmse_m']:.2f} m, mean {p['mean_m']:.2f}, median {p['median_m']:.2f}, "
                      f"std {p['std_m']:.2f}, max {p['max_m']:.2f}")
-        if "rmse_m" in entry.get("ape", {}):
-            line += f"; APE ({alignment}) RMSE {entry['ape']['rmse_m']:.2f} m"
+        figures = entry.get("ape", {})
+        horizontal, three_d = figures.get("horizontal", {}), figures.get("3d", {})
+        if horizontal.get("count"):
+            line += f"; APE ({alignment}) horizontal RMSE {horizontal['rmse_m']:.2f} m"
+            if three_d.get("count"):
+                line += f", 3-D {three_d['rmse_m']:.2f} m"
         lines.append(line)
     return lines

@@ -378,3 +378,5 @@ class Comma2k19Segment:
     frame: LocalFrame
     gnss_ublox_latency_s: float = 0.0  # a fix logged at t is the position at t - latency
     gnss_qcom_latency_s: float = 0.0
+    # POSIX UTC seconds (since 1970-01-01T00:00:00Z) minus boot seconds: utc = t_s + utc_minus_t_s; None: unknown
+    utc_minus_t_s: float | None = None

@@ -18,6 +18,8 @@ from gsvloc.io import InputError
 from gsvloc.readers.table import QUAT_NORM_TOLERANCE, _first_bad
 from gsvloc.types import Comma2k19Reference, Comma2k19Segment, GnssCourse, GpsFixes, ImuSamples, SpeedSamples
 
+UTC_MIN_S = 946_684_800.0  # 2000-01-01T00:00:00Z: a GNSS UTC column earlier than this is an unset clock
+
 
 def _load_array(segment: Path, name: str, shape_tail: tuple[int, ...]) -> np.ndarray:
     """Load the extension-less NumPy array ``segment/name`` as finite float64 (N, *shape_tail)."""
@@ -60,14 +62,19 @@ def _load_series(segment: Path, folder: str, width: int) -> tuple[np.ndarray, np
     return t, _load_rows(segment, f"{folder}/value", width, t)
 
 
-def _read_gnss(segment: Path, receiver: str, horizontal_accuracy_m: float) -> tuple[GpsFixes, GnssCourse]:
+def _read_gnss(segment: Path, receiver: str,
+               horizontal_accuracy_m: float) -> tuple[GpsFixes, GnssCourse, float | None]:
     folder = f"processed_log/GNSS/live_gnss_{receiver}"
     t, value = _load_series(segment, folder, 6)
     row = _first_bad((np.abs(value[:, 0]) <= 90) & (np.abs(value[:, 1]) <= 180))
     if row is not None:
         raise InputError(f"{segment / folder}/value index {row}: latitude/longitude out of range ({value[row, :2]})")
     fixes = GpsFixes(t, value[:, 0], value[:, 1], value[:, 4], np.full(len(t), float(horizontal_accuracy_m)))
-    return fixes, GnssCourse(t, value[:, 2], value[:, 5])
+    # UTC of each fix (ms) minus its boot time; a UTC before 2000 (an unset receiver clock) is not a reference.
+    utc_minus_t = value[:, 3] / 1000.0 - t
+    usable = value[:, 3] / 1000.0 > UTC_MIN_S
+    offset = float(np.median(utc_minus_t[usable])) if usable.any() else None
+    return fixes, GnssCourse(t, value[:, 2], value[:, 5]), offset
 
 
 def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: float = 1.5,
@@ -97,6 +104,11 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
       1.47 m on the shared segment); the qcom fixes show no clear shift (3.91 m
       at -0.04 s against 3.98 m at 0), so their default is 0.
     - ``gnss_*_course``: speed and bearing of the same rows.
+    - ``utc_minus_t_s``: the UTC clock of the segment, ``utc = t_s +
+      utc_minus_t_s`` in POSIX seconds: the median over the u-blox fixes (else
+      the qcom fixes) of their UTC column minus their ``t``. On the shared
+      segment the u-blox fixes scatter about it by +-0.03 s. None when neither
+      receiver logged a UTC after 2000.
     - ``speed``: ``CAN/speed`` in m/s.
     - ``reference``: ``global_pose/`` (frame_times, frame_positions (ECEF),
       frame_orientations (ECEF from device, w x y z), frame_velocities (ECEF)).
@@ -131,8 +143,8 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
     gyro_on_accel = np.column_stack([np.interp(accel_t[keep], gyro_t, gyro[:, k]) for k in range(3)])
     imu = ImuSamples(accel_t[keep], accel[keep], gyro_on_accel)
 
-    ublox, ublox_course = _read_gnss(segment, "ublox", ublox_horizontal_accuracy_m)
-    qcom, qcom_course = _read_gnss(segment, "qcom", qcom_horizontal_accuracy_m)
+    ublox, ublox_course, ublox_utc = _read_gnss(segment, "ublox", ublox_horizontal_accuracy_m)
+    qcom, qcom_course, qcom_utc = _read_gnss(segment, "qcom", qcom_horizontal_accuracy_m)
     speed_t, speed = _load_series(segment, "processed_log/CAN/speed", 1)
 
     t_s = _load_times(segment, "global_pose/frame_times")
@@ -150,4 +162,5 @@ def read_comma2k19(segment_dir: str | Path, *, ublox_horizontal_accuracy_m: floa
     reference = Comma2k19Reference(t_s, ecef, lat, lon, alt, quat / norm[:, None], velocity)
     return Comma2k19Segment(segment, imu, ublox, qcom, ublox_course, qcom_course, SpeedSamples(speed_t, speed[:, 0]),
                             reference, LocalFrame(float(lat[0]), float(lon[0]), float(alt[0])),
-                            float(ublox_latency_s), float(qcom_latency_s))
+                            float(ublox_latency_s), float(qcom_latency_s),
+                            ublox_utc if ublox_utc is not None else qcom_utc)
