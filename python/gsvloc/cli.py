@@ -1,6 +1,6 @@
 """gsvloc: localize a car from one smartphone against Street View panoramas.
 
-Subcommands: demo, simulate, import, run, evaluate, table, bench, views.
+Subcommands: demo, simulate, import, fetch, run, evaluate, table, bench, views.
 Exit codes: 0 success, 1 internal failure, 2 user error (bad arguments, a
 missing or malformed input file).
 
@@ -96,6 +96,21 @@ def cmd_import(args: argparse.Namespace) -> int:
 
     report = import_source(args.store, args.source, verify_images=not args.no_verify,
                            missing_heading=args.missing_heading)
+    if not args.quiet:
+        print(report)
+    return EXIT_OK
+
+
+def cmd_fetch(args: argparse.Namespace) -> int:
+    from gsvloc.commands import fetch_panoramas
+
+    values = {"radius_m": args.radius_m, "spacing_m": args.spacing_m, "source": args.source, "history": args.history,
+              "zoom": args.zoom, "depth": not args.no_depth, "rate_hz": args.rate_hz, "max_retries": args.retries}
+    try:
+        report = fetch_panoramas(args.store, args.along, values, progress=not args.quiet)
+    except ImportError as exc:  # the fetch extra is not installed
+        print(f"gsvloc fetch: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
     if not args.quiet:
         print(report)
     return EXIT_OK
@@ -252,6 +267,31 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a record without heading is an error (default), or is imported without one and its "
                           "heading estimated by matching it with the panoramas around it")
     imp.set_defaults(func=cmd_import)
+
+    fetch = sub.add_parser("fetch", parents=[common], help="download Street View panoramas along a route into a store",
+                           description="Look up panoramas every --spacing-m metres along a route, keep those within "
+                                       "--radius-m of it, download them (equirectangular JPEG, with depth maps) into "
+                                       "STORE_panoramas/ beside the store and import them with their metadata. "
+                                       "Resumable: what the store or the folder already holds is not fetched again. "
+                                       "Writes fetch_report.csv (one row per panorama and per failure). Needs the "
+                                       "fetch extra (pip install gsvloc[fetch]); the source's terms of service apply.")
+    fetch.add_argument("store", type=Path, help="the store file (SQLite; created if missing)")
+    fetch.add_argument("--along", required=True,
+                       help="the route: a drive folder (gps.csv), a comma2k19 segment, a .gpx, .geojson or gps .csv "
+                            "file, or bbox:S,W,N,E (degrees; a grid at --spacing-m)")
+    fetch.add_argument("--radius-m", type=float, default=30.0, help="lookup radius and distance kept from the route, "
+                                                                    "m (default 30)")
+    fetch.add_argument("--spacing-m", type=float, default=10.0, help="distance between lookups, m (default 10)")
+    fetch.add_argument("--source", choices=["streetview"], default="streetview", help="panorama source "
+                                                                                      "(default streetview)")
+    fetch.add_argument("--history", action="store_true", help="also fetch the other capture dates of each panorama")
+    fetch.add_argument("--zoom", type=int, default=3, help="image size level 0..5 (default 3: 3328x1664 for most "
+                                                          "Street View panoramas)")
+    fetch.add_argument("--no-depth", action="store_true", help="do not fetch and keep depth maps")
+    fetch.add_argument("--rate-hz", type=float, default=2.0, help="at most this many requests per second (default 2)")
+    fetch.add_argument("--retries", type=int, default=4, help="retries after a network error, with exponential "
+                                                              "backoff (default 4)")
+    fetch.set_defaults(func=cmd_fetch)
 
     run = sub.add_parser("run", parents=[common], help="localize a whole drive (VO, street view, INS/EKF)",
                          description="Localize a whole drive: the INS/EKF with GNSS, VO velocities and street-view "

@@ -143,4 +143,31 @@ def run_table(dataset, out_dir: Path, *, every: int, max_n: int, store: Path | N
     return result, write_table(result, out_dir)
 
 
-__all__ = ["demo_lines", "open_store", "run_drive", "run_lines", "run_table", "simulate_drive", "simulate_line"]
+def fetch_panoramas(store: str | os.PathLike, along: str | os.PathLike, values: Mapping[str, Any], *,
+                    progress: bool = False):
+    """Fetch the panoramas along a route into a store (``gsvloc fetch``).
+
+    Args:
+        store: the store file (created when missing); the images go into
+            :func:`gsvloc.fetch.panorama_folder` of it.
+        along: the route, as :func:`gsvloc.fetch.read_route` reads it.
+        values: :class:`~gsvloc.fetch.FetchOptions` fields.
+        progress: progress display.
+
+    Returns:
+        The :class:`~gsvloc.fetch.FetchReport`.
+
+    Raises:
+        InputError: an unknown option field, or an unreadable route or store.
+        ValueError: an option out of range.
+        ImportError: the source's library is missing (the message says ``pip install gsvloc[fetch]``).
+    """
+    from gsvloc.fetch import FetchOptions, fetch_along
+
+    options = _options_from_dict(FetchOptions, values)
+    options.check()
+    return fetch_along(store, along, options, progress=progress)
+
+
+__all__ = ["demo_lines", "fetch_panoramas", "open_store", "run_drive", "run_lines", "run_table", "simulate_drive",
+           "simulate_line"]

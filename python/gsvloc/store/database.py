@@ -13,7 +13,7 @@ import os
 import sqlite3
 import warnings
 from collections import Counter
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from io import BytesIO
 from pathlib import Path
@@ -252,7 +252,8 @@ class PanoramaStore:
         return self._import(rows, source, {}, verify_images, progress)
 
     def import_folder(self, path: str | os.PathLike, *, verify_images: bool = True,
-                      progress: Progress | None = None, missing_heading: str = "error") -> ImportReport:
+                      progress: Progress | None = None, missing_heading: str = "error",
+                      pano_ids: Collection[str] | None = None) -> ImportReport:
         """Import a folder of equirectangular images and their metadata, in one transaction.
 
         The metadata is, in this order of preference: ``panoramas.csv`` in the folder
@@ -302,6 +303,9 @@ class PanoramaStore:
                 trusted unchecked (no existence check either) and a re-import naming the
                 same path is taken to be the same image.
             progress: called as ``progress(phase, done, total)``.
+            pano_ids: import only the records with these ids (the whole file is still
+                read and checked, but only their images are verified), e.g. the new rows of
+                a metadata file that grows; None imports every record.
 
         Returns:
             The :class:`ImportReport`.
@@ -309,14 +313,21 @@ class PanoramaStore:
         Raises:
             InputError: naming the file, the line (CSV, header = line 1) or record (JSON,
                 1-based) and the column or key: a missing column, a value that is not a
-                number or out of range, a duplicate pano id, a missing or corrupt image.
-                Nothing is imported then.
+                number or out of range, a duplicate pano id, a missing or corrupt image,
+                or a requested pano id that the file lacks. Nothing is imported then.
 
         Convention:
             WGS-84 degrees and metres; headings clockwise from true north; the Street View
             tilt mapping above.
         """
         rows, source, skipped = _read_rows(Path(path), _headings_required("import_folder", missing_heading))
+        if pano_ids is not None:
+            wanted = {pano_ids} if isinstance(pano_ids, str) else set(pano_ids)
+            absent = wanted - {r.pano_id for r in rows}
+            if absent:
+                raise InputError(f"import_folder: {source} has no record of pano_id(s) "
+                                 f"{', '.join(sorted(map(repr, absent))[:5])}{' ...' if len(absent) > 5 else ''}")
+            rows = [r for r in rows if r.pano_id in wanted]
         return self._import(rows, source, skipped, verify_images, progress)
 
     def _import(self, rows: list[_Row], source: str, skipped: dict[str, int], verify_images: bool,
