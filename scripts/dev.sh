@@ -65,7 +65,7 @@ ensure_venv() {
     "${pip[@]}" --upgrade "pip>=23"
     "${pip[@]}" "scikit-build-core>=0.10" "pybind11>=2.12"
     say "building gsvloc (C++ core, bindings, tests, benchmarks) in $BUILD"
-    "${pip[@]}" "${build_flags[@]}" -e ".[test,bench]"
+    "${pip[@]}" "${build_flags[@]}" -e ".[test,bench,fetch]"
     echo "$stamp" > "$stamp_file"
   else
     say "rebuilding gsvloc in $BUILD"
