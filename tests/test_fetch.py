@@ -166,6 +166,18 @@ def street_route(tmp_path: Path, length_m: float = 50.0) -> Path:
     return path
 
 
+@pytest.fixture(autouse=True)
+def no_network(monkeypatch):
+    """Any attempt to open a network connection fails the test."""
+    import socket
+
+    def refuse(self, *args, **kwargs):
+        raise AssertionError("a test of gsvloc.fetch tried to use the network")
+
+    monkeypatch.setattr(socket.socket, "connect", refuse)
+    monkeypatch.setattr(socket.socket, "connect_ex", refuse)
+
+
 @pytest.fixture
 def street(monkeypatch) -> FakeStreet:
     return FakeStreet().install(monkeypatch)
@@ -476,6 +488,22 @@ def test_images_already_on_disk_are_imported_without_downloading_and_bad_ones_ag
         assert fetch.read_depth(store, "svPano04").shape == (8, 16)  # the depth file is imported too
 
 
+def test_an_interrupted_fetch_keeps_what_it_downloaded_and_the_next_run_finishes(tmp_path, street):
+    store_path, route = tmp_path / "city.sqlite", street_route(tmp_path)
+    street.get_errors["svPano03"] = [KeyboardInterrupt()]
+    with pytest.raises(KeyboardInterrupt):
+        fetch.fetch_along(store_path, route, FAST, progress=False)
+    with PanoramaStore(store_path) as store:
+        assert sorted(p.pano_id for p in store.all()) == ["svPano00", "svPano01", "svPano02"]
+    with open(tmp_path / "city_panoramas" / "fetch_report.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["status"] for r in rows] == ["fetched"] * 3
+    street.gets.clear()
+    report = fetch.fetch_along(store_path, route, FAST, progress=False)
+    assert street.gets == ["svPano03", "svPano04", "svPano05"]
+    assert report.counts == {"in_store": 3, "fetched": 3}
+
+
 def test_history_brings_the_other_capture_dates(tmp_path, street):
     store_path = tmp_path / "city.sqlite"
     report = fetch.fetch_along(store_path, street_route(tmp_path), {**FAST, "history": True}, progress=False)
@@ -691,7 +719,8 @@ def test_cli_fetch_end_to_end(tmp_path, street, capsys):
 
 @pytest.mark.cli
 def test_cli_fetch_without_streetlevel_says_how_to_install(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "streetlevel", None)
+    for name in [m for m in sys.modules if m == "streetlevel" or m.startswith("streetlevel.")]:
+        monkeypatch.setitem(sys.modules, name, None)
     code = cli.main(["fetch", str(tmp_path / "s.sqlite"), "--along", str(street_route(tmp_path))])
     assert code == cli.EXIT_USER_ERROR
     assert "pip install gsvloc[fetch]" in capsys.readouterr().err

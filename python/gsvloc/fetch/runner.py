@@ -17,8 +17,9 @@ The steps, for any :class:`~gsvloc.fetch.sources.PanoramaSource`:
    (:meth:`gsvloc.PanoramaStore.import_folder` on the folder's ``panoramas.csv``, only
    the new ids), then cache each depth map in the store under :data:`DEPTH_KEY`.
 
-Every call to the source waits for the minimum interval ``1 / rate_hz`` since the
-previous one, and a call that fails with a network error (see :func:`is_transient`) is
+Every lookup, metadata and download call to the source waits for the minimum interval
+``1 / rate_hz`` since the previous one (``history`` and ``depth`` read what those
+calls answered, so they do not wait unless retried), and a call that fails with a network error (see :func:`is_transient`) is
 retried after ``backoff_s``, ``2 backoff_s``, ``4 backoff_s``, ... (at most
 ``max_backoff_s``) up to ``max_retries`` times. A failure of one lookup or panorama is
 a row of the report and the fetch goes on; the report is written at the end (also
@@ -234,30 +235,45 @@ def is_transient(exc: BaseException) -> bool:
     """
     if isinstance(exc, (TimeoutError, ConnectionError)):
         return True
-    try:
-        import requests
-    except ImportError:  # pragma: no cover - requests comes with streetlevel
-        requests = None
-    if requests is not None and isinstance(exc, requests.exceptions.RequestException):
-        if isinstance(exc, (requests.exceptions.InvalidURL, requests.exceptions.MissingSchema,
-                            requests.exceptions.InvalidSchema)):
-            return False
-        status = getattr(getattr(exc, "response", None), "status_code", None)
-        if isinstance(exc, requests.exceptions.HTTPError) and isinstance(status, int):
-            return status == 429 or status >= 500
-        return True
-    try:
-        import aiohttp
-    except ImportError:  # pragma: no cover - aiohttp comes with streetlevel
-        aiohttp = None
-    if aiohttp is not None and isinstance(exc, aiohttp.ClientResponseError):
-        return exc.status == 429 or exc.status >= 500
-    if aiohttp is not None and isinstance(exc, aiohttp.ClientError):
-        return True
+    verdict = _requests_transient(exc)
+    if verdict is None:
+        verdict = _aiohttp_transient(exc)
+    if verdict is not None:
+        return verdict
     if isinstance(exc, json.JSONDecodeError):
         return True
     status = getattr(exc, "status", None) or getattr(exc, "status_code", None)
     return isinstance(status, int) and not isinstance(status, bool) and (status == 429 or 500 <= status < 600)
+
+
+def _requests_transient(exc: BaseException) -> bool | None:
+    """is_transient for a ``requests`` exception; None for any other exception."""
+    try:
+        import requests
+    except ImportError:  # pragma: no cover - requests comes with streetlevel
+        return None
+    if not isinstance(exc, requests.exceptions.RequestException):
+        return None
+    if isinstance(exc, (requests.exceptions.InvalidURL, requests.exceptions.MissingSchema,
+                        requests.exceptions.InvalidSchema)):
+        return False
+    status = getattr(getattr(exc, "response", None), "status_code", None)
+    if isinstance(exc, requests.exceptions.HTTPError) and isinstance(status, int):
+        return status == 429 or status >= 500
+    return True
+
+
+def _aiohttp_transient(exc: BaseException) -> bool | None:
+    """is_transient for an ``aiohttp`` exception; None for any other exception."""
+    try:
+        import aiohttp
+    except ImportError:  # pragma: no cover - aiohttp comes with streetlevel
+        return None
+    if isinstance(exc, aiohttp.ClientResponseError):
+        return exc.status == 429 or exc.status >= 500
+    if isinstance(exc, aiohttp.ClientError):
+        return True
+    return None
 
 
 class _Failed(Exception):
@@ -273,14 +289,15 @@ class _Caller:
         self.last_s: float | None = None
         self.retries = 0
 
-    def __call__(self, function: Callable, *args, **kwargs):
+    def __call__(self, function: Callable, *args, limited: bool = True, **kwargs):
         attempt = 0
         while True:
-            if self.last_s is not None:
-                wait_s = self.last_s + self.interval_s - _monotonic()
-                if wait_s > 0:
-                    _sleep(wait_s)
-            self.last_s = _monotonic()
+            if limited or attempt:
+                if self.last_s is not None:
+                    wait_s = self.last_s + self.interval_s - _monotonic()
+                    if wait_s > 0:
+                        _sleep(wait_s)
+                self.last_s = _monotonic()
             try:
                 return function(*args, **kwargs)
             except Exception as exc:
@@ -415,7 +432,7 @@ class _Run:
                     found[panorama.pano_id] = (panorama, i)
                     if self.options.history:
                         try:
-                            others = self.call(self.source.history, panorama)
+                            others = self.call(self.source.history, panorama, limited=False)
                         except _Failed as exc:
                             self.rows.append(FetchRow(panorama.pano_id, i, "history", "failed", str(exc)))
                             others = []
@@ -466,7 +483,7 @@ class _Run:
                 raise _Failed(str(exc)) from None
             file = _file_name(pano_id)
             stage = "depth"
-            depth = self.call(self.source.depth, resolved) if self.options.depth else None
+            depth = self.call(self.source.depth, resolved, limited=False) if self.options.depth else None
             if depth is not None:
                 buffer = io.BytesIO()
                 np.savez(buffer, depth_m=np.asarray(depth, np.float32))

@@ -59,7 +59,10 @@ class PanoramaSource(Protocol):
 
     Every method may raise on a network failure (``requests``/``aiohttp`` errors,
     timeouts, HTTP 5xx or 429): the caller retries those with exponential backoff and
-    records any other exception as a failure of that item.
+    records any other exception as a failure of that item. ``find``, ``resolve`` and
+    ``download`` are rate-limited by the caller; ``history`` and ``depth`` are expected
+    to read what those answered (a source whose ``history`` or ``depth`` makes
+    requests of its own paces them itself).
     """
 
     name: str

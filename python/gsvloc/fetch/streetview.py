@@ -44,6 +44,7 @@ Convention:
 
 from __future__ import annotations
 
+import importlib
 import io
 import math
 from datetime import datetime
@@ -135,10 +136,10 @@ class StreetViewSource:
 
     def __init__(self, *, jpeg_quality: int = 95, search_third_party: bool = False) -> None:
         try:
-            from streetlevel import streetview
+            streetview = importlib.import_module("streetlevel.streetview")  # an untyped optional library
         except ImportError:
             raise ImportError(MISSING_MESSAGE) from None
-        self._sv = streetview  # looked up at each call, so its functions can be replaced
+        self._sv: Any = streetview  # its functions are looked up at each call, so that they can be replaced
         self.jpeg_quality = int(jpeg_quality)
         self.search_third_party = bool(search_third_party)
 
