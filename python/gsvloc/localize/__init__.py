@@ -47,25 +47,29 @@ Convention:
 from __future__ import annotations
 
 import time
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
 from gsvloc import _core
 from gsvloc.io import grey_image
 from gsvloc.localize.matching import FrameFeatures, ViewMatcher, build_tracks, match_panoramas
-from gsvloc.localize.options import MATCHING_FIELDS, LocalizeOptions, Panorama, Prior
+from gsvloc.localize.options import MATCHING_FIELDS, LocalizeOptions, Panorama, PanoramaLike, Prior
 from gsvloc.localize.pose import solve
 from gsvloc.localize.result import STATUSES, FrameResult, PanoramaUse, failed_result, virtual_cam_angles
 from gsvloc.localize.views import (PanoramaSource, clear_view_cache, find_panoramas, view_camera,
                                    view_window)
 
-__all__ = ["MATCHING_FIELDS", "STATUSES", "FrameResult", "LocalizeOptions", "Panorama", "PanoramaUse", "Prior",
-           "clear_view_cache", "localize_frame", "localize_frame_variants", "view_camera", "view_window",
+if TYPE_CHECKING:
+    from gsvloc.store import PanoramaStore
+
+__all__ = ["MATCHING_FIELDS", "STATUSES", "FrameResult", "LocalizeOptions", "Panorama", "PanoramaLike", "PanoramaUse",
+           "Prior", "clear_view_cache", "localize_frame", "localize_frame_variants", "view_camera", "view_window",
            "virtual_cam_angles"]
 
 
-def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Prior | None = None,
+def localize_frame(frame: np.ndarray, panoramas: PanoramaStore | Sequence[PanoramaLike], camera: _core.Camera,
+                   prior: Prior | None = None,
                    options: LocalizeOptions | Mapping[str, Any] | None = None) -> FrameResult:
     """Localize one phone frame against the panoramas near its prior.
 
@@ -73,7 +77,7 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
         frame: the phone image, HxW or HxWxC (BGR/BGRA) uint8, of the camera's size.
         panoramas: a :class:`gsvloc.PanoramaStore` (queried near the prior) or a
             sequence of panoramas with metadata (:class:`Panorama`,
-            :class:`gsvloc.StoredPanorama`, ...).
+            :class:`gsvloc.StoredPanorama`, ...: see :class:`PanoramaLike`).
         camera: the phone camera's intrinsics (``gsvloc.Camera``).
         prior: the EKF's estimate or a GPS fix. Without one (lists only) the frame
             is localized near the panoramas given, with the heading searched.
@@ -94,7 +98,8 @@ def localize_frame(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Pr
 
 
 
-def localize_frame_variants(frame: np.ndarray, panoramas, camera: _core.Camera, prior: Prior | None,
+def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequence[PanoramaLike],
+                            camera: _core.Camera, prior: Prior | None,
                             variants: Sequence[LocalizeOptions | Mapping[str, Any] | None]) -> list[FrameResult]:
     """:func:`localize_frame` under several geometry options, with one matching stage.
 

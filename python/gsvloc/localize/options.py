@@ -6,7 +6,7 @@ import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
@@ -64,6 +64,40 @@ class Panorama:
     image_path: Path | None = None
 
 
+class PanoramaLike(Protocol):
+    """A panorama in a sequence given to :func:`gsvloc.localize_frame` (:class:`Panorama`,
+    :class:`gsvloc.StoredPanorama`, ...): the attributes it must have.
+
+    It must also have ``image`` (an array, see :class:`Panorama`) or ``image_path``, and it
+    may have ``alt_m``, ``pitch_deg`` and ``roll_deg`` (absent or None: unknown altitude,
+    level). Those are looked up with ``getattr``, so the protocol cannot require them.
+    ``heading_deg`` None: the panorama is passed over (see :func:`gsvloc.estimate_pano_headings`).
+
+    Convention:
+        As :class:`Panorama`.
+    """
+
+    @property
+    def pano_id(self) -> str: ...
+
+    @property
+    def lat_deg(self) -> float: ...
+
+    @property
+    def lon_deg(self) -> float: ...
+
+    @property
+    def heading_deg(self) -> float | None: ...
+
+
+class _StageOptions(Protocol):
+    """What LocalizeOptions uses of the core's option classes."""
+
+    def check(self) -> None: ...
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+
 
 def _sift_defaults() -> _core.SiftOptions:
     return _core.SiftOptions(max_features=4000, root_sift=True)
@@ -82,8 +116,9 @@ def _bundle_defaults() -> _core.BundleOptions:
 
 
 # The core's options nested in LocalizeOptions: field -> (class, the defaults localize_frame starts from).
-STAGE_OPTIONS = {"sift": (_core.SiftOptions, _sift_defaults), "matching": (_core.MatchOptions, _matching_defaults),
-                 "kvld": (_core.KvldOptions, _core.KvldOptions), "bundle": (_core.BundleOptions, _bundle_defaults)}
+STAGE_OPTIONS: dict[str, tuple[type[_StageOptions], Callable[[], _StageOptions]]] = {
+    "sift": (_core.SiftOptions, _sift_defaults), "matching": (_core.MatchOptions, _matching_defaults),
+    "kvld": (_core.KvldOptions, _core.KvldOptions), "bundle": (_core.BundleOptions, _bundle_defaults)}
 
 # Fields that live in a nested stage's options now: old name -> where it is.
 MOVED = {"max_features": "sift.max_features", "root_sift": "sift.root_sift", "ratio": "matching.ratio",
@@ -201,12 +236,13 @@ class LocalizeOptions(Options):
             fail(self, "method", "must be 'bundle' or 'fixed'")
         if self.solver not in ("ceres", "scipy"):
             fail(self, "solver", "must be 'ceres' or 'scipy'")
-        if self.min_common_panoramas != "auto":
+        n_common = self.min_common_panoramas
+        if n_common != "auto":
             check_number(self, "min_common_panoramas", low=1, integer=True)
         check_number(self, "auto_min_tracks", low=3, integer=True)
         check_number(self, "auto_lowest_n", low=1, integer=True)
         check_number(self, "num_panoramas", low=1, high=64, integer=True)
-        if self.min_common_panoramas != "auto" and self.min_common_panoramas > self.num_panoramas:
+        if not isinstance(n_common, str) and n_common > self.num_panoramas:  # an integer, checked above
             fail(self, "min_common_panoramas", f"must be at most num_panoramas ({self.num_panoramas})")
         check_number(self, "search_radius_m", low=0.0, low_open=True)
         check_number(self, "heading_step_deg", low=0.0, high=90.0, low_open=True)

@@ -25,8 +25,9 @@ def _track_counts(m: Tracks) -> np.ndarray:
 
 def solve(m: Tracks, options: LocalizeOptions) -> FrameResult:
     """One variant's geometry on the shared matches, with n fixed or chosen per frame ("auto")."""
-    if options.min_common_panoramas != "auto":
-        return _solve_n(m, options, max(options.min_common_panoramas, 2 if options.method == "fixed" else 1))
+    n_common = options.min_common_panoramas
+    if n_common != "auto":  # an integer (LocalizeOptions.check)
+        return _solve_n(m, options, max(int(n_common), 2 if options.method == "fixed" else 1))
     lowest = max(options.auto_lowest_n, 2 if options.method == "fixed" else 1)
     counts = _track_counts(m)
     need = max(options.auto_min_tracks, options.bundle.min_inliers)
@@ -35,11 +36,11 @@ def solve(m: Tracks, options: LocalizeOptions) -> FrameResult:
         n = max(lowest, min(len(counts), 2))
         return _solve_n(m, options, n, f" (no n has {need} tracks; matched in >= 1, 2, ... panoramas: "
                         f"{', '.join(str(c) for c in counts) or 'none'})")
-    result = None
-    for n in range(max(enough), lowest - 1, -1):
-        result = _solve_n(m, options, n)
+    result = _solve_n(m, options, max(enough))
+    for n in range(max(enough) - 1, lowest - 1, -1):
         if result.ok:
             break
+        result = _solve_n(m, options, n)
     return result
 
 

@@ -9,14 +9,17 @@ import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from gsvloc import _core
 from gsvloc.geo import LocalFrame, wrap_deg
 from gsvloc.io import grey_image, read_image
-from gsvloc.localize.options import LocalizeOptions, Prior, check_real
+from gsvloc.localize.options import LocalizeOptions, PanoramaLike, Prior, check_real
+
+if TYPE_CHECKING:
+    from gsvloc.store import PanoramaStore, StoredPanorama
 
 # Version of the cached view and feature layout; bump to invalidate old caches.
 _VIEW_CACHE_VERSION = 2
@@ -147,11 +150,14 @@ def view_camera(camera: _core.Camera, window_deg: tuple[float, float], options: 
 class PanoramaSource:
     """Uniform access to the panoramas of a store or of a list."""
 
-    def __init__(self, panoramas) -> None:
+    def __init__(self, panoramas: PanoramaStore | Sequence[PanoramaLike]) -> None:
         from gsvloc.store import PanoramaStore  # the store module imports this package's users
 
-        self.store = panoramas if isinstance(panoramas, PanoramaStore) else None
-        if self.store is None:
+        self.store: PanoramaStore | None = panoramas if isinstance(panoramas, PanoramaStore) else None
+        self.tag: tuple[str, ...]
+        if isinstance(panoramas, PanoramaStore):
+            self.tag = ("store", str(panoramas.path))
+        else:
             if isinstance(panoramas, (str, bytes, Path)) or not isinstance(panoramas, Sequence):
                 raise TypeError("localize_frame: panoramas must be a PanoramaStore or a sequence of panoramas "
                                 f"(got {type(panoramas).__name__})")
@@ -163,15 +169,15 @@ class PanoramaSource:
                     raise ValueError(f"localize_frame: panoramas[{i}] ({p.pano_id}) has neither image nor image_path")
                 for name in ("lat_deg", "lon_deg") + (("heading_deg",) if p.heading_deg is not None else ()):
                     check_real("localize_frame", f"panoramas[{i}].{name}", getattr(p, name), -1e6, 1e6)
-            self.items = list(panoramas)
+            self.items: list[PanoramaLike] = list(panoramas)
             self.tag = ("list",)
-        else:
-            self.tag = ("store", str(panoramas.path))
 
-    def near(self, lat_deg: float, lon_deg: float, radius_m: float, k: int) -> tuple[list[tuple[Any, float]], int]:
+    def near(self, lat_deg: float, lon_deg: float, radius_m: float, k: int
+             ) -> tuple[list[tuple[PanoramaLike, float]], int]:
         """The k nearest panoramas with a heading within radius_m, and how many without one were passed over."""
+        found: list[tuple[PanoramaLike, float]]
         if self.store is not None:
-            found = [(p, p.distance_m) for p in self.store.near(lat_deg, lon_deg, radius_m=radius_m)]
+            found = [(p, _distance_m(p)) for p in self.store.near(lat_deg, lon_deg, radius_m=radius_m)]
         elif not self.items:
             found = []
         else:
@@ -183,19 +189,20 @@ class PanoramaSource:
         usable = [(p, d) for p, d in found if p.heading_deg is not None]
         return usable[:k], len(found) - len(usable)
 
-    def image(self, pano) -> np.ndarray:
+    def image(self, pano: PanoramaLike) -> np.ndarray:
         if self.store is not None:
             return self.store.image(pano.pano_id)
-        if getattr(pano, "image", None) is not None:
-            return np.asarray(pano.image)
-        return read_image(pano.image_path)
+        image = getattr(pano, "image", None)
+        if image is not None:
+            return np.asarray(image)
+        return read_image(getattr(pano, "image_path"))  # __init__ checked that it has one of the two
 
-    def view(self, pano, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
+    def view(self, pano: PanoramaLike, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
              options: LocalizeOptions) -> View:
-        key = _view_key(camera, heading_deg, window_deg, float(pano.heading_deg), options)
+        key = _view_key(camera, heading_deg, window_deg, heading_of(pano), options)
         # The pixels' digest is only worth its cost when the view may be cached.
         memory_key = (*self.tag, pano.pano_id, image_identity(pano), key) if options.cache_views else None
-        if options.cache_views:
+        if memory_key is not None:
             view = VIEWS.get(memory_key)
             if view is not None:
                 return view
@@ -212,12 +219,12 @@ class PanoramaSource:
                     return view
         pano_image = self.image(pano)
         cam = view_camera(camera, window_deg, options)
-        rendered = _core.backproject(pano_image, cam, heading_deg, 0.0, 0.0, float(pano.heading_deg),
+        rendered = _core.backproject(pano_image, cam, heading_deg, 0.0, 0.0, heading_of(pano),
                                      num_threads=options.num_threads)
         grey = grey_image(rendered)
         features = _core.extract_features(grey, options.sift)
         view = View(heading_deg, cam, grey, features)
-        if options.cache_views:
+        if memory_key is not None:
             VIEWS.put(memory_key, view)
             if self.store is not None:
                 self.store.put_cached(pano.pano_id, key, {
@@ -228,7 +235,21 @@ class PanoramaSource:
         return view
 
 
-def image_identity(pano) -> tuple:
+def _distance_m(pano: StoredPanorama) -> float:
+    """The distance that PanoramaStore.near set on one of its results."""
+    if pano.distance_m is None:  # pragma: no cover - near() sets it on every result
+        raise RuntimeError(f"PanoramaStore.near returned {pano.pano_id} without its distance")
+    return float(pano.distance_m)
+
+
+def heading_of(pano: PanoramaLike) -> float:
+    """The heading of a panorama that :meth:`PanoramaSource.near` returned (it passes over those without one)."""
+    if pano.heading_deg is None:
+        raise TypeError(f"localize_frame: panorama {pano.pano_id} has no heading_deg")
+    return float(pano.heading_deg)
+
+
+def image_identity(pano: PanoramaLike) -> tuple[Any, ...]:
     """What a panorama's views depend on besides its metadata: its pixels.
 
     An image in memory is known by a SHA-1 of its bytes (with its shape and dtype),
@@ -241,15 +262,17 @@ def image_identity(pano) -> tuple:
         image = np.ascontiguousarray(image)
         return ("array", image.shape, image.dtype.str, hashlib.sha1(image.data).hexdigest())
     path = getattr(pano, "image_path", None)
-    try:
-        stat = os.stat(path)
-        return ("file", str(path), stat.st_size, stat.st_mtime_ns)
-    except (OSError, TypeError):
-        return ("file", str(path))
+    if path is not None:
+        try:
+            stat = os.stat(path)
+            return ("file", str(path), stat.st_size, stat.st_mtime_ns)
+        except (OSError, TypeError):
+            pass
+    return ("file", str(path))
 
 
-def pano_rotation(pano) -> np.ndarray:
-    return _core.enu_from_pano(float(pano.heading_deg), float(getattr(pano, "pitch_deg", 0.0) or 0.0),
+def pano_rotation(pano: PanoramaLike) -> np.ndarray:
+    return _core.enu_from_pano(heading_of(pano), float(getattr(pano, "pitch_deg", 0.0) or 0.0),
                                float(getattr(pano, "roll_deg", 0.0) or 0.0))
 
 
@@ -270,7 +293,7 @@ class Nearby:
 
     prior: Prior  # the caller's, or one spanning the panoramas given when there was none
     radius_m: float  # the search radius (inf without a prior)
-    panoramas: list[tuple[Any, float]]  # (panorama, distance from the prior in m), nearest first
+    panoramas: list[tuple[PanoramaLike, float]]  # (panorama, distance from the prior in m), nearest first
     num_headingless: int  # panoramas in range passed over for want of a heading
     origin: LocalFrame  # ENU origin: the prior's position, at the panoramas' mean altitude (0 if none has one)
     known_alt: bool  # some panorama has an altitude
@@ -294,10 +317,11 @@ def find_panoramas(source: PanoramaSource, prior: Prior | None, options: Localiz
     else:
         radius = options.search_radius_m
     found, headingless = source.near(prior.lat_deg, prior.lon_deg, radius, options.num_panoramas)
-    known_alt = [p.alt_m for p, _ in found if getattr(p, "alt_m", None) is not None and math.isfinite(p.alt_m)]
+    alts = [getattr(p, "alt_m", None) for p, _ in found]
+    known_alt = [a for a in alts if a is not None and math.isfinite(a)]
     origin_alt = float(np.mean(known_alt)) if known_alt else 0.0
     origin = LocalFrame(prior.lat_deg, prior.lon_deg, origin_alt)
-    centers = np.array([origin.to_enu(p.lat_deg, p.lon_deg, p.alt_m if getattr(p, "alt_m", None) is not None
-                                      else origin_alt) for p, _ in found]).reshape(-1, 3)
+    centers = np.array([origin.to_enu(p.lat_deg, p.lon_deg, a if a is not None else origin_alt)
+                        for (p, _), a in zip(found, alts)]).reshape(-1, 3)
     rotations = np.stack([pano_rotation(p) for p, _ in found]) if found else np.zeros((0, 3, 3))
     return Nearby(prior, radius, found, headingless, origin, bool(known_alt), centers, rotations)
