@@ -7,12 +7,16 @@ import dataclasses
 import json
 import math
 import types
+import xml.etree.ElementTree as ET
+from datetime import datetime, timezone
 
 import numpy as np
 import pytest
 
 import gsvloc
 from gsvloc import cli, sequence
+from gsvloc.evaluate import ape_summary
+from gsvloc.report import GPX_NAMESPACE, KML_NAMESPACE, read_tum, read_tum_origin
 from gsvloc.sequence import FRAME_COLUMNS, FUSED_STATUSES, SequenceOptions, localize_sequence
 from gsvloc.sim.simulate import SimulationOptions
 from gsvloc.sim.trajectory import RouteOptions
@@ -93,6 +97,13 @@ def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path
     assert summary["options"]["streetview_every"] == 5
     updates = read_rows(drive_run.out_dir / "updates.csv")
     assert len(updates) == len(drive_run.updates)
+    # Both time bases in the rows; a simulated drive has no UTC, so its GPX has no times.
+    t_start = summary["t_start_s"]
+    assert t_start == float(dataset.imu.t_s[0]) and summary["utc_minus_t_s"] is None
+    for row in rows + updates:
+        assert float(row["t_from_start_s"]) == pytest.approx(float(row["t_s"]) - t_start, abs=1e-9)
+    assert read_tum_origin(drive_run.out_dir / "trajectory_fused.tum") == dataset.enu_origin
+    assert ET.parse(drive_run.out_dir / "tracks.gpx").getroot().find(f".//{{{GPX_NAMESPACE}}}time") is None
 
 
 def test_an_interrupted_run_keeps_what_it_wrote(drive_path, tmp_path, monkeypatch):
@@ -136,7 +147,7 @@ def test_comma2k19_runs_with_imu_and_gnss_only_through_the_cli(segment, tmp_path
     # Time-aligned APE, which counts the along-track error that the distance to the polyline does not.
     fused_ape = summary["sources"]["fused"]["ape"]
     assert "nearest-timestamp association" in fused_ape["description"]
-    assert fused_ape["rmse_m"] < summary["sources"]["gps"]["ape"]["rmse_m"]
+    assert fused_ape["horizontal"]["rmse_m"] < summary["sources"]["gps"]["ape"]["horizontal"]["rmse_m"]
     inside = [float(r["error_m"]) for r in fused if 25.0 <= float(r["t_s"]) - t0 <= 35.0]
     assert max(inside) < 10.0
     coasting = {r["status"] for r in fused if 27.0 <= float(r["t_s"]) - t0 <= 35.0}
@@ -148,8 +159,9 @@ def test_comma2k19_runs_with_imu_and_gnss_only_through_the_cli(segment, tmp_path
     for source in ("fused", "gps"):
         assert evaluation["sources"][source]["polyline"]["rmse_m"] == pytest.approx(
             summary["sources"][source]["error"]["rmse_m"], rel=1e-6)
-        assert evaluation["sources"][source]["ape"]["rmse_m"] == pytest.approx(
-            summary["sources"][source]["ape"]["rmse_m"], rel=1e-6)
+        for figure in ("horizontal", "3d"):
+            assert evaluation["sources"][source]["ape"][figure]["rmse_m"] == pytest.approx(
+                summary["sources"][source]["ape"][figure]["rmse_m"], rel=1e-6)
     assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "-q"]) == 2  # never replaces silently
     assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "--force", "-q"]) == 0
     assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "--out", str(out / "frames.csv"),
@@ -157,7 +169,103 @@ def test_comma2k19_runs_with_imu_and_gnss_only_through_the_cli(segment, tmp_path
     assert cli.main(["evaluate", str(out), "--truth", str(SEGMENT), "--align", "se3", "--out",
                      str(tmp_path / "se3.json"), "-q"]) == 0
     aligned = json.loads((tmp_path / "se3.json").read_text())["sources"]["fused"]["ape"]
-    assert "se3" in aligned["description"] and aligned["rmse_m"] <= fused_ape["rmse_m"]
+    assert "se3" in aligned["description"]
+    for figure in ("horizontal", "3d"):
+        assert aligned[figure]["rmse_m"] <= fused_ape[figure]["rmse_m"]
+
+
+GPX = "{" + GPX_NAMESPACE + "}"
+KML = "{" + KML_NAMESPACE + "}"
+
+
+def test_comma2k19_run_folder_is_georeferenced_timed_and_agrees_with_evo(segment, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["run", str(SEGMENT), "--out", str(out), "--gps-outage", "25:35", "-q"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    t_start = float(segment.imu.t_s[0])
+
+    # Time bases: t_s on the boot clock, t_from_start_s from the first IMU sample; both in the summary.
+    assert summary["t_start_s"] == t_start and "boot" in summary["clock"]
+    assert summary["gps_outage"] == {"t_from_start_s": [25.0, 35.0], "t_s": [t_start + 25.0, t_start + 35.0]}
+    rows, updates = read_rows(out / "frames.csv"), read_rows(out / "updates.csv")
+    for row in rows + updates:
+        assert float(row["t_from_start_s"]) == pytest.approx(float(row["t_s"]) - t_start, abs=1e-9)
+    # --time-base drive takes the same outage on the boot clock: the same fixes are dropped.
+    same = tmp_path / "drive_clock"
+    assert cli.main(["run", str(SEGMENT), "--out", str(same), "--gps-outage",
+                     f"{t_start + 25.0!r}:{t_start + 35.0!r}", "--time-base", "drive", "-q"]) == 0
+    dropped = [[r["t_s"] for r in read_rows(folder / "frames.csv") if r["status"] == "dropped"]
+               for folder in (out, same)]
+    assert dropped[0] and dropped[0] == dropped[1]
+    assert json.loads((same / "summary.json").read_text())["gps_outage"]["t_from_start_s"] == pytest.approx([25, 35])
+    # Boot-clock numbers without --time-base drive miss the drive: a clear error, not a run without an outage.
+    assert cli.main(["run", str(SEGMENT), "--out", str(tmp_path / "x"), "--gps-outage",
+                     f"{t_start + 25.0}:{t_start + 35.0}", "-q"]) == 2
+    assert "use --time-base drive" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["run", "--help"])
+    assert "--time-base {start,drive}" in capsys.readouterr().out
+
+    # TUM: the ENU origin in the header, as in the summary; the data lines read as before.
+    origin = read_tum_origin(out / "trajectory_fused.tum")
+    assert origin == segment.frame == read_tum_origin(out / "trajectory_gps.tum")
+    assert summary["enu_origin"] == {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg, "alt_m": origin.alt_m,
+                                     "datum": "WGS-84", "height": "ellipsoidal",
+                                     "frame": summary["enu_origin"]["frame"]}
+    text = (out / "trajectory_fused.tum").read_text().splitlines()
+    assert text[0] == "# timestamp tx ty tz qx qy qz qw" and any("boot" in line for line in text if line[0] == "#")
+    assert all(len(line.split(" ")) == 8 for line in text if not line.startswith("#"))
+    t_est, p_est, _ = read_tum(out / "trajectory_fused.tum")
+    fused = [r for r in rows if r["source"] == "fused" and r["status"] in ("ok", "coasting")]
+    geodetic = origin.to_geodetic(p_est)
+    assert geodetic[0] == pytest.approx([float(r["lat_deg"]) for r in fused], abs=1e-9)
+
+    # APE: the summary's figures are those of evo_ape on the TUM files (see test_evaluate for evo's procedure),
+    # horizontal (--project_to_plane xy) and 3-D (evo's default).
+    truth = segment.reference
+    from_files = ape_summary(t_est, p_est, truth.t_s, truth.position_enu(origin))
+    ape = summary["sources"]["fused"]["ape"]
+    for figure in ("horizontal", "3d"):
+        assert ape[figure]["rmse_m"] == pytest.approx(from_files[figure]["rmse_m"], abs=1e-6)
+    assert ape["3d"]["rmse_m"] > ape["horizontal"]["rmse_m"]  # the heights add to the 3-D figure
+    assert "horizontal" in summary["error_metric"] and "ape.3d" in summary["error_metric"]
+
+    # GPX: UTC on every point, from the receiver's UTC column; the GNSS track splits at the outage.
+    root = ET.parse(out / "tracks.gpx").getroot()
+    tracks = {t.findtext(GPX + "name"): t.findall(GPX + "trkseg") for t in root.findall(GPX + "trk")}
+    assert set(tracks) == {"ground_truth", "gps", "fused"}
+    assert [len(s) for s in tracks["fused"]] == [len(fused)] and len(tracks["ground_truth"]) == 1
+    gps_segments = tracks["gps"]
+    assert len(gps_segments) == 2
+
+    def utc(point):
+        moment = datetime.strptime(point.findtext(GPX + "time"), "%Y-%m-%dT%H:%M:%S.%fZ")
+        return moment.replace(tzinfo=timezone.utc).timestamp()
+
+    gap = utc(gps_segments[1][0]) - utc(gps_segments[0][-1])
+    assert 10.0 <= gap < 10.5
+    points = [p for seg in gps_segments for p in seg]
+    kept = [r for r in rows if r["source"] == "gps" and r["status"] == "ok"]
+    assert len(points) == len(kept)
+    logged_utc_s = np.load(SEGMENT / "processed_log/GNSS/live_gnss_ublox/value")[:, 3] / 1000.0
+    log_t = segment.gnss_ublox.t_s
+    for point, row in zip(points[::50], kept[::50]):
+        k = int(np.argmin(np.abs(log_t - float(row["t_s"]))))
+        assert abs(utc(point) - logged_utc_s[k]) < 0.1  # the receiver's own UTC for that fix
+    assert summary["t_start_utc"].startswith("2018-08-02T16:14:48.")
+
+    # KML: clamped to the ground, one style per track.
+    document = ET.parse(out / "tracks.kml").getroot().find(KML + "Document")
+    placemarks = document.findall(KML + "Placemark")
+    assert {p.findtext(f"{KML}LineString/{KML}altitudeMode") for p in placemarks} == {"clampToGround"}
+    urls = [p.findtext(KML + "styleUrl") for p in placemarks]
+    assert len(set(urls)) == len(placemarks) == len(document.findall(KML + "Style"))
+
+    # trajectory.png has the map and the cross-/along-track panel beside it.
+    import cv2
+
+    height, width = cv2.imread(str(out / "trajectory.png")).shape[:2]
+    assert width > 1.8 * height
 
 
 def test_injected_outlier_fixes_are_gated_out(segment):

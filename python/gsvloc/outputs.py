@@ -9,9 +9,14 @@ writes the trajectories (TUM), tracks (GeoJSON, GPX, KML) and plots.
 
 Convention:
     Geodetic rows in WGS-84 (lat, lon, alt); ENU metres about the drive's
-    frame; headings clockwise from north; TUM files hold the camera centre
-    and ``enu_from_cam`` (written in TUM's x, y, z, w order by
-    :func:`gsvloc.report.write_tum`).
+    frame (its origin is in ``summary.json``'s ``enu_origin`` and in each TUM
+    file's header); headings clockwise from north; TUM files hold the camera
+    centre and ``enu_from_cam`` (written in TUM's x, y, z, w order by
+    :func:`gsvloc.report.write_tum`). Two time bases: ``t_s`` (and TUM's
+    timestamps) on the drive's own clock (``summary.json``'s ``clock``: device
+    boot seconds for comma2k19), and ``t_from_start_s = t_s - t_start_s``,
+    seconds from the drive's start (its first IMU sample), which the plots
+    and ``gps_outage_s`` use.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import dataclasses
 import math
 import os
 from dataclasses import dataclass
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +35,17 @@ import numpy as np
 
 import gsvloc
 from gsvloc.drive import Drive, drive_ape
-from gsvloc.evaluate import error_stats
+from gsvloc.evaluate import POLYLINE_METRIC, along_cross_track_errors, error_stats
 from gsvloc.fusion.update import UpdateReport
 from gsvloc.io import json_value
 from gsvloc.plots import plot_errors, plot_trajectory
 from gsvloc.readers import USED_STATUSES  # the statuses whose rows count in the metrics, tracks and plots
 from gsvloc.report import Track, write_geojson, write_gpx, write_kml, write_tum
 
-FRAME_COLUMNS = ["frame", "t_s", "source", "status", "lat_deg", "lon_deg", "alt_m", "heading_deg", "sigma_m",
-                 "num_inliers", "error_m", "message"]
-UPDATE_COLUMNS = ["t_s", "kind", "nis", "accepted"]
+# t_s is on the drive's clock; t_from_start_s = t_s - the drive's t_start_s (written, not a SequenceRow field).
+FRAME_COLUMNS = ["frame", "t_s", "t_from_start_s", "source", "status", "lat_deg", "lon_deg", "alt_m", "heading_deg",
+                 "sigma_m", "num_inliers", "error_m", "message"]
+UPDATE_COLUMNS = ["t_s", "t_from_start_s", "kind", "nis", "accepted"]
 # Status of a "fused" row: the filter has a state, but no position update (GNSS or street view)
 # was accepted within COASTING_AFTER_S.
 COASTING_AFTER_S = 2.0
@@ -62,7 +69,7 @@ class SequenceRow:
     heading_deg: float = math.nan
     sigma_m: float = math.nan  # horizontal 1-sigma (RMS of the east and north sigmas)
     num_inliers: int = 0
-    error_m: float = math.nan  # horizontal distance to the ground truth at t_s
+    error_m: float = math.nan  # horizontal distance to the nearest segment of the ground-truth polyline
     message: str = ""
 
 
@@ -160,11 +167,17 @@ def _cell(value) -> str:
 class RunWriter:
     """The rows of a run, kept in memory and, with an output folder, appended to ``frames.csv`` and ``updates.csv``.
 
+    Args:
+        out_dir: the run folder, or None to keep the rows in memory only.
+        t_start_s: the drive's start on its clock; each written row also gets
+            ``t_from_start_s = t_s - t_start_s``.
+
     Raises:
         FileExistsError: the folder already holds one of :data:`OUTPUT_FILES`.
     """
 
-    def __init__(self, out_dir: Path | None) -> None:
+    def __init__(self, out_dir: Path | None, t_start_s: float = 0.0) -> None:
+        self.t_start_s = float(t_start_s)
         self.rows: list[SequenceRow] = []
         self.frames_csv = self.updates_csv = None
         if out_dir is not None:
@@ -179,11 +192,13 @@ class RunWriter:
     def row(self, row: SequenceRow) -> None:
         self.rows.append(row)
         if self.frames_csv is not None:
-            self.frames_csv.write([getattr(row, c) for c in FRAME_COLUMNS])
+            self.frames_csv.write([row.t_s - self.t_start_s if c == "t_from_start_s" else getattr(row, c)
+                                   for c in FRAME_COLUMNS])
 
     def update(self, report: UpdateReport) -> None:
         if self.updates_csv is not None:
-            self.updates_csv.write([report.t_s, report.kind, report.nis, report.accepted])
+            self.updates_csv.write([report.t_s, report.t_s - self.t_start_s, report.kind, report.nis,
+                                    report.accepted])
 
     def close(self) -> None:
         for f in (self.frames_csv, self.updates_csv):
@@ -219,6 +234,8 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
     for r in reports:
         k = kinds.setdefault(r.kind, {"accepted": 0, "rejected": 0})
         k["accepted" if r.accepted else "rejected"] += 1
+    t_start = drive.t_start_s
+    outage = options_dict.get("gps_outage_s")
     return {
         "drive": drive.name,
         "num_frames": drive.num_frames,
@@ -228,8 +245,17 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
         "filter_start_t_s": filter_start_t_s,
         "filter_started_from": filter_started_from,
         "filter_start_error": filter_start_error,
-        "error_metric": ("the paper's: horizontal distance from each estimate to the nearest segment of the "
-                         "ground-truth polyline, metres (error.*); ape.*: time-aligned horizontal APE"),
+        "clock": f"t_s (frames.csv, updates.csv, TUM timestamps, filter_start_t_s): {drive.clock}",
+        "t_start_s": t_start,
+        "t_start_definition": "the drive's first IMU sample; t_from_start_s = t_s - t_start_s (plots, gps_outage_s)",
+        "utc_minus_t_s": drive.utc_minus_t_s,
+        "t_start_utc": _iso_utc(t_start, drive.utc_minus_t_s),
+        "gps_outage": None if outage is None else {"t_from_start_s": list(outage),
+                                                   "t_s": [t_start + float(v) for v in outage]},
+        "enu_origin": enu_origin(drive),
+        "error_metric": (f"the paper's (error.*): {POLYLINE_METRIC}, horizontal; ape.horizontal.*: time-aligned "
+                         "APE in east/north (evo_ape --project_to_plane xy); ape.3d.*: time-aligned APE in 3-D "
+                         "(evo_ape's default)"),
         "sources": sources,
         "updates": kinds,
         "cleaning": {name: {"input": r.num_input, "non_finite": r.num_non_finite, "duplicates": r.num_duplicates,
@@ -240,9 +266,46 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
     }
 
 
+def enu_origin(drive: Drive) -> dict:
+    """The drive's ENU origin as ``summary.json`` records it: lat_deg, lon_deg, alt_m (WGS-84, ellipsoidal)."""
+    return {"lat_deg": float(drive.frame.lat_deg), "lon_deg": float(drive.frame.lon_deg),
+            "alt_m": float(drive.frame.alt_m), "datum": "WGS-84", "height": "ellipsoidal",
+            "frame": "local ENU about this origin: x east, y north, z up, metres"}
+
+
+def _iso_utc(t_s: float, utc_minus_t_s: float | None) -> str | None:
+    """ISO 8601 UTC of a drive time, or None without a UTC reference."""
+    if utc_minus_t_s is None:
+        return None
+    moment = datetime(1970, 1, 1, tzinfo=timezone.utc) + timedelta(seconds=float(t_s) + float(utc_minus_t_s))
+    return moment.strftime("%Y-%m-%dT%H:%M:%S.") + f"{moment.microsecond:06d}Z"
+
+
+def _tum_comments(drive: Drive, pose: str) -> list[str]:
+    """The header lines of a run's TUM file after the origin: what the pose is, and the clock."""
+    lines = [f"pose: {pose}",
+             f"time: timestamp is t_s, seconds on the drive's clock ({drive.clock}); the drive starts at "
+             f"t_start_s={drive.t_start_s!r} (its first IMU sample)"]
+    if drive.utc_minus_t_s is not None:
+        lines.append(f"utc: POSIX UTC seconds = timestamp + {float(drive.utc_minus_t_s)!r}")
+    return lines
+
+
 def write_outputs(out: Path, drive: Drive, rows: list[SequenceRow],
                   poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]]) -> dict[str, str]:
     """Trajectories (TUM), tracks (GeoJSON, GPX, KML) and plots of what was computed; returns the files.
+
+    - ``trajectory_{source}.tum``: evo's TUM format, with the ENU origin, the
+      pose and the clock in its ``#`` header (:func:`gsvloc.report.write_tum`).
+    - ``tracks.geojson``, ``tracks.gpx``, ``tracks.kml``: the ``ground_truth``
+      (the drive's timestamped truth with its heights where it has one, else
+      the polyline) and the gps, streetview and fused estimates. GPX points
+      carry UTC ``<time>`` where the drive has a UTC reference
+      (``Drive.utc_minus_t_s``), and a track splits into ``<trkseg>`` at gaps
+      in time (:func:`gsvloc.report.gpx_segments`).
+    - ``trajectory.png``: the map, and the signed cross-track and along-track
+      errors against the polyline (:func:`gsvloc.evaluate.along_cross_track_errors`);
+      ``errors.png``: the distance to the polyline over time from the start.
 
     Args:
         out: the output folder.
@@ -251,18 +314,26 @@ def write_outputs(out: Path, drive: Drive, rows: list[SequenceRow],
         poses: per source, ``(t_s, camera centre ENU, quat_wxyz of enu_from_cam)`` for its TUM file.
     """
     files = {}
+    camera = "the camera centre and enu_from_cam (camera axes x right, y down, z forward: OpenCV's)"
     for source, source_poses in poses.items():
         if source_poses:
             t, p, q = (np.array(v) for v in zip(*source_poses))
-            files[f"{source}_tum"] = write_tum(out / f"trajectory_{source}.tum", t, p, q).name
+            files[f"{source}_tum"] = write_tum(out / f"trajectory_{source}.tum", t, p, q, origin=drive.frame,
+                                               comments=_tum_comments(drive, camera)).name
     gps_rows = [r for r in rows if r.source == "gps" and r.status == "ok"]
     if gps_rows:
         t = np.array([r.t_s for r in gps_rows])
         p = drive.frame.to_enu([r.lat_deg for r in gps_rows], [r.lon_deg for r in gps_rows],
                                [r.alt_m for r in gps_rows]).reshape(-1, 3)
-        files["gps_tum"] = write_tum(out / "trajectory_gps.tum", t, p).name
-    tracks, enu_tracks, errors = {}, {}, {}
-    if drive.polyline_enu is not None:
+        comments = _tum_comments(drive, "the GNSS fix; the rotation is the identity (a fix has no orientation)")
+        files["gps_tum"] = write_tum(out / "trajectory_gps.tum", t, p, origin=drive.frame, comments=comments).name
+    tracks, enu_tracks, errors, track_errors = {}, {}, {}, {}
+    t_start = drive.t_start_s
+    if drive.truth_t is not None and len(drive.truth_t):
+        lat, lon, alt = drive.frame.to_geodetic(drive.truth_enu)
+        tracks["ground_truth"] = Track(np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt),
+                                       np.asarray(drive.truth_t, float))
+    elif drive.polyline_enu is not None:
         lat, lon, _ = drive.frame.to_geodetic(np.column_stack([drive.polyline_enu, np.zeros(len(drive.polyline_enu))]))
         tracks["ground_truth"] = Track(np.atleast_1d(lat), np.atleast_1d(lon))
     for source in ("gps", "streetview", "fused"):
@@ -272,14 +343,22 @@ def write_outputs(out: Path, drive: Drive, rows: list[SequenceRow],
         lat, lon, alt, t = (np.array([getattr(r, k) for r in used]) for k in ("lat_deg", "lon_deg", "alt_m", "t_s"))
         tracks[source] = Track(lat, lon, alt, t)
         enu_tracks[source] = drive.frame.to_enu(lat, lon, alt).reshape(-1, 3)[:, :2]
-        errors[source] = (t - float(drive.imu.t_s[0]), np.array([r.error_m for r in used]))
+        errors[source] = (t - t_start, np.array([r.error_m for r in used]))
+        if drive.polyline_enu is not None:
+            timed = drive.truth_t is not None and len(drive.truth_t) > 0
+            track_errors[source] = along_cross_track_errors(
+                enu_tracks[source], drive.polyline_enu, t if timed else None, drive.truth_t if timed else None,
+                drive.truth_enu if timed else None)
     if tracks:
+        t0_utc = None
+        if drive.utc_minus_t_s is not None:
+            t0_utc = datetime(1970, 1, 1, tzinfo=timezone.utc) + timedelta(seconds=float(drive.utc_minus_t_s))
         files["geojson"] = write_geojson(out / "tracks.geojson", tracks).name
-        files["gpx"] = write_gpx(out / "tracks.gpx", tracks).name
+        files["gpx"] = write_gpx(out / "tracks.gpx", tracks, t0_utc=t0_utc).name
         files["kml"] = write_kml(out / "tracks.kml", tracks, name=drive.name).name
     if enu_tracks:
         files["trajectory_plot"] = plot_trajectory(out / "trajectory.png", enu_tracks, drive.polyline_enu,
-                                                   title=drive.name).name
+                                                   title=drive.name, track_errors=track_errors or None).name
         if drive.polyline_enu is not None:
             files["error_plot"] = plot_errors(out / "errors.png", errors, xlabel="time from the start (s)",
                                               title=f"{drive.name}: distance to the ground-truth polyline").name
@@ -299,4 +378,4 @@ def _jsonable(value):
 
 
 __all__ = ["COASTING_AFTER_S", "FRAME_COLUMNS", "FUSED_STATUSES", "OUTPUT_FILES", "UPDATE_COLUMNS", "CsvAppender",
-           "RunWriter", "SequenceResult", "SequenceRow", "run_summary", "write_outputs"]
+           "RunWriter", "SequenceResult", "SequenceRow", "enu_origin", "run_summary", "write_outputs"]

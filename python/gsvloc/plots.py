@@ -2,7 +2,8 @@
 
 Convention:
     East/north metres in the drive's local ENU frame; times in seconds from
-    the drive's start. Files are written atomically (a temporary file, then a
+    the drive's start; cross-track errors positive to the left of the route,
+    along-track errors positive ahead of the truth. Files are written atomically (a temporary file, then a
     rename), so a plot is either complete or absent.
 """
 
@@ -37,8 +38,14 @@ def _save(fig, path: str | os.PathLike) -> Path:
 
 
 def plot_trajectory(path: str | os.PathLike, tracks: Mapping[str, np.ndarray], truth: np.ndarray | None = None,
-                    title: str = "") -> Path:
-    """The estimated tracks over the ground truth, east against north, equal axes.
+                    title: str = "",
+                    track_errors: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None) -> Path:
+    """The estimated tracks over the ground truth, east against north, equal axes; and their errors along the road.
+
+    On a long straight road every track collapses into one line at the map's
+    scale, so with ``track_errors`` a second panel shows, against the distance
+    along the route, the signed cross-track error (top) and the along-track
+    error (bottom) of each track (:func:`gsvloc.evaluate.along_cross_track_errors`).
 
     Args:
         path: the PNG to write.
@@ -46,9 +53,20 @@ def plot_trajectory(path: str | os.PathLike, tracks: Mapping[str, np.ndarray], t
             dots, every other track as a line.
         truth: (M, 2) the ground-truth polyline, or None.
         title: the plot's title.
+        track_errors: name -> ``(station_m, cross_m, along_m)``, each (N,), or None
+            for the map alone. NaN values are gaps; an all-NaN ``along_m`` (no
+            timed truth) leaves its axis empty.
     """
-    fig = _figure(7.0, 6.0)
-    ax = fig.add_subplot()
+    if track_errors:
+        fig = _figure(13.0, 6.0)
+        grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.1))
+        ax = fig.add_subplot(grid[:, 0])
+        cross_ax = fig.add_subplot(grid[0, 1])
+        along_ax = fig.add_subplot(grid[1, 1], sharex=cross_ax)
+        _plot_track_errors(cross_ax, along_ax, track_errors)
+    else:
+        fig = _figure(7.0, 6.0)
+        ax = fig.add_subplot()
     if truth is not None and len(truth):
         ax.plot(truth[:, 0], truth[:, 1], color=COLORS["truth"], lw=1.0, label="ground truth")
     for name, xy in tracks.items():
@@ -66,8 +84,30 @@ def plot_trajectory(path: str | os.PathLike, tracks: Mapping[str, np.ndarray], t
     ax.grid(True, lw=0.3)
     ax.legend(loc="best", fontsize="small")
     if title:
-        ax.set_title(title)
+        (fig.suptitle if track_errors else ax.set_title)(title)
     return _save(fig, path)
+
+
+def _plot_track_errors(cross_ax, along_ax, track_errors) -> None:
+    for name, (station, cross, along) in track_errors.items():
+        station, cross, along = (np.asarray(v, float) for v in (station, cross, along))
+        order = np.argsort(station, kind="stable")
+        style = "." if name in ("gps", "streetview") else "-"
+        for axis, values in ((cross_ax, cross), (along_ax, along)):
+            finite = np.isfinite(values)
+            rmse = float(np.sqrt(np.mean(values[finite] ** 2))) if finite.any() else float("nan")
+            axis.plot(station[order], values[order], style, ms=3.0, lw=1.0, color=COLORS.get(name),
+                      label=f"{name}: RMS {rmse:.2f} m")
+    for axis, label in ((cross_ax, "cross-track error (m)\n+ left of the route"),
+                        (along_ax, "along-track error (m)\n+ ahead of the truth")):
+        axis.axhline(0.0, color=COLORS["truth"], lw=0.8)
+        axis.set_ylabel(label)
+        axis.grid(True, lw=0.3)
+        if axis.lines[1:]:
+            axis.legend(loc="best", fontsize="small")
+    cross_ax.set_title("errors against the ground truth along the route", fontsize="medium")
+    cross_ax.tick_params(labelbottom=False)
+    along_ax.set_xlabel("distance along the ground-truth route (m)")
 
 
 def plot_errors(path: str | os.PathLike, series: Mapping[str, tuple[np.ndarray, np.ndarray]],

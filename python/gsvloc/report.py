@@ -466,8 +466,8 @@ def write_kml(path: str | os.PathLike, tracks: Mapping[str, Any], name: str = "g
     palette = iter(KML_PALETTE * (len(all_points) // len(KML_PALETTE) + 1))
     for number, points in enumerate(all_points):
         colour, width = styles.get(points.name) or KML_STYLES.get(points.name) or (next(palette), 2.0)
-        style = ET.SubElement(document, "Style", {"id": f"track{number}"})
-        line_style = ET.SubElement(style, "LineStyle")
+        style_element = ET.SubElement(document, "Style", {"id": f"track{number}"})
+        line_style = ET.SubElement(style_element, "LineStyle")
         ET.SubElement(line_style, "color").text = _kml_color(colour.lower())
         ET.SubElement(line_style, "width").text = repr(float(width))
     for number, points in enumerate(all_points):

@@ -23,7 +23,8 @@ Convention:
     Positions in the drive's local ENU frame; the filter tracks the device
     (the phone, whose axes are FRD). The camera centre is the device's plus
     ``cam_from_device``'s offset. Headings clockwise from north. Times in
-    seconds on the drive's clock.
+    seconds on the drive's clock, except ``gps_outage_s``, which counts from
+    the drive's start (:attr:`gsvloc.drive.Drive.t_start_s`).
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ class SequenceOptions(Options):
     use_gps: bool = True  # GNSS updates (the filter still starts from the first fix)
     use_speed: bool = True  # vehicle speed updates, where the drive has them
     gnss: str = "ublox"  # comma2k19 only: the receiver, "ublox" or "qcom"
-    gps_outage_s: tuple[float, float] | None = None  # (t0, t1) in seconds from the drive's start: GNSS dropped
+    gps_outage_s: tuple[float, float] | None = None  # (t0, t1) s from the drive's start (Drive.t_start_s): no GNSS
     max_frames: int = 0  # process at most this many frames; 0: all
     vo_sigma_m_s: float = 0.3  # 1-sigma of each axis of a VO velocity
     vo_sigma_fraction: float = 0.05  # plus this fraction of the speed (AR scale error)
@@ -135,10 +136,10 @@ class _Sequence:
 
     def __init__(self, drive: Drive, options: SequenceOptions, out_dir: Path | None) -> None:
         self.drive, self.options = drive, options
-        self.writer = RunWriter(out_dir)
+        self.writer = RunWriter(out_dir, drive.t_start_s)
         self.rows = self.writer.rows
         self.num_updates_written = 0
-        t0 = float(drive.imu.t_s[0])
+        t0 = drive.t_start_s
         outage = None
         if options.gps_outage_s is not None:
             outage = (t0 + options.gps_outage_s[0], t0 + options.gps_outage_s[1])
@@ -191,7 +192,11 @@ class _Sequence:
         self.num_updates_written = len(reports)
 
     def error_m(self, t_s: float, enu: np.ndarray) -> float:
-        """The paper's metric: the distance to the ground-truth polyline (else to the truth at ``t_s``)."""
+        """The paper's metric: the horizontal distance to the nearest segment of the ground-truth polyline.
+
+        A drive without a polyline has no timed truth either (the polyline defaults to the
+        truth's positions); should it have one, the distance to the truth at ``t_s`` is used.
+        """
         if self.drive.polyline_enu is not None:
             return float(distance_to_polyline(enu[None, :2], self.drive.polyline_enu)[0][0])
         truth = self.drive.truth_at(t_s)
