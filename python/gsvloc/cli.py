@@ -44,7 +44,7 @@ def _parse_span(text: str) -> tuple[float, float]:
     try:
         t0, t1 = (float(v) for v in text.split(":"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected T0:T1 in seconds, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected T0:T1 in seconds (see --time-base), got {text!r}") from None
     if not (np.isfinite(t0) and np.isfinite(t1)) or t0 > t1:
         raise argparse.ArgumentTypeError(f"expected finite T0 <= T1, got {text!r}")
     return t0, t1
@@ -132,7 +132,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         values["use_vo"] = False
     if args.no_gps:
         values["use_gps"] = False
-    result = run_drive(args.dataset, args.out, values, store=args.store, progress=not args.quiet)
+    result = run_drive(args.dataset, args.out, values, store=args.store, progress=not args.quiet,
+                       time_base=args.time_base)
     if not args.quiet:
         print("\n".join(run_lines(result.summary, args.out)))
     return EXIT_OK
@@ -307,7 +308,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "(default: the dataset's panoramas)")
     run.add_argument("--gnss", choices=["ublox", "qcom"], help="comma2k19 receiver (default ublox)")
     run.add_argument("--gps-outage", type=_parse_span, metavar="T0:T1",
-                     help="drop GNSS fixes between T0 and T1 seconds from the start")
+                     help="drop GNSS fixes between T0 and T1 seconds (from the drive's start, or on its clock "
+                          "with --time-base drive)")
+    run.add_argument("--time-base", choices=["start", "drive"], default="start",
+                     help="how the time arguments (--gps-outage) count: 'start' (default), seconds from the drive's "
+                          "start, its first IMU sample (t_from_start_s in frames.csv, the plots' time axis); "
+                          "'drive', seconds on the drive's own clock (t_s in frames.csv and the TUM timestamps: "
+                          "device boot seconds for comma2k19). summary.json records t_start_s and the clock")
     run.add_argument("--no-vo", action="store_true", help="no VO velocity updates")
     run.add_argument("--no-gps", action="store_true", help="no GNSS updates after the filter's start")
     run.add_argument("--max-frames", type=int, help="process at most this many frames")

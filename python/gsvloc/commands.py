@@ -72,8 +72,11 @@ def simulate_line(report) -> str:
             f"in {t['total_s']:.1f} s (panoramas {t['panoramas_s']:.1f} s, frames {t['frames_s']:.1f} s)")
 
 
+TIME_BASES = ("start", "drive")  # how gsvloc run's time arguments count (--time-base)
+
+
 def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *, store: Path | None = None,
-              progress: bool = False):
+              progress: bool = False, time_base: str = "start"):
     """Localize a whole drive into ``out_dir`` (``gsvloc run``).
 
     Args:
@@ -81,20 +84,46 @@ def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *,
         values: SequenceOptions fields (nested groups as dicts).
         store: a SQLite panorama store to localize against (default: the dataset's panoramas).
         progress: progress bars.
+        time_base: how the times in ``values`` (``gps_outage_s``) count: "start",
+            seconds from the drive's start (``Drive.t_start_s``, its first IMU
+            sample), as :class:`~gsvloc.sequence.SequenceOptions` takes them; or
+            "drive", seconds on the drive's own clock (``t_s`` in frames.csv and
+            the TUM files), converted here to seconds from the start.
 
     Returns:
         The :class:`~gsvloc.sequence.SequenceResult`.
 
     Raises:
         InputError: an unknown option field, or no store at ``store``.
-        ValueError: an option out of range.
+        ValueError: an option out of range, an unknown ``time_base``, or a GNSS
+            outage that misses the drive altogether (most likely the other time base).
     """
-    from gsvloc.sequence import SequenceOptions, localize_sequence
+    from gsvloc.sequence import SequenceOptions, localize_sequence, open_drive
 
+    if time_base not in TIME_BASES:
+        raise ValueError(f"run_drive: time_base must be one of {', '.join(TIME_BASES)} (got {time_base!r})")
     options = _options_from_dict(SequenceOptions, values)
     options.check()
     with open_store(store) as panoramas:
-        return localize_sequence(dataset, options, out_dir=out_dir, panoramas=panoramas, progress=progress)
+        drive = open_drive(dataset, options, panoramas=panoramas)
+        if options.gps_outage_s is not None:
+            t0, t1 = options.gps_outage_s
+            if time_base == "drive":
+                t0, t1 = t0 - drive.t_start_s, t1 - drive.t_start_s
+                options = dataclasses.replace(options, gps_outage_s=(t0, t1))
+            _check_outage(drive, (t0, t1), time_base)
+        return localize_sequence(drive, options, out_dir=out_dir, progress=progress)
+
+
+def _check_outage(drive, outage_from_start_s: tuple[float, float], time_base: str) -> None:
+    """A GNSS outage must overlap the drive's GNSS log; one that misses it is the other time base's numbers."""
+    t = drive.gps.t_s - drive.t_start_s
+    if len(t) and (outage_from_start_s[1] < t[0] or outage_from_start_s[0] > t[-1]):
+        given = outage_from_start_s if time_base == "start" else tuple(v + drive.t_start_s for v in outage_from_start_s)
+        other = "drive" if time_base == "start" else "start"
+        raise ValueError(f"gps_outage_s {given[0]:g}:{given[1]:g} (--time-base {time_base}) misses the drive's "
+                         f"GNSS fixes, {t[0]:.1f} to {t[-1]:.1f} s from its start (t_s {drive.gps.t_s[0]:.3f} to "
+                         f"{drive.gps.t_s[-1]:.3f} on its clock); for the other time base, use --time-base {other}")
 
 
 def run_lines(summary: Mapping[str, Any], out_dir) -> list[str]:
