@@ -79,6 +79,7 @@ if(GSVLOC_BUILD_PYTHON)
     cpp/bindings/bind_geodesy.cc
     cpp/bindings/bind_kvld.cc
     cpp/bindings/bind_render.cc
+    cpp/bindings/class_guards.cc
     cpp/bindings/helpers.cc
     cpp/bindings/module.cc
   )

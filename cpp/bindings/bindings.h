@@ -19,6 +19,11 @@ void BindFeatures(pybind11::module_& m);     // bind_features.cc: Features, Matc
 void BindKvld(pybind11::module_& m);         // bind_kvld.cc: K-VLD.
 void BindBundle(pybind11::module_& m);       // bind_bundle.cc: triangulation, PnP, local bundle.
 
+// class_guards.cc: every class bound in `m` refuses, with TypeError, an
+// instance made by __new__ whose constructor never ran, and pickles safely
+// at any protocol (or refuses to). Call it last.
+void GuardBoundClasses(pybind11::module_& m);
+
 }  // namespace bindings
 }  // namespace gsvloc
 

@@ -64,4 +64,6 @@ Returns:
 )doc");
 
   m.attr("__version__") = GSVLOC_VERSION;
+
+  gsvloc::bindings::GuardBoundClasses(m);
 }

@@ -28,6 +28,16 @@ class Camera:
         ValueError: on a non-finite value, a non-positive focal length or size.
     """
     @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
+    @staticmethod
     def from_fov(hfov_deg: typing.SupportsFloat | typing.SupportsIndex, width: typing.SupportsInt | typing.SupportsIndex, height: typing.SupportsInt | typing.SupportsIndex) -> Camera:
         """
         Camera with square pixels and the principal point at the image centre.
@@ -117,6 +127,16 @@ class Scene:
         inf for the sky). Pinhole rendering takes enu_from_cam in OpenCV camera
         axes; panoramas follow docs/conventions.md.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __init__(self) -> None:
         ...
     def add_quad(self, origin: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], edge_u: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], edge_v: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], texture: typing.SupportsInt | typing.SupportsIndex, repeat_u: typing.SupportsFloat | typing.SupportsIndex = 1.0, repeat_v: typing.SupportsFloat | typing.SupportsIndex = 1.0, shade: typing.SupportsFloat | typing.SupportsIndex = 1.0) -> int:
@@ -171,6 +191,16 @@ class Features:
         descriptors: (N, 128) float32. Arrays are copies.
     """
     @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
+    @staticmethod
     def deserialize(data: bytes) -> Features:
         ...
     def __getstate__(self) -> bytes:
@@ -213,6 +243,16 @@ class Matches:
         sorted by the first column. distances: (M,) float32 L2 descriptor
         distances.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __init__(self, indices: typing.Any, distances: typing.Any) -> None:
         ...
     def __len__(self) -> int:
@@ -232,6 +272,16 @@ class SiftOptions:
     ValueError on an invalid value. OpenCV's SIFT always doubles the image first.
     """
     __hash__: typing.ClassVar[None] = None
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __eq__(self, arg0: typing.Any) -> typing.Any:
         ...
     def __getstate__(self) -> dict:
@@ -307,6 +357,16 @@ class MatchOptions:
     an invalid value.
     """
     __hash__: typing.ClassVar[None] = None
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __eq__(self, arg0: typing.Any) -> typing.Any:
         ...
     def __getstate__(self) -> dict:
@@ -383,6 +443,16 @@ class KvldPyramid:
         image: HxW or HxWxC (C = 1, 3 BGR, 4 BGRA) uint8 image; grey levels on
             the 0-255 scale.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __init__(self, image: typing.Any, *, num_threads: typing.SupportsInt | typing.SupportsIndex = 0) -> None:
         ...
     @property
@@ -407,6 +477,16 @@ class KvldOptions:
     says what it does.
     """
     __hash__: typing.ClassVar[None] = None
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __eq__(self, arg0: typing.Any) -> typing.Any:
         ...
     def __getstate__(self) -> dict:
@@ -555,6 +635,16 @@ class KvldResult:
         (see the C++ header). passes, inlier_rate_used, k_used: the retries run.
         num_vlds: VLDs computed.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     @property
     def consistent_neighbours(self) -> numpy.typing.NDArray[numpy.int32]:
         ...
@@ -589,6 +679,16 @@ class Triangulation:
         RMS angular error of the rays at the point; parallax_deg the largest
         angle between two rays.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     @property
     def parallax_deg(self) -> float:
         ...
@@ -606,6 +706,16 @@ class TriangulationOptions:
     Options of triangulate_from_panoramas. Build from keyword arguments or a dict.
     """
     __hash__: typing.ClassVar[None] = None
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __eq__(self, arg0: typing.Any) -> typing.Any:
         ...
     def __getstate__(self) -> dict:
@@ -650,6 +760,16 @@ class PnpResult:
         camera centre, metres; inliers: indices into the correspondences;
         rms_reprojection_px over the inliers after refinement.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     @property
     def center_enu(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
         ...
@@ -671,6 +791,16 @@ class PnpOptions:
     inliers). Build from keyword arguments or a dict.
     """
     __hash__: typing.ClassVar[None] = None
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __eq__(self, arg0: typing.Any) -> typing.Any:
         ...
     def __getstate__(self) -> dict:
@@ -731,6 +861,16 @@ class BundleOptions:
     Each field's docstring gives its units.
     """
     __hash__: typing.ClassVar[None] = None
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __eq__(self, arg0: typing.Any) -> typing.Any:
         ...
     def __getstate__(self) -> dict:
@@ -960,6 +1100,16 @@ class BundleInit:
         essential-matrix inliers of each (frame, panorama) pair, 0 where it failed.
         reference_panorama: index of the panorama with the most tracks.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     @property
     def center_enu(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
         ...
@@ -1001,6 +1151,16 @@ class BundleResult:
         initial_cost, final_cost of the last stage (Ceres' 1/2 sum rho);
         iterations over all stages.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     @property
     def center_covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
         ...
@@ -1078,6 +1238,16 @@ class LocalBundle:
         docs/conventions.md and gsvloc/bundle.h for the parameterisation,
         residual weighting and bounds.
     """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
     def __init__(self, camera: Camera, pano_centers_enu: typing.Any, enu_from_pano: typing.Any, pixels: typing.Any, obs_track: typing.Any, obs_pano: typing.Any, obs_bearings: typing.Any, prior_center_enu: typing.Any, prior_position_sigma_m: typing.SupportsFloat | typing.SupportsIndex = 0.0) -> None:
         ...
     def initialize(self, options: typing.Any = None) -> BundleInit:
