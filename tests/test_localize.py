@@ -103,6 +103,20 @@ def test_noisy_metadata_bundle_with_prior_beats_fixed_and_the_unbounded_prior_fr
     assert np.median(bundle[:, 0]) < 0.6
 
 
+def test_pano_tracks_reach_panoramas_through_their_neighbours(drive, exact_results):
+    results = run(drive, panoramas_of(drive, truth=True), {"method": "bundle", "pano_tracks": True})
+    assert sum(u.num_chained for _, r in results for u in r.panoramas) > 0
+    # More observations per track: "auto" picks n >= that of the direct matches alone on every frame.
+    for (_, r), (_, d) in zip(results, exact_results["bundle"]):
+        if r.ok and d.ok:
+            assert r.min_common_panoramas >= d.min_common_panoramas
+    err = errors(drive, results)
+    assert len(err) >= 11 and np.median(err[:, 0]) < 0.2, err[:, 0]
+    for _, r in results:
+        for use in r.panoramas:
+            assert use.num_chained >= 0 and use.num_verified <= use.num_kvld
+
+
 def test_covariance_is_a_position_covariance(exact_results):
     covs = [r.position_covariance for _, r in exact_results["bundle"] if r.ok and np.isfinite(r.position_covariance).all()]
     assert covs

@@ -241,12 +241,14 @@ def summarize(outcomes: Sequence[QueryOutcome], wrong_m: float = 3.0) -> dict[st
         for key, value in o.result.timings_ms.items():
             stages.setdefault(key, []).append(value)
     summary["median_timings_ms"] = {k: float(np.median(v)) for k, v in stages.items()}
-    counts: dict[str, list[int]] = {"matches": [], "kvld": [], "verified": [], "tracks": [], "inliers": []}
+    counts: dict[str, list[int]] = {"matches": [], "kvld": [], "verified": [], "chained": [], "tracks": [],
+                                    "inliers": []}
     for o in outcomes:
         for use in o.result.panoramas:
             counts["matches"].append(use.num_matches)
             counts["kvld"].append(use.num_kvld)
             counts["verified"].append(use.num_verified)
+            counts["chained"].append(use.num_chained)
             counts["tracks"].append(use.num_tracks)
             counts["inliers"].append(use.num_inliers)
     summary["median_per_panorama"] = {k: float(np.median(v)) if v else math.nan for k, v in counts.items()}

@@ -12,9 +12,9 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc.io import InputError
-from gsvloc.localize.options import LocalizeOptions
+from gsvloc.localize.options import LocalizeOptions, PanoramaLike
 from gsvloc.localize.result import PanoramaUse
-from gsvloc.localize.views import Nearby, PanoramaSource, View, first_of_each_location, view_window
+from gsvloc.localize.views import Nearby, PanoramaSource, View, first_of_each_location, heading_of, view_window
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,7 +50,7 @@ class ViewMatcher:
         self.matching_options, self.kvld_options = options.matching_options(), options.kvld_options()
         self.unreadable: dict[str, str] = {}  # pano_id -> why its image could not be used
 
-    def __call__(self, pano, heading_deg: float, window_deg: tuple[float, float]) -> ViewMatch:
+    def __call__(self, pano: PanoramaLike, heading_deg: float, window_deg: tuple[float, float]) -> ViewMatch:
         options, none = self.options, np.zeros((0, 2), np.int64)
         t = time.perf_counter()
         try:
@@ -72,6 +72,29 @@ class ViewMatcher:
                                  view.features, matches, self.kvld_options).kept
         self.timings["kvld"] += (time.perf_counter() - t) * 1e3
         return ViewMatch(view, len(matches), matches.indices[kept])
+
+    def between_views(self, a: View, b: View) -> np.ndarray:
+        """(K, 2) int64 (feature of ``a``, feature of ``b``) matches that K-VLD kept between two views.
+
+        Kept on ``a`` (views are cached, so a pair is matched once while both stay
+        in the cache), and timed under "pano_matching".
+        """
+        cached = a.pair_matches.get(id(b))
+        if cached is not None and cached[0] is b:
+            return cached[1]
+        t = time.perf_counter()
+        none = np.zeros((0, 2), np.int64)
+        kept = none
+        if len(a.features) >= 2 and len(b.features) >= 2:
+            matches = _core.match_features(a.features, b.features, self.matching_options)
+            if len(matches) >= self.options.min_matches:
+                kvld = _core.kvld_filter(a.kvld_pyramid(self.options.num_threads),
+                                         b.kvld_pyramid(self.options.num_threads), a.features, b.features, matches,
+                                         self.kvld_options).kept
+                kept = matches.indices[kvld]
+        self.timings["pano_matching"] = self.timings.get("pano_matching", 0.0) + (time.perf_counter() - t) * 1e3
+        a.pair_matches[id(b)] = (b, kept)
+        return kept
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,24 +157,30 @@ def build_tracks(matched: PanoramaMatches, nearby: Nearby, matcher: ViewMatcher,
     # The heading's uncertainty that a pair's rotation may show, on top of pair_max_rotation_deg.
     heading_slack = 0.5 * options.heading_search_step_deg if matched.searched else 3.0 * prior.heading_sigma_deg
     enu_from_frame = _core.enu_from_virtual_cam(matched.heading_deg, 0.0, 0.0)
-    uses, obs_frame, obs_pano, obs_bearing = [], [], [], []
+    direct: list[np.ndarray] = []
     for p, ((pano, distance), m) in enumerate(zip(nearby.panoramas, matched.matches)):
         view, kept = m.view, m.kept
-        if len(kept):
+        if view is not None and len(kept):  # (an unreadable panorama's view is None, with no matches)
             kept = kept[frame.first_of_location[kept[:, 0]] == kept[:, 0]]
             kept = kept[np.unique(view.first_of_location[kept[:, 1]], return_index=True)[1]]
-        if options.pair_check and len(kept) >= options.min_matches:
+        if view is not None and options.pair_check and len(kept) >= options.min_matches:
             kept = kept[pair_inliers(camera, frame.features.xy[kept[:, 0]], view, view.xy[kept[:, 1]],
                                      enu_from_frame, options.pair_max_rotation_deg + heading_slack, options)]
+        direct.append(kept if len(kept) >= options.min_matches else kept[:0])
+    chained = _chained_matches(matcher, matched, direct, options) if options.pano_tracks else [d[:0] for d in direct]
+    uses, obs_frame, obs_pano, obs_bearing = [], [], [], []
+    for p, ((pano, distance), m) in enumerate(zip(nearby.panoramas, matched.matches)):
+        view = m.view
+        kept = np.concatenate([direct[p], chained[p]]) if len(chained[p]) else direct[p]
         uses.append(PanoramaUse(pano.pano_id, float(distance), matched.view_heading_deg, m.num_matches,
-                                len(m.kept), 0, 0, len(kept)))
-        if len(kept) < options.min_matches:
+                                len(m.kept), 0, 0, len(direct[p]), len(chained[p])))
+        if view is None or len(kept) < options.min_matches:
             continue
         xy, vc = view.xy[kept[:, 1]], view.camera
         rays = np.c_[(xy[:, 0] - vc.cx) / vc.fx, (xy[:, 1] - vc.cy) / vc.fy, np.ones(len(xy))]
         # The view was rendered from the panorama's heading alone, so this maps its rays onto the sphere
         # (the bundle turns the sphere by the full rotation, tilt included).
-        pano_from_view = _core.enu_from_pano(float(pano.heading_deg)).T @ _core.enu_from_virtual_cam(
+        pano_from_view = _core.enu_from_pano(heading_of(pano)).T @ _core.enu_from_virtual_cam(
             view.heading_deg, 0.0, 0.0)
         bearings = rays @ pano_from_view.T
         obs_frame.append(kept[:, 0])
@@ -162,6 +191,60 @@ def build_tracks(matched: PanoramaMatches, nearby: Nearby, matcher: ViewMatcher,
                       np.zeros((0, 3)), matcher.timings, t_start)
     return Tracks(camera, nearby, tuple(uses), frame.features, np.concatenate(obs_frame), np.concatenate(obs_pano),
                   np.concatenate(obs_bearing), matcher.timings, t_start)
+
+
+def _chained_matches(matcher: ViewMatcher, matched: PanoramaMatches, direct: list[np.ndarray],
+                     options: LocalizeOptions) -> list[np.ndarray]:
+    """Frame-to-panorama matches through another panorama: frame f - view p (direct) - view q.
+
+    A panorama 10 m along the street sees a facade that the frame faces at 45 to 60
+    deg, too obliquely to match the frame, but a panorama beside it on the same side
+    sees it at an angle 15 to 25 deg closer, and the two views match. Each panorama
+    with direct matches is matched to every other panorama's view (ratio test, mutual
+    check, K-VLD); a frame feature matched in p whose view feature is matched in q
+    gains an observation in q. The views all have the frame's orientation, so a
+    facade looks alike in each. A frame feature that q matched directly, or a
+    feature of q claimed twice, keeps its direct match or the first chain only.
+
+    Returns:
+        For each panorama, (K, 2) int64 (frame feature, view feature) chained matches,
+        disjoint from ``direct``.
+    """
+    views = [m.view for m in matched.matches]
+    chained: list[list[np.ndarray]] = [[] for _ in views]
+    for p, kept in enumerate(direct):
+        if not len(kept):
+            continue
+        for q, view_q in enumerate(views):
+            if q == p or view_q is None:
+                continue
+            pair = matcher.between_views(views[p], view_q)
+            if not len(pair):
+                continue
+            # Each feature of view p by its location's first feature, as the frame's matches are.
+            to_q = dict(zip(views[p].first_of_location[pair[:, 0]].tolist(), pair[:, 1].tolist()))
+            first_p = views[p].first_of_location
+            hits = [(f, to_q[first_p[a]]) for f, a in kept.tolist() if first_p[a] in to_q]
+            if hits:
+                chained[q].append(np.array(hits, np.int64))
+    out = []
+    for q, parts in enumerate(chained):
+        if not parts:
+            out.append(np.zeros((0, 2), np.int64))
+            continue
+        cand = np.concatenate(parts)
+        taken_frame = set(direct[q][:, 0].tolist())
+        taken_view = set(views[q].first_of_location[direct[q][:, 1]].tolist()) if len(direct[q]) else set()
+        keep = []
+        for f, b in cand.tolist():
+            loc = int(views[q].first_of_location[b])
+            if f in taken_frame or loc in taken_view:
+                continue
+            taken_frame.add(f)
+            taken_view.add(loc)
+            keep.append((f, loc))
+        out.append(np.array(keep, np.int64).reshape(-1, 2))
+    return out
 
 
 def pair_inliers(camera: _core.Camera, frame_xy: np.ndarray, view: View, view_xy: np.ndarray,

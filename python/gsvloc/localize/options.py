@@ -189,6 +189,11 @@ class LocalizeOptions(Options):
     # simulated drive the fixed-pose strategy's 75th percentile rose from 0.28 to 0.34 m; it does not make n = 1
     # safe on repeated facades either.
     pair_check: bool = False
+    # pano_tracks: a panorama with frame matches is also matched to the other panoramas' views, and a frame feature
+    # gains the observations its match reaches there (see matching._chained_matches). Off by default: on Frankfurt
+    # sideways queries (90 deg, every 3rd) it gave 1 of 12 ok (0 without), on the forward and backward ones 22 of 24
+    # (23 without) with p90 0.75 m (1.23 m), for about 1 s more per frame of pano-to-pano matching.
+    pano_tracks: bool = False
     pair_threshold_px: float = 2.0  # px in the frame, Sampson distance of the pair's RANSAC
     pair_keep_px: float = 4.0  # px in the frame, Sampson distance of the matches kept
     pair_max_rotation_deg: float = 10.0  # deg, on top of the heading's uncertainty (tilt, pano heading error)
@@ -257,6 +262,8 @@ class LocalizeOptions(Options):
         check_number(self, "min_matches", low=8, integer=True)
         if not isinstance(self.pair_check, bool):
             fail(self, "pair_check", "must be a bool")
+        if not isinstance(self.pano_tracks, bool):
+            fail(self, "pano_tracks", "must be a bool")
         check_number(self, "pair_threshold_px", low=0.0, low_open=True)
         check_number(self, "pair_keep_px", low=0.0, low_open=True)
         check_number(self, "pair_max_rotation_deg", low=0.0, high=180.0)
@@ -310,8 +317,8 @@ def _replaced(options, **values):
 MATCHING_FIELDS = ("num_panoramas", "search_radius_m", "heading_step_deg", "view_near_m", "view_margin_deg",
                    "view_hfov_deg", "max_view_off_axis_deg", "max_view_width_px", "view_focal_scale",
                    "heading_search_step_deg", "max_heading_sigma_deg", "sift", "matching", "kvld", "min_matches",
-                   "pair_check", "pair_threshold_px", "pair_keep_px", "pair_max_rotation_deg", "num_threads",
-                   "seed", "cache_views")
+                   "pair_check", "pano_tracks", "pair_threshold_px", "pair_keep_px", "pair_max_rotation_deg",
+                   "num_threads", "seed", "cache_views")
 
 
 def check_real(owner: str, name: str, value, low: float, high: float, low_open: bool = False) -> float:

@@ -31,6 +31,7 @@ class PanoramaUse:
     num_tracks: int  # tracks of the geometry that it observes
     num_inliers: int  # of those, inliers of the final pose
     num_verified: int = 0  # K-VLD matches that its pair's relative pose kept (all of them without pair_check)
+    num_chained: int = 0  # matches through another panorama's view (pano_tracks)
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,8 @@ class View:
     pyramid: _core.KvldPyramid | None = None
     xy: np.ndarray = field(init=False, repr=False)  # (N, 2) float64 keypoint pixels
     first_of_location: np.ndarray = field(init=False, repr=False)  # see first_of_each_location
+    # K-VLD matches with other views, by id(other view): (other view, (K, 2) int64 matches)
+    pair_matches: dict[int, tuple[Any, np.ndarray]] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         self.xy = self.features.xy.astype(np.float64)
