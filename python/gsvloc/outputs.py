@@ -260,9 +260,9 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
         "updates": kinds,
         "cleaning": {name: {"input": r.num_input, "non_finite": r.num_non_finite, "duplicates": r.num_duplicates,
                             "out_of_order": r.num_out_of_order} for name, r in drive.cleaning.items()},
-        "options": _jsonable(options_dict),
+        "options": json_value(options_dict),
         "versions": {"gsvloc": gsvloc.__version__, "numpy": np.__version__, "opencv_python": cv2.__version__,
-                     "native": _jsonable(gsvloc.build_info())},
+                     "native": json_value(gsvloc.build_info())},
     }
 
 
@@ -363,18 +363,6 @@ def write_outputs(out: Path, drive: Drive, rows: list[SequenceRow],
             files["error_plot"] = plot_errors(out / "errors.png", errors, xlabel="time from the start (s)",
                                               title=f"{drive.name}: distance to the ground-truth polyline").name
     return files
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, (str, int, float, bool)) or value is None:
-        return value
-    return repr(value)
 
 
 __all__ = ["COASTING_AFTER_S", "FRAME_COLUMNS", "FUSED_STATUSES", "OUTPUT_FILES", "UPDATE_COLUMNS", "CsvAppender",
