@@ -213,31 +213,33 @@ def _chained_matches(matcher: ViewMatcher, matched: PanoramaMatches, direct: lis
     views = [m.view for m in matched.matches]
     chained: list[list[np.ndarray]] = [[] for _ in views]
     for p, kept in enumerate(direct):
-        if not len(kept):
+        view_p = views[p]
+        if not len(kept) or view_p is None:  # (a panorama with direct matches has a view)
             continue
         for q, view_q in enumerate(views):
             if q == p or view_q is None:
                 continue
-            pair = matcher.between_views(views[p], view_q)
+            pair = matcher.between_views(view_p, view_q)
             if not len(pair):
                 continue
             # Each feature of view p by its location's first feature, as the frame's matches are.
-            to_q = dict(zip(views[p].first_of_location[pair[:, 0]].tolist(), pair[:, 1].tolist()))
-            first_p = views[p].first_of_location
+            to_q = dict(zip(view_p.first_of_location[pair[:, 0]].tolist(), pair[:, 1].tolist()))
+            first_p = view_p.first_of_location
             hits = [(f, to_q[first_p[a]]) for f, a in kept.tolist() if first_p[a] in to_q]
             if hits:
                 chained[q].append(np.array(hits, np.int64))
     out = []
     for q, parts in enumerate(chained):
-        if not parts:
+        view_q = views[q]
+        if not parts or view_q is None:  # (only a panorama with a view gains chained matches)
             out.append(np.zeros((0, 2), np.int64))
             continue
         cand = np.concatenate(parts)
         taken_frame = set(direct[q][:, 0].tolist())
-        taken_view = set(views[q].first_of_location[direct[q][:, 1]].tolist()) if len(direct[q]) else set()
+        taken_view = set(view_q.first_of_location[direct[q][:, 1]].tolist()) if len(direct[q]) else set()
         keep = []
         for f, b in cand.tolist():
-            loc = int(views[q].first_of_location[b])
+            loc = int(view_q.first_of_location[b])
             if f in taken_frame or loc in taken_view:
                 continue
             taken_frame.add(f)
