@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import signal
 import sqlite3
 import subprocess
 import sys
 import textwrap
 import threading
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -19,6 +21,7 @@ import pymap3d
 import pytest
 from pymap3d.vincenty import vdist
 
+from gsvloc.cli import main as cli_main
 from gsvloc.geo import LocalFrame
 from gsvloc.io import InputError
 from gsvloc.store import APPLICATION_ID, SCHEMA_VERSION, PanoramaStore, import_source
@@ -33,7 +36,7 @@ TAIPEI = (25.0478, 121.5170)
 # ------------------------------------------------------------------------------------ helpers
 
 
-def write_image(path: Path, width: int = 32, height: int = 16, seed: int = 0) -> np.ndarray:
+def write_image(path: Path, width: int = 64, height: int = 32, seed: int = 0) -> np.ndarray:
     image = np.random.default_rng(seed).integers(0, 256, (height, width, 3), dtype=np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
     assert cv2.imwrite(str(path), image)
@@ -154,6 +157,96 @@ def test_unopenable_path_is_reported(tmp_path):
         PanoramaStore(tmp_path / "store.sqlite", index="octree")
 
 
+def _store_of(tmp_path: Path, n: int = 40) -> Path:
+    path = tmp_path / "store.sqlite"
+    with PanoramaStore(path) as store:
+        store.import_dataset(fake_dataset(tmp_path, TAIPEI[0] + 1e-5 * np.arange(n), [TAIPEI[1]] * n),
+                             verify_images=False)
+        store.put_cached("q1", "k", b"x" * 20000)
+    return path
+
+
+def test_a_store_with_a_damaged_page_is_refused_saying_to_reimport(tmp_path, capsys):
+    path = _store_of(tmp_path)
+    size = path.stat().st_size  # the WAL was checkpointed into the file on closing
+    with open(path, "r+b") as f:  # the last page overwritten with garbage
+        f.seek(size - 4096)
+        f.write(np.random.default_rng(1).integers(0, 256, 4096, dtype=np.uint8).tobytes())
+    conn = sqlite3.connect(path)
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] != "ok"
+    conn.close()
+    with pytest.raises(store_database.StoreCorruptError, match=r"store\.sqlite is damaged \(PRAGMA quick_check: "
+                                                                r".*\); .*import its sources into a new store"):
+        PanoramaStore(path)
+    folder = tmp_path / "panos"
+    make_folder(folder)
+    assert cli_main(["import", str(path), str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is damaged" in err and "Traceback" not in err
+    assert path.stat().st_size == size  # nothing was written into it
+
+
+def test_a_store_whose_spatial_index_disagrees_is_refused_and_rebuilt(tmp_path, capsys):
+    path = _store_of(tmp_path)
+    conn = sqlite3.connect(path)
+    conn.execute("DELETE FROM panorama_rtree WHERE id = (SELECT id FROM panoramas WHERE pano_id = 'q7')")
+    conn.commit()
+    conn.close()
+    with pytest.raises(store_database.StoreCorruptError,
+                       match=r"spatial index of .*store\.sqlite disagrees with its panoramas \(39 index entries for "
+                             r"40 panoramas\); rebuild it .*gsvloc import .*--rebuild-index"):
+        PanoramaStore(path)
+    conn = sqlite3.connect(path)  # a box moved away from its panorama
+    conn.execute("UPDATE panorama_rtree SET min_x_m = min_x_m + 100, max_x_m = max_x_m + 100 WHERE id = 1")
+    conn.commit()
+    conn.close()
+    assert cli_main(["import", str(path), "--rebuild-index"]) == 0
+    assert capsys.readouterr().out.strip() == f"{path}: spatial index rebuilt (40 panoramas)"
+    with PanoramaStore(path) as store:
+        assert "q7" in [p.pano_id for p in store.near(TAIPEI[0] + 7e-5, TAIPEI[1], radius_m=0.5)]
+        assert store.get_cached("q1", "k") == b"x" * 20000  # the cache is kept
+        assert store_database._index_problem(store._db) is None
+    conn = sqlite3.connect(path)
+    conn.execute("UPDATE panorama_rtree SET min_x_m = min_x_m + 100, max_x_m = max_x_m + 100 WHERE id = 1")
+    conn.commit()
+    conn.close()
+    with pytest.raises(store_database.StoreCorruptError, match=r"the index box of panorama 'q0' is not at its"):
+        PanoramaStore(path)
+
+
+def test_a_locked_store_fails_an_import_quickly_with_one_line(tmp_path, capsys, monkeypatch):
+    path = _store_of(tmp_path)
+    folder = tmp_path / "panos"
+    make_folder(folder)
+    other = sqlite3.connect(path, isolation_level=None)  # another process's exclusive transaction
+    other.execute("BEGIN EXCLUSIVE")
+    try:
+        start = time.monotonic()
+        assert cli_main(["import", str(path), str(folder), "--busy-timeout-s", "0.5"]) == 2
+        assert time.monotonic() - start < 30
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err
+        assert re.match(r"gsvloc import: error: PanoramaStore\._import: .*store\.sqlite is locked by another "
+                        r"connection \(waited 0\.5 s", err), err
+        monkeypatch.setattr(store_database, "BUSY_TIMEOUT_S", 0.2)
+        with PanoramaStore(path) as store:
+            assert store.busy_timeout_s == 0.2
+            assert len(store.near(*TAIPEI, radius_m=5.0)) > 0  # readers go on (write-ahead log)
+            with pytest.raises(store_database.StoreLockedError, match=r"PanoramaStore\.put_cached: .* is locked"):
+                store.put_cached("q1", "k2", b"y")
+            assert store.try_put_cached("q1", "k2", b"y") is False
+            assert store.try_put_cached("q1", "k3", b"y") is False  # skipped without waiting again
+            assert store.cache_write_failures == 2
+    finally:
+        other.execute("ROLLBACK")
+        other.close()
+    with PanoramaStore(path) as store:
+        assert store.try_put_cached("q1", "k2", b"y") and store.get_cached("q1", "k2") == b"y"
+    assert store_database.BUSY_TIMEOUT_S <= 10.0  # a few seconds by default, not a minute
+    with pytest.raises(ValueError, match="busy_timeout_s must be a finite number >= 0"):
+        PanoramaStore(path, busy_timeout_s=-1.0)
+
+
 # ----------------------------------------------------------------------- import and round trip
 
 
@@ -168,7 +261,7 @@ def test_folder_round_trip(tmp_path):
         p2 = store.get("p2")
         assert p2.image_path == (folder / "p2.png").absolute() and p2.image_path.is_absolute()
         assert (p2.lat_deg, p2.lon_deg, p2.alt_m, p2.heading_deg) == (records[2]["lat_deg"], TAIPEI[1], 10.0, 10.0)
-        assert (p2.pitch_deg, p2.roll_deg, p2.captured, p2.width_px, p2.height_px) == (0.0, 0.0, "2024-05", 32, 16)
+        assert (p2.pitch_deg, p2.roll_deg, p2.captured, p2.width_px, p2.height_px) == (0.0, 0.0, "2024-05", 64, 32)
         assert p2.distance_m is None and p2.source == report.source
         np.testing.assert_array_equal(store.image("p2"), cv2.imread(str(folder / "p2.png"), cv2.IMREAD_UNCHANGED))
         assert [p.pano_id for p in store] == [p.pano_id for p in store.all()] == ["p0", "p1", "p2", "p3"]
@@ -322,7 +415,7 @@ def test_invalid_json_and_ambiguous_folders(tmp_path):
 
 
 def _truncated_jpeg(recs: list[dict], folder: Path) -> None:
-    assert cv2.imwrite(str(folder / "p3.jpg"), np.full((16, 32, 3), 128, np.uint8))
+    assert cv2.imwrite(str(folder / "p3.jpg"), np.full((32, 64, 3), 128, np.uint8))
     data = (folder / "p3.jpg").read_bytes()
     (folder / "p3.jpg").write_bytes(data[: len(data) // 2])
     recs[3]["file"] = "p3.jpg"
@@ -376,15 +469,35 @@ def test_missing_columns_are_reported(tmp_path):
         assert len(store) == 0
 
 
-def test_non_2to1_images_are_kept_with_a_warning(tmp_path):
+def test_non_2to1_images_are_kept_with_one_line_of_warning(tmp_path, caplog, capsys):
     folder = tmp_path / "panos"
     make_folder(folder)
-    write_image(folder / "p1.png", 48, 32)
+    write_image(folder / "p1.png", 96, 64)
     with PanoramaStore(tmp_path / "store.sqlite") as store:
-        with pytest.warns(UserWarning, match=r"1 panorama image\(s\) are not 2:1 \(first: .*p1\.png\)"):
+        with caplog.at_level("WARNING", logger="gsvloc"):
             report = store.import_folder(folder)
         assert report.imported == 4 and report.not_2to1 == ("p1",)
-        assert (store.get("p1").width_px, store.get("p1").height_px) == (48, 32)
+        assert (store.get("p1").width_px, store.get("p1").height_px) == (96, 64)
+    assert [r.getMessage() for r in caplog.records] == [
+        f"{folder / 'panoramas.csv'}: 1 panorama image(s) are not 2:1 (first: {folder / 'p1.png'}); they are "
+        "imported and sampled with the equirectangular formulas"]
+    # The command prints that one line, not a warning with a line of Python source.
+    script = "import sys; from gsvloc.cli import main; sys.exit(main(sys.argv[1:]))"
+    done = subprocess.run([sys.executable, "-c", script, "import", str(tmp_path / "other.sqlite"), str(folder)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.splitlines() == [caplog.records[0].getMessage()]
+
+
+def test_panoramas_smaller_than_64x32_are_refused(tmp_path):
+    folder = tmp_path / "panos"
+    make_folder(folder)
+    write_image(folder / "p2.png", 2, 1)
+    with PanoramaStore(tmp_path / "store.sqlite") as store:
+        with pytest.raises(InputError, match=r"line 4 \(pano_id 'p2'\): image .*p2\.png is 2x1 pixels; a panorama "
+                                             r"must be at least 64x32"):
+            store.import_folder(folder)
+        assert len(store) == 0
 
 
 def test_unverified_import_trusts_paths_and_image_reports_later(tmp_path):
@@ -399,7 +512,7 @@ def test_unverified_import_trusts_paths_and_image_reports_later(tmp_path):
             store.image("p0")
         with pytest.raises(InputError, match=r"panorama 'p1': read_image: cannot decode .*p1\.png"):
             store.image("p1")
-        assert store.image("p2").shape == (16, 32, 3)
+        assert store.image("p2").shape == (32, 64, 3)
 
 
 # ------------------------------------------------------------------------ near vs brute force
@@ -760,7 +873,7 @@ def test_features_are_dropped_when_the_image_changes(tmp_path):
         write_image(folder / "p2.png", seed=200)  # unverified: the same path counts as the same image
         report = store.import_folder(folder, verify_images=False)
         assert (report.unchanged, report.features_dropped) == (4, 0)
-        assert store.has_features("p2", "a") and store.get("p2").width_px == 32
+        assert store.has_features("p2", "a") and store.get("p2").width_px == 64
 
 
 # --------------------------------------------------------------------------- real Street View metadata

@@ -94,8 +94,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_import(args: argparse.Namespace) -> int:
     from gsvloc.store import import_source
 
+    if args.source is None and not args.rebuild_index:
+        raise InputError("give a SOURCE to import (or --rebuild-index to rebuild the store's spatial index)")
     report = import_source(args.store, args.source, verify_images=not args.no_verify,
-                           missing_heading=args.missing_heading)
+                           missing_heading=args.missing_heading, busy_timeout_s=args.busy_timeout_s,
+                           rebuild_index=args.rebuild_index)
     if not args.quiet:
         print(report)
     return EXIT_OK
@@ -262,7 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
                                      "dataset, a folder with panoramas.csv, or a JSON of metadata (gsvloc columns "
                                      "or Street View metadata answers).")
     imp.add_argument("store", type=Path, help="the store file (SQLite)")
-    imp.add_argument("source", type=Path, help="dataset folder, panorama folder, or metadata file")
+    imp.add_argument("source", type=Path, nargs="?", help="dataset folder, panorama folder, or metadata file")
+    imp.add_argument("--rebuild-index", action="store_true",
+                     help="first rebuild the store's spatial index (R*Tree) from its panorama table; "
+                          "SOURCE may then be left out")
+    imp.add_argument("--busy-timeout-s", type=float, default=None,
+                     help="seconds to wait while another process holds the store's write lock (default 5)")
     imp.add_argument("--no-verify", action="store_true", help="do not decode each image while importing")
     imp.add_argument("--missing-heading", choices=("error", "estimate"), default="error",
                      help="a record without heading is an error (default), or is imported without one and its "

@@ -2,6 +2,13 @@
 
 Every writer is atomic: it writes a temporary file beside the target and
 renames it into place, so an interrupted run never leaves a truncated file.
+The file gets the mode an ordinary ``open(path, "w")`` would give it,
+``0o666`` less the process's umask (not the 0600 of a temporary file).
+
+:func:`read_image` refuses damaged files as well as undecodable ones: a JPEG
+must end with its end-of-image marker and a PNG with its IEND chunk, which a
+truncated download or copy lacks (OpenCV would decode the part that is there
+and fill the rest with grey, saying so only on stderr).
 """
 
 from __future__ import annotations
@@ -10,6 +17,7 @@ import json
 import math
 import os
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +29,36 @@ class InputError(ValueError):
     """A user-supplied file or argument is missing or malformed."""
 
 
+MIN_PANORAMA_SIZE_PX = (64, 32)
+"""(width, height): the smallest panorama image gsvloc imports or localizes against."""
+
+_UMASK_LOCK = threading.Lock()
+
+
+def _read_umask() -> int:
+    """The process's umask, from /proc where it is there (Linux), else by setting and restoring it.
+
+    ``os.umask`` can only be read by setting it, so the fallback sets the strictest
+    common value (0o077) for the instant between the two calls, under a lock.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _UMASK_LOCK:
+        old = os.umask(0o077)
+        os.umask(old)
+    return old
+
+
+def _file_mode() -> int:
+    """The mode of a new file under the current umask, as ``open(path, "w")`` creates it."""
+    return 0o666 & ~_read_umask()
+
+
 def write_bytes_atomic(path: str | os.PathLike, data: bytes, durable: bool = True) -> Path:
     """Write ``data`` to ``path`` through a temporary file and a rename.
 
@@ -28,12 +66,14 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes, durable: bool = Tru
     file is either the old one or the complete new one. A process killed outright
     (SIGKILL) between the two steps leaves only a hidden ``.NAME.*.tmp`` beside it. ``durable`` also flushes the
     data to disk before the rename, so that it survives a power loss; bulk image writes
-    skip that flush, which costs milliseconds per file.
+    skip that flush, which costs milliseconds per file. The file's mode is ``0o666``
+    less the umask, as for a file that ``open`` creates.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, _file_mode())  # mkstemp makes 0600; the file gets the umask's mode
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             if durable:
@@ -89,16 +129,62 @@ def write_image_atomic(path: str | os.PathLike, image: np.ndarray) -> Path:
     return write_bytes_atomic(path, buf.tobytes(), durable=False)
 
 
+def image_damage(data: bytes) -> str | None:
+    """Why an encoded JPEG or PNG is damaged (truncated), or None where it looks whole.
+
+    A JPEG must end (trailing zero padding aside) with its end-of-image marker FF D9,
+    a PNG with its IEND chunk. Where a JPEG has bytes after its last FF D9 (some
+    cameras append data), it is decoded by Pillow, which fails on truncated scan data,
+    when Pillow is installed. Other formats are not checked here. Costs microseconds.
+    """
+    if data.startswith(b"\xff\xd8"):
+        end = data.rstrip(b"\x00")
+        if end.endswith(b"\xff\xd9"):
+            return None
+        if b"\xff\xd9" not in data[2:]:
+            return "truncated JPEG: no end-of-image marker (FF D9)"
+        return _pillow_damage(data, "JPEG")
+    if data.startswith(b"\x89PNG\r\n\x1a\n"):
+        if data.rstrip(b"\x00").endswith(b"IEND\xaeB`\x82"):
+            return None
+        if b"IEND\xaeB`\x82" not in data[8:]:
+            return "truncated PNG: no IEND chunk"
+    return None
+
+
+def _pillow_damage(data: bytes, kind: str) -> str | None:
+    try:
+        from io import BytesIO
+
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return None
+    try:
+        with Image.open(BytesIO(data)) as image:
+            image.load()
+    except (OSError, ValueError, SyntaxError) as exc:
+        return f"damaged {kind}: {exc}"
+    return None
+
+
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image file as uint8 in OpenCV channel order (BGR or BGRA or grey).
 
     Raises:
-        InputError: when the file is missing or not a decodable image.
+        InputError: when the file is missing, not a decodable image, or damaged: a
+            truncated JPEG or PNG (see :func:`image_damage`).
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"read_image: no such file: {path}")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"read_image: cannot read {path} ({exc.strerror})") from None
+    damage = image_damage(data)
+    if damage is not None:
+        raise InputError(f"read_image: {path} is damaged ({damage})")
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
     if image is None or image.size == 0:
         raise InputError(f"read_image: cannot decode {path} as an image")
     if image.dtype == np.uint16:
@@ -106,6 +192,14 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     elif image.dtype != np.uint8:
         raise InputError(f"read_image: {path} has {image.dtype} pixels; expected 8 or 16 bit")
     return image
+
+
+def check_panorama_size(caller: str, what: str, image: np.ndarray) -> None:
+    """Raise InputError where ``image`` is smaller than :data:`MIN_PANORAMA_SIZE_PX`."""
+    width, height = MIN_PANORAMA_SIZE_PX
+    if image.ndim < 2 or image.shape[1] < width or image.shape[0] < height:
+        size = f"{image.shape[1]}x{image.shape[0]}" if image.ndim >= 2 else f"shape {image.shape}"
+        raise InputError(f"{caller}: {what} is {size} pixels; a panorama must be at least {width}x{height}")
 
 
 def grey_image(image: np.ndarray) -> np.ndarray:

@@ -7,6 +7,17 @@ features). The file needs no server; it uses SQLite's write-ahead log, so reader
 working while an import writes, and each import is one transaction, so an interrupted
 import leaves the store as it was.
 
+A writer waits at most :data:`BUSY_TIMEOUT_S` (5 s; ``PanoramaStore(busy_timeout_s=...)``,
+``gsvloc import --busy-timeout-s``) for another connection's write lock, then raises
+:class:`StoreLockedError` (``gsvloc import`` exits with code 2 and one line); a run
+skips caching its views while the store stays locked and counts the skipped writes
+(``cache_write_failures`` in summary.json), and a frame whose panoramas cannot be
+queried gets the status ``store_unavailable``. Opening a store checks it
+(``PRAGMA quick_check`` and the R*Tree against the panorama table, about 5 ms for
+1000 panoramas) and refuses a damaged one with :class:`StoreCorruptError`, which says
+how to rebuild: :meth:`PanoramaStore.rebuild_index` (``gsvloc import STORE
+--rebuild-index``) for a bad spatial index, a new store for a malformed file.
+
 The package has one module per part: :mod:`~gsvloc.store.schema` (tables, SQL, schema
 version and upgrade, transactions), :mod:`~gsvloc.store.spatial` (ECEF ground points
 and the R*Tree and k-d tree look-ups), :mod:`~gsvloc.store.importers` (CSV and JSON
@@ -30,9 +41,10 @@ Convention:
 
 from __future__ import annotations
 
-from gsvloc.store.database import ImportReport, PanoramaStore, StoredPanorama, import_source
+from gsvloc.store.database import (BUSY_TIMEOUT_S, ImportReport, PanoramaStore, StoreCorruptError, StoredPanorama,
+                                   StoreError, StoreLockedError, import_source)
 from gsvloc.store.importers import Progress, read_metadata
 from gsvloc.store.schema import APPLICATION_ID, SCHEMA_VERSION
 
-__all__ = ["APPLICATION_ID", "SCHEMA_VERSION", "ImportReport", "PanoramaStore", "Progress", "StoredPanorama",
-           "import_source", "read_metadata"]
+__all__ = ["APPLICATION_ID", "BUSY_TIMEOUT_S", "SCHEMA_VERSION", "ImportReport", "PanoramaStore", "Progress",
+           "StoreCorruptError", "StoreError", "StoreLockedError", "StoredPanorama", "import_source", "read_metadata"]

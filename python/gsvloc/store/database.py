@@ -8,12 +8,14 @@ imports in one transaction, answers queries and keeps the per-panorama cache.
 
 from __future__ import annotations
 
+import functools
+import logging
 import math
 import os
 import sqlite3
-import warnings
+import time
 from collections import Counter
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from io import BytesIO
 from pathlib import Path
@@ -33,9 +35,46 @@ from gsvloc.store.spatial import (_CANDIDATE_MARGIN_M, _FIRST_RADIUS_M, _MAX_CHO
                                   _keep_within, _nearest_first, _rtree_candidates)
 from gsvloc.types import PANORAMA_COLUMNS
 
-_BUSY_TIMEOUT_S = 60.0  # how long a writer waits for another writer's transaction to end
+BUSY_TIMEOUT_S = 5.0
+"""Seconds a connection waits for another connection's write lock before giving up (the default of
+``PanoramaStore(busy_timeout_s=...)``): enough for an import's commit, short enough that a store
+locked by another process is reported promptly instead of hanging."""
+
+_FULL_CHECK_MAX_BYTES = 256 * 2 ** 20  # above this, the integrity check on open skips the cache table
+_CACHE_RETRY_S = 60.0  # after a failed cache write, further cache writes are skipped for this long
 _WRITE_CHUNK = 1000  # records per executemany batch and per "write" progress call
 _SQL_CHUNK = 500  # host parameters per IN (...) list; below every SQLite build's limit
+
+log = logging.getLogger("gsvloc")
+
+
+class StoreError(InputError):
+    """A panorama store that cannot be used as it is: locked by another connection, or damaged."""
+
+
+class StoreLockedError(StoreError):
+    """Another connection held the store's write lock for longer than the busy timeout."""
+
+
+class StoreCorruptError(StoreError):
+    """The store file is damaged (``PRAGMA quick_check`` fails), or its spatial index disagrees with
+    its panoramas (then :meth:`PanoramaStore.rebuild_index` repairs it)."""
+
+
+def _is_busy(exc: sqlite3.Error) -> bool:
+    text = str(exc).lower()
+    return isinstance(exc, sqlite3.OperationalError) and ("locked" in text or "busy" in text)
+
+
+def _sqlite_errors(method: Callable) -> Callable:
+    """Turn SQLite's "database is locked" and "malformed" errors in ``method`` into store errors naming it."""
+    @functools.wraps(method)
+    def wrapped(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except sqlite3.DatabaseError as exc:
+            raise self._store_error(method.__name__, exc) from None
+    return wrapped
 
 
 @dataclass(frozen=True)
@@ -82,13 +121,19 @@ class ImportReport:
     features_dropped: int = 0
     not_2to1: tuple[str, ...] = ()
     headings: tuple = ()  # gsvloc.headings.HeadingEstimate of each panorama whose heading was estimated
+    index_rebuilt: int | None = None  # panoramas in the rebuilt spatial index (import_source(rebuild_index=True))
 
     def __str__(self) -> str:
+        rebuilt = f"spatial index rebuilt ({self.index_rebuilt} panoramas)" if self.index_rebuilt is not None else ""
+        if rebuilt and not (self.imported or self.updated or self.unchanged or self.skipped):
+            return f"{self.source}: {rebuilt}"  # a rebuild without an import (source: the store)
         skipped = sum(self.skipped.values())
         reasons = f" ({', '.join(f'{r}: {n}' for r, n in sorted(self.skipped.items()))})" if skipped else ""
         text = (f"{self.source}: {self.imported} imported, {self.updated} updated, {self.unchanged} unchanged, "
                 f"{skipped} skipped{reasons}; {self.features_dropped} cached feature(s) dropped; "
                 f"{len(self.not_2to1)} image(s) not 2:1")
+        if rebuilt:
+            text = rebuilt + "\n" + text
         for h in self.headings:
             text += (f"\n  heading of {h.pano_id}: {h.heading_deg:.1f} deg from {', '.join(h.neighbours)}"
                      f" ({h.num_inliers} inliers)" if h.ok else f"\n  heading of {h.pano_id}: none ({h.message})")
@@ -102,7 +147,19 @@ class PanoramaStore:
     missing or empty. Use it as a context manager or call :meth:`close`. One object is
     one SQLite connection, for the thread that made it; open another ``PanoramaStore``
     on the same file in each thread or process. Readers work while another connection
-    imports (write-ahead log); two imports take turns.
+    imports (write-ahead log); two imports take turns, each waiting up to ``busy_timeout_s``
+    (default :data:`BUSY_TIMEOUT_S`, 5 s) for the other's write lock. A write that waits
+    longer raises :class:`StoreLockedError` naming the store and the method;
+    ``localize_frame`` then goes on without caching its views (see :meth:`try_put_cached`).
+
+    Opening checks the file (``check=True``): ``PRAGMA quick_check`` (of the whole file up
+    to 256 MiB, beyond that of every table but the cache of views), and that the R*Tree
+    index holds exactly the stored panoramas, each inside its box, and passes
+    ``rtreecheck``. This costs about 1 ms per MiB of file, about 5 ms for 1000 panoramas
+    without cached views. A damaged file is refused with :class:`StoreCorruptError`: a
+    malformed file cannot be repaired in place (import its sources into a new store, or
+    restore a copy); a bad spatial index is rebuilt from the panorama table by
+    :meth:`rebuild_index` or ``gsvloc import STORE --rebuild-index``.
 
     Args:
         path: the store file.
@@ -111,20 +168,40 @@ class PanoramaStore:
             writes) or "auto" (R*Tree where this SQLite has the module, else k-d tree).
             Whatever the choice, the R*Tree in the file is kept up to date where the
             module exists.
+        busy_timeout_s: seconds to wait for another connection's write lock; None:
+            :data:`BUSY_TIMEOUT_S`.
+        check: check the file's integrity and its spatial index on opening (see above);
+            False skips both (e.g. to call :meth:`rebuild_index`).
 
     Raises:
         InputError: the file is not SQLite, not a gsvloc store, or has a schema version
             this gsvloc does not read; the message names the file.
-        ValueError: ``index`` is unknown, or "rtree" where SQLite lacks the module.
+        StoreCorruptError: the file or its spatial index is damaged; the message says how
+            to rebuild.
+        StoreLockedError: opening had to write (create or upgrade the file) and another
+            connection held the write lock for longer than ``busy_timeout_s``.
+        ValueError: ``index`` is unknown, or "rtree" where SQLite lacks the module, or a
+            negative ``busy_timeout_s``.
 
     Convention:
         Geodetic (lat_deg, lon_deg, alt_m) on WGS-84; headings clockwise from north;
         the index holds ECEF metres at zero ellipsoidal height (see :mod:`gsvloc.store`).
     """
 
-    def __init__(self, path: str | os.PathLike, *, index: str = "auto") -> None:
+    def __init__(self, path: str | os.PathLike, *, index: str = "auto", busy_timeout_s: float | None = None,
+                 check: bool = True) -> None:
         if index not in ("auto", "rtree", "kdtree"):
             raise ValueError(f"PanoramaStore: index must be 'auto', 'rtree' or 'kdtree' (got {index!r})")
+        if busy_timeout_s is None:
+            busy_timeout_s = BUSY_TIMEOUT_S
+        if isinstance(busy_timeout_s, bool) or not isinstance(busy_timeout_s, (int, float)) \
+                or not 0.0 <= busy_timeout_s < math.inf:
+            raise ValueError(f"PanoramaStore: busy_timeout_s must be a finite number >= 0 or None "
+                             f"(got {busy_timeout_s!r})")
+        self.busy_timeout_s = float(busy_timeout_s)
+        self.check = bool(check)
+        self.cache_write_failures = 0  # cache writes skipped because the store was locked (try_put_cached)
+        self._cache_retry_at = -math.inf
         self.path = Path(os.path.abspath(path))
         self._rtree_module = _rtree_available()
         if index == "rtree" and not self._rtree_module:
@@ -161,13 +238,15 @@ class PanoramaStore:
 
     def _connect(self) -> sqlite3.Connection:
         try:
-            conn = sqlite3.connect(self.path, timeout=_BUSY_TIMEOUT_S, isolation_level=None)
+            conn = sqlite3.connect(self.path, timeout=self.busy_timeout_s, isolation_level=None)
         except sqlite3.Error as exc:
             raise InputError(f"PanoramaStore: cannot open {self.path} ({exc})") from None
         try:
             self._prepare(conn)
         except sqlite3.DatabaseError as exc:
             conn.close()
+            if _is_busy(exc):
+                raise self._store_error("__init__", exc) from None
             raise InputError(f"PanoramaStore: {self.path} is not a readable SQLite database ({exc})") from None
         except BaseException:
             conn.close()
@@ -194,6 +273,8 @@ class PanoramaStore:
             newer = " (written by a newer gsvloc; upgrade gsvloc)" if version > SCHEMA_VERSION else ""
             raise InputError(f"PanoramaStore: {self.path} has schema version {version}; this gsvloc reads "
                              f"version {SCHEMA_VERSION}{newer}")
+        if self.check:
+            self._check_file(conn)
         if _pragma(conn, "journal_mode") != "wal":
             conn.execute("PRAGMA journal_mode = WAL")
         conn.execute("PRAGMA foreign_keys = ON")
@@ -206,6 +287,81 @@ class PanoramaStore:
                     conn.execute("DELETE FROM panorama_rtree")
                     conn.execute(_RTREE_FILL)
                     conn.execute("DELETE FROM store_state WHERE name = 'rtree_stale'")
+        if self.check and self._rtree_module:
+            problem = _index_problem(conn)
+            if problem is not None:
+                raise StoreCorruptError(
+                    f"PanoramaStore: the spatial index of {self.path} disagrees with its panoramas ({problem}); "
+                    f"rebuild it from the panorama table: gsvloc import {self.path} --rebuild-index "
+                    f"(or PanoramaStore(path, check=False).rebuild_index())")
+
+    def _check_file(self, conn: sqlite3.Connection) -> None:
+        """``PRAGMA quick_check`` of the whole file, or of every table but the cache in a large one."""
+        size = sum(p.stat().st_size for p in (self.path, self.path.with_name(self.path.name + "-wal")) if p.exists())
+        try:
+            if size <= _FULL_CHECK_MAX_BYTES:
+                rows = conn.execute("PRAGMA quick_check(5)").fetchall()
+            else:
+                tables = [name for (name,) in conn.execute(
+                    "SELECT name FROM sqlite_master WHERE type = 'table' AND name != 'features'")]
+                rows = [row for name in tables for row in conn.execute(f'PRAGMA quick_check("{name}")')]
+        except sqlite3.DatabaseError as exc:
+            if _is_busy(exc):
+                raise
+            rows = [(str(exc),)]
+        problems = [str(row[0]) for row in rows if row[0] != "ok"]
+        if problems:
+            first = " ".join(problems[0].replace("*** in database main ***", "").split())
+            raise StoreCorruptError(
+                f"PanoramaStore: {self.path} is damaged (PRAGMA quick_check: {first}); it cannot be repaired "
+                f"in place: import its sources into a new store (gsvloc import NEW_STORE SOURCE) or restore a copy")
+
+    def _store_error(self, method: str, exc: sqlite3.DatabaseError) -> Exception:
+        """The store error (or the original SQLite error) for ``exc`` raised in ``method``."""
+        if _is_busy(exc):
+            return StoreLockedError(
+                f"PanoramaStore.{method}: {self.path} is locked by another connection (waited "
+                f"{self.busy_timeout_s:g} s for its write lock: {exc}); try again when the other import or run ends")
+        if isinstance(exc, sqlite3.OperationalError) or "malformed" not in str(exc):
+            return exc
+        return StoreCorruptError(
+            f"PanoramaStore.{method}: {self.path} is damaged ({exc}); import its sources into a new store "
+            f"(gsvloc import NEW_STORE SOURCE) or restore a copy")
+
+    def rebuild_index(self) -> int:
+        """Rebuild the R*Tree spatial index from the panorama table, in one transaction.
+
+        The repair for a store refused with "the spatial index ... disagrees": open it with
+        ``check=False`` and call this (``gsvloc import STORE --rebuild-index`` does both).
+
+        Returns:
+            The number of panoramas indexed.
+
+        Raises:
+            StoreCorruptError: the file itself is damaged (``PRAGMA quick_check``), or the
+                index still disagrees after the rebuild.
+            ValueError: this SQLite has no R*Tree module.
+        """
+        if not self._rtree_module:
+            raise ValueError("PanoramaStore.rebuild_index: this SQLite has no R*Tree module")
+        db = self._db
+        self._check_file(db)
+        try:
+            with _transaction(db):
+                if _table_exists(db, "panorama_rtree"):
+                    db.execute("DROP TABLE panorama_rtree")
+                db.execute(_RTREE_SCHEMA)
+                db.execute(_RTREE_FILL)
+                db.execute("DELETE FROM store_state WHERE name = 'rtree_stale'")
+        except sqlite3.DatabaseError as exc:
+            raise self._store_error("rebuild_index", exc) from None
+        self._rtree_table = True
+        self._own_writes += 1
+        problem = _index_problem(db)
+        if problem is not None:
+            raise StoreCorruptError(f"PanoramaStore.rebuild_index: {self.path}: the rebuilt index still "
+                                    f"disagrees ({problem})")
+        return len(self)
 
     def _table_exists(self, name: str) -> bool:
         return _table_exists(self._db, name)
@@ -298,8 +454,9 @@ class PanoramaStore:
             verify_images: read every image now: it must exist and decode (a reduced
                 decode with cv2, which reads the whole stream), and its size comes from
                 its header. An image that is not 2:1 is kept, listed in the report and
-                warned about once per import (``UserWarning``), since every gsvloc function
-                accepts such panoramas (docs/conventions.md). With False, paths are
+                warned about once per import (one line on the "gsvloc" logger), since every gsvloc function
+                accepts such panoramas (docs/conventions.md). An image smaller than
+                64x32 pixels (:data:`gsvloc.io.MIN_PANORAMA_SIZE_PX`) is refused. With False, paths are
                 trusted unchecked (no existence check either) and a re-import naming the
                 same path is taken to be the same image.
             progress: called as ``progress(phase, done, total)``.
@@ -330,15 +487,15 @@ class PanoramaStore:
             rows = [r for r in rows if r.pano_id in wanted]
         return self._import(rows, source, skipped, verify_images, progress)
 
+    @_sqlite_errors
     def _import(self, rows: list[_Row], source: str, skipped: dict[str, int], verify_images: bool,
                 progress: Progress | None) -> ImportReport:
         _check_unique(rows)
         facts = _inspect_images(rows, progress) if verify_images else [None] * len(rows)
         odd = [r for r, f in zip(rows, facts) if f is not None and f.width_px != 2 * f.height_px]
         if odd:
-            warnings.warn(f"{source}: {len(odd)} panorama image(s) are not 2:1 (first: {odd[0].image_path}); "
-                          "they are imported and sampled with the equirectangular formulas", UserWarning,
-                          stacklevel=3)
+            log.warning(f"{source}: {len(odd)} panorama image(s) are not 2:1 (first: {odd[0].image_path}); "
+                        "they are imported and sampled with the equirectangular formulas")
         ecef = _ecef_ground(np.array([r.lat_deg for r in rows]), np.array([r.lon_deg for r in rows]))
         db = self._db
         counts = Counter()
@@ -387,19 +544,23 @@ class PanoramaStore:
 
     # ----------------------------------------------------------------------------------- queries
 
+    @_sqlite_errors
     def __len__(self) -> int:
         return self._db.execute("SELECT count(*) FROM panoramas").fetchone()[0]
 
+    @_sqlite_errors
     def __contains__(self, pano_id: object) -> bool:
         return self._db.execute("SELECT 1 FROM panoramas WHERE pano_id = ?", (pano_id,)).fetchone() is not None
 
     def __iter__(self) -> Iterator[StoredPanorama]:
         return iter(self.all())
 
+    @_sqlite_errors
     def all(self) -> list[StoredPanorama]:
         """Every panorama, ordered by pano_id."""
         return [_stored(row) for row in self._db.execute(f"{_SELECT} ORDER BY pano_id")]
 
+    @_sqlite_errors
     def get(self, pano_id: str) -> StoredPanorama:
         """The panorama ``pano_id``.
 
@@ -431,6 +592,7 @@ class PanoramaStore:
         except InputError as exc:
             raise InputError(f"PanoramaStore.image: panorama {pano_id!r}: {exc}") from None
 
+    @_sqlite_errors
     def near(self, lat_deg: float, lon_deg: float, radius_m: float | None = 50.0, k: int | None = None
              ) -> list[StoredPanorama]:
         """Panoramas near a position, nearest first.
@@ -507,6 +669,7 @@ class PanoramaStore:
 
     # ------------------------------------------------------------------------------------- cache
 
+    @_sqlite_errors
     def put_cached(self, pano_id: str, key: str, data: bytes | bytearray | memoryview | Mapping[str, np.ndarray]
                    ) -> None:
         """Cache data derived from ``pano_id`` under ``key``, replacing what was there.
@@ -542,6 +705,35 @@ class PanoramaStore:
         panorama = self._panorama_rowid(pano_id)
         self._db.execute("INSERT OR REPLACE INTO features VALUES (?, ?, ?, ?)", (panorama, key, encoding, blob))
 
+    def try_put_cached(self, pano_id: str, key: str,
+                       data: bytes | bytearray | memoryview | Mapping[str, np.ndarray]) -> bool:
+        """:meth:`put_cached`, but a store that another connection keeps locked is not an error.
+
+        The cache only saves work, so a write that times out (:class:`StoreLockedError`)
+        is skipped: the first is logged (one warning per store object), and for the next
+        60 s further writes are skipped without waiting. Each skipped write is counted in
+        :attr:`cache_write_failures` (``gsvloc run`` reports it in summary.json).
+
+        Returns:
+            Whether the data was cached.
+
+        Raises:
+            As :meth:`put_cached`, except :class:`StoreLockedError`.
+        """
+        if time.monotonic() < self._cache_retry_at:
+            self.cache_write_failures += 1
+            return False
+        try:
+            self.put_cached(pano_id, key, data)
+            return True
+        except StoreLockedError as exc:
+            if not self.cache_write_failures:
+                log.warning(f"{exc}; cached views are not written while it stays locked")
+            self.cache_write_failures += 1
+            self._cache_retry_at = time.monotonic() + _CACHE_RETRY_S
+            return False
+
+    @_sqlite_errors
     def get_cached(self, pano_id: str, key: str) -> bytes | dict[str, np.ndarray] | None:
         """The data cached for ``pano_id`` under ``key`` (see :meth:`put_cached`), or None when there is none.
 
@@ -561,6 +753,7 @@ class PanoramaStore:
         with np.load(BytesIO(blob), allow_pickle=False) as npz:
             return {name: npz[name] for name in npz.files}
 
+    @_sqlite_errors
     def has_cached(self, pano_id: str, key: str) -> bool:
         """Whether data of ``pano_id`` is cached under ``key`` (False for an unknown pano id)."""
         return self._db.execute("SELECT 1 FROM features JOIN panoramas ON panoramas.id = features.panorama "
@@ -579,6 +772,7 @@ class PanoramaStore:
         """The old name of :meth:`has_cached`."""
         return self.has_cached(pano_id, key)
 
+    @_sqlite_errors
     def set_heading(self, pano_id: str, heading_deg: float | None) -> None:
         """Set (or, with None, clear) a panorama's heading; its cached views are dropped.
 
@@ -631,9 +825,14 @@ class PanoramaStore:
         return row[0]
 
 
-def import_source(store_path: str | os.PathLike, source_path: str | os.PathLike, *, verify_images: bool = True,
-                  progress: Progress | None = None, missing_heading: str = "error") -> ImportReport:
+def import_source(store_path: str | os.PathLike, source_path: str | os.PathLike | None, *,
+                  verify_images: bool = True, progress: Progress | None = None, missing_heading: str = "error",
+                  busy_timeout_s: float | None = None, rebuild_index: bool = False) -> ImportReport:
     """Open (or create) the store at ``store_path`` and import ``source_path`` into it.
+
+    With ``rebuild_index``, the store's spatial index is first rebuilt from its panorama
+    table (:meth:`PanoramaStore.rebuild_index`; the report's ``index_rebuilt`` counts the
+    panoramas indexed); ``source_path`` may then be None, to rebuild only.
 
     ``source_path`` is anything :meth:`PanoramaStore.import_folder` takes: a folder with
     ``panoramas.csv`` or one JSON file, a gsvloc dataset folder, or the metadata file
@@ -647,18 +846,68 @@ def import_source(store_path: str | os.PathLike, source_path: str | os.PathLike,
         The :class:`ImportReport`.
 
     Raises:
-        InputError: an unreadable store or an invalid source (nothing is imported).
+        InputError: an unreadable store or an invalid source (nothing is imported);
+            :class:`StoreLockedError` where another connection kept the store locked for
+            longer than ``busy_timeout_s`` (default :data:`BUSY_TIMEOUT_S`);
+            :class:`StoreCorruptError` for a damaged store.
+        ValueError: no ``source_path`` and no ``rebuild_index``.
 
     Convention:
         As :meth:`PanoramaStore.import_folder`.
     """
-    with PanoramaStore(store_path) as store:
+    if source_path is None and not rebuild_index:
+        raise ValueError("import_source: source_path is None; give a source, or rebuild_index=True")
+    with PanoramaStore(store_path, busy_timeout_s=busy_timeout_s, check=not rebuild_index) as store:
+        indexed = store.rebuild_index() if rebuild_index else None
+        if source_path is None:
+            return ImportReport(source=str(store.path), index_rebuilt=indexed)
         report = store.import_folder(source_path, verify_images=verify_images, progress=progress,
                                      missing_heading=missing_heading)
+        report = replace(report, index_rebuilt=indexed)
         if missing_heading == "estimate":
             report = replace(report, headings=tuple(store.estimate_headings().values()))
         return report
 
+
+
+def _index_problem(conn: sqlite3.Connection) -> str | None:
+    """Why the R*Tree disagrees with the panorama table, or None where it agrees (or there is none).
+
+    It must hold exactly the panoramas' row ids, each box must contain its panorama's ECEF
+    point (the module rounds boxes outwards to 32-bit floats), and ``rtreecheck`` must pass
+    where this SQLite has it.
+    """
+    if not _table_exists(conn, "panorama_rtree") or \
+            conn.execute("SELECT 1 FROM store_state WHERE name = 'rtree_stale'").fetchone() is not None:
+        return None
+    try:
+        (num_panoramas,), (num_indexed,) = (conn.execute(f"SELECT count(*) FROM {table}").fetchone()
+                                            for table in ("panoramas", "panorama_rtree_rowid"))
+        if num_panoramas != num_indexed:
+            return f"{num_indexed} index entries for {num_panoramas} panoramas"
+        missing = conn.execute("SELECT pano_id FROM panoramas WHERE id NOT IN "
+                               "(SELECT rowid FROM panorama_rtree_rowid) LIMIT 1").fetchone()
+        if missing is not None:
+            return f"panorama {missing[0]!r} is not in the index"
+        misplaced = conn.execute(
+            "SELECT p.pano_id FROM panoramas AS p JOIN panorama_rtree AS r ON r.id = p.id WHERE NOT ("
+            "r.min_x_m <= p.ecef_x_m AND p.ecef_x_m <= r.max_x_m AND r.min_y_m <= p.ecef_y_m AND "
+            "p.ecef_y_m <= r.max_y_m AND r.min_z_m <= p.ecef_z_m AND p.ecef_z_m <= r.max_z_m) LIMIT 1").fetchone()
+        if misplaced is not None:
+            return f"the index box of panorama {misplaced[0]!r} is not at its position"
+        try:
+            check = conn.execute("SELECT rtreecheck('panorama_rtree')").fetchone()[0]
+        except sqlite3.OperationalError as exc:
+            if "no such function" not in str(exc):
+                raise
+            check = "ok"  # an SQLite older than 3.24
+        if check != "ok":
+            return f"rtreecheck: {' '.join(str(check).split())}"
+    except sqlite3.DatabaseError as exc:
+        if _is_busy(exc):
+            raise
+        return str(exc)
+    return None
 
 
 def _stored(row: tuple) -> StoredPanorama:

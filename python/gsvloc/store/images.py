@@ -1,4 +1,4 @@
-"""Image checks at import: size from the PNG or JPEG header, decodability and SHA-256."""
+"""Image checks at import: size from the PNG or JPEG header, completeness, decodability, a minimum size and SHA-256."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from gsvloc.io import InputError
+from gsvloc.io import MIN_PANORAMA_SIZE_PX, InputError, image_damage
 from gsvloc.store.importers import Progress, _Row
 
 _JPEG_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
@@ -40,14 +40,20 @@ def _inspect_images(rows: list[_Row], progress: Progress | None) -> list[_ImageF
 
 
 def _inspect_image(where: str, path: Path) -> _ImageFacts:
-    """Size (from the header), decodability (a reduced decode of the whole stream) and SHA-256."""
+    """Size (from the header), completeness (:func:`gsvloc.io.image_damage`), decodability (a reduced
+    decode of the whole stream), the minimum size and SHA-256."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{where}: image file not found: {path}") from None
     except OSError as exc:
         raise InputError(f"{where}: cannot read image {path} ({exc.strerror})") from None
+    damage = image_damage(data)
+    if damage is not None:
+        raise InputError(f"{where}: image {path} does not decode ({damage})")
     size = _header_size(data)
+    if size is not None:  # refused before decoding (a reduced decode of a tiny image fails in OpenCV)
+        _check_size(where, path, *size)
     buffer = np.frombuffer(data, np.uint8)
     decoded = None
     if data:
@@ -55,7 +61,14 @@ def _inspect_image(where: str, path: Path) -> _ImageFacts:
     if decoded is None or decoded.size == 0:
         raise InputError(f"{where}: image {path} does not decode (corrupt, truncated or not an image)")
     width, height = size if size else (decoded.shape[1], decoded.shape[0])
+    _check_size(where, path, width, height)
     return _ImageFacts(width_px=int(width), height_px=int(height), sha256=hashlib.sha256(data).hexdigest())
+
+
+def _check_size(where: str, path: Path, width: int, height: int) -> None:
+    if width < MIN_PANORAMA_SIZE_PX[0] or height < MIN_PANORAMA_SIZE_PX[1]:
+        raise InputError(f"{where}: image {path} is {width}x{height} pixels; a panorama must be at least "
+                         f"{MIN_PANORAMA_SIZE_PX[0]}x{MIN_PANORAMA_SIZE_PX[1]}")
 
 
 def _header_size(data: bytes) -> tuple[int, int] | None:
