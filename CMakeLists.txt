@@ -43,6 +43,7 @@ add_library(gsvloc_core STATIC
   cpp/src/features.cc
   cpp/src/geodesy.cc
   cpp/src/geometry.cc
+  cpp/src/interrupt.cc
   cpp/src/kvld.cc
   cpp/src/kvld_graph.cc
   cpp/src/kvld_pyramid.cc

@@ -93,3 +93,77 @@ def test_classes_without_state_refuse_pickling_and_copying():
         with pytest.raises(TypeError, match="gsvloc.KvldPyramid cannot be pickled or copied"):
             attempt()
     assert len(copy.copy(_features())) == len(_features())
+
+
+def _textured(seed=0, shape=(480, 640)):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur((rng.random(shape) * 255).astype(np.uint8), (0, 0), 2)
+
+
+def test_kvld_bounds_the_matches_each_feature_takes_part_in():
+    image = _textured()
+    features = gsvloc.extract_features(image)
+    n = 80  # every one of 80 features matched to every one of 80: 6,400 many-to-many matches
+    pairs = np.array([(i, j) for i in range(n) for j in range(n)], np.int64)
+    matches = gsvloc.Matches(pairs, np.zeros(len(pairs), np.float32))
+    pyramid = gsvloc.KvldPyramid(image)
+    result = gsvloc.kvld_filter(pyramid, pyramid, features, features, matches,
+                                gsvloc.KvldOptions(max_matches_per_feature=16))
+    kept = np.asarray(result.kept, bool)
+    assert kept.shape == (len(pairs),)
+    # Only each feature's first 16 matches reach the graph: (i, j) with j < 16 for i < 16, and so on.
+    assert not kept[(pairs[:, 1] >= 16 * (pairs[:, 0] // 16 + 1)) | (pairs[:, 1] < 16 * (pairs[:, 0] // 16))].any()
+    assert np.isnan(np.asarray(result.score)[~kept]).all()
+    with pytest.raises(ValueError, match="max_matches_per_feature must be >= 1"):
+        gsvloc.kvld_filter(pyramid, pyramid, features, features, matches,
+                           gsvloc.KvldOptions(max_matches_per_feature=0))
+
+
+_INTERRUPTED = textwrap.dedent("""
+    import os, signal, threading, numpy as np, cv2, gsvloc
+    rng = np.random.default_rng(0)
+    image = cv2.GaussianBlur((rng.random((480, 640)) * 255).astype(np.uint8), (0, 0), 2)
+    features = gsvloc.extract_features(image)
+    pairs = np.array([(i, j) for i in range(80) for j in range(80)], np.int64)
+    matches = gsvloc.Matches(pairs, np.zeros(len(pairs), np.float32))
+    pyramid = gsvloc.KvldPyramid(image)
+    threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+    try:  # unbounded, this takes minutes
+        gsvloc.kvld_filter(pyramid, pyramid, features, features, matches,
+                           gsvloc.KvldOptions(max_matches_per_feature=100000))
+        print("finished")
+    except KeyboardInterrupt:
+        print("interrupted")
+""")
+
+
+def test_ctrl_c_stops_a_long_native_loop():
+    run = subprocess.run([sys.executable, "-c", _INTERRUPTED], capture_output=True, text=True, timeout=90)
+    assert run.returncode == 0 and run.stdout.strip() == "interrupted", run.stdout + run.stderr[-2000:]
+
+
+def test_options_that_would_run_for_hours_or_fail_inside_opencv_are_refused():
+    image = _textured(shape=(128, 128))
+    for bad, message in ((dict(sigma=1e-300), "sigma must be in \\[0.1, 10\\]"),
+                         (dict(edge_threshold=1e300), "edge_threshold must be in \\[1, 1e6\\]")):
+        with pytest.raises(ValueError, match=message):
+            gsvloc.extract_features(image, gsvloc.SiftOptions(**bad))
+    with pytest.raises(ValueError, match="max_iterations must be in \\[1, 100000\\]"):
+        gsvloc.PnpOptions(max_iterations=2**31 - 1).check()
+    with pytest.raises(ValueError, match="max_iterations must be in \\[1, 1000\\]"):
+        gsvloc.BundleOptions(max_iterations=10**6).check()
+    gsvloc.BundleOptions(num_threads=0).check()  # 0 is OpenMP's default, as in every other stage
+
+
+def test_a_bad_camera_state_names_the_field():
+    camera = gsvloc.Camera.__new__(gsvloc.Camera)
+    with pytest.raises(ValueError, match="Camera.__setstate__: fx must be a number \\(got str\\)"):
+        camera.__setstate__(("a", 1.0, 2.0, 3.0, 4, 5))
+    with pytest.raises(ValueError, match="width must be an int \\(got float\\)"):
+        camera.__setstate__((1.0, 1.0, 2.0, 3.0, 4.5, 5))
+    with pytest.raises(ValueError, match="got 2 values"):
+        camera.__setstate__((1.0, 2.0))
+    camera.__setstate__((500.0, 500.0, 319.5, 239.5, 640, 480))
+    assert camera.width == 640

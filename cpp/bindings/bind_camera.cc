@@ -133,11 +133,29 @@ Raises:
           },
           [](const py::tuple& t) {
             if (t.size() != 6) {
-              throw std::invalid_argument("Camera: bad pickle state");
+              throw std::invalid_argument(
+                  "Camera.__setstate__: state must be (fx, fy, cx, cy, width, height) (got " +
+                  std::to_string(t.size()) + " values)");
             }
-            return MakeCamera(t[0].cast<double>(), t[1].cast<double>(),
-                                      t[2].cast<double>(), t[3].cast<double>(),
-                                      t[4].cast<std::int64_t>(), t[5].cast<std::int64_t>());
+            static const char* const kFields[] = {"fx", "fy", "cx", "cy", "width", "height"};
+            double values[6];
+            for (int i = 0; i < 6; ++i) {
+              const py::handle v = t[i];
+              const bool integral = i >= 4;
+              // A bool is an int to Python; neither it nor a str is a camera value.
+              const bool number = !PyBool_Check(v.ptr()) &&
+                                  (integral ? PyLong_Check(v.ptr()) != 0
+                                            : (PyFloat_Check(v.ptr()) || PyLong_Check(v.ptr())));
+              if (!number) {
+                throw std::invalid_argument(
+                    std::string("Camera.__setstate__: ") + kFields[i] + " must be " +
+                    (integral ? "an int" : "a number") + " (got " +
+                    py::str(py::type::handle_of(v).attr("__name__")).cast<std::string>() + ")");
+              }
+              values[i] = v.cast<double>();
+            }
+            return MakeCamera(values[0], values[1], values[2], values[3],
+                              t[4].cast<std::int64_t>(), t[5].cast<std::int64_t>());
           }));
 }
 

@@ -86,6 +86,9 @@ says what it does.
       .def_readwrite("count_all_neighbours", &gsvloc::KvldOptions::count_all_neighbours,
                      "Count every match's consistent neighbours up to max_connection, as the reference reports them "
                      "(2-4x the VLD work; the kept set is the same).")
+      .def_readwrite("max_matches_per_feature", &gsvloc::KvldOptions::max_matches_per_feature,
+                     "A feature of either image takes part in at most this many matches (its first ones, in input "
+                     "order); the later ones are not kept. Bounds the graph's cost on many-to-many matches.")
       .def_readwrite("num_threads", &gsvloc::KvldOptions::num_threads,
                      "Worker threads; 0 uses OpenMP's default. Results do not depend on it.");
 

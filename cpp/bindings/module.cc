@@ -17,6 +17,7 @@
 
 #include "bindings.h"
 #include "gsvloc/build_info.h"
+#include "gsvloc/interrupt.h"
 
 namespace py = pybind11;
 
@@ -32,6 +33,9 @@ PYBIND11_MODULE(_core, m) {
   py::register_exception_translator([](std::exception_ptr p) {
     try {
       if (p) std::rethrow_exception(p);
+    } catch (const gsvloc::Interrupted&) {
+      // The check below already raised the signal's exception (KeyboardInterrupt).
+      if (PyErr_Occurred() == nullptr) PyErr_SetNone(PyExc_KeyboardInterrupt);
     } catch (const std::invalid_argument& e) {
       PyErr_SetString(PyExc_ValueError, e.what());
     } catch (const py::builtin_exception&) {
@@ -43,6 +47,13 @@ PYBIND11_MODULE(_core, m) {
     } catch (const std::exception& e) {  // e.g. cv::Exception from OpenCV
       py::set_error(gsvloc_error, e.what());
     }
+  });
+
+  // Long native loops poll this: Python runs its signal handlers (Ctrl-C
+  // raises KeyboardInterrupt there) and the loop stops.
+  gsvloc::SetInterruptCheck([]() {
+    py::gil_scoped_acquire gil;
+    return PyErr_CheckSignals() != 0;
   });
 
   // Registration order matters where a signature names another binding's

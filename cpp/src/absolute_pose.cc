@@ -29,7 +29,8 @@ bool PnpOptions::Check(std::string* error) const {
     return fail("ransac_threshold_px must be finite and > 0");
   }
   if (!(confidence > 0.0 && confidence < 1.0)) return fail("confidence must be in (0, 1)");
-  if (max_iterations < 1) return fail("max_iterations must be >= 1");
+  // OpenCV's RANSAC cannot be interrupted: 1e5 samples bound it to seconds.
+  if (max_iterations < 1 || max_iterations > 100000) return fail("max_iterations must be in [1, 100000]");
   if (min_inliers < 4) return fail("min_inliers must be >= 4");
   return true;
 }

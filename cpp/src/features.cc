@@ -248,10 +248,12 @@ bool SiftOptions::Check(std::string* error) const {
   if (!std::isfinite(contrast_threshold) || contrast_threshold < 0) {
     return Fail(error, "contrast_threshold must be finite and >= 0");
   }
-  if (!std::isfinite(edge_threshold) || edge_threshold <= 0) {
-    return Fail(error, "edge_threshold must be finite and > 0");
+  // OpenCV computes in float: a threshold past 1e6 passes every edge, a sigma below 0.1 px
+  // underflows its pyramid's blur kernels (and is finer than any image's own blur).
+  if (!std::isfinite(edge_threshold) || edge_threshold < 1 || edge_threshold > 1e6) {
+    return Fail(error, "edge_threshold must be in [1, 1e6]");
   }
-  if (!std::isfinite(sigma) || sigma <= 0 || sigma > 10) return Fail(error, "sigma must be in (0, 10]");
+  if (!std::isfinite(sigma) || sigma < 0.1 || sigma > 10) return Fail(error, "sigma must be in [0.1, 10]");
   return true;
 }
 

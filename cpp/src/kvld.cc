@@ -71,6 +71,8 @@ bool KvldOptions::Check(std::string* error) const {
     msg << "rescore_mean must be finite and >= 0 (got " << rescore_mean << ")";
   } else if (max_retries < 0 || max_retries > 30) {
     msg << "max_retries must be in [0, 30] (got " << max_retries << ")";
+  } else if (max_matches_per_feature < 1) {
+    msg << "max_matches_per_feature must be >= 1 (got " << max_matches_per_feature << ")";
   } else if (num_threads < 0 || num_threads > kMaxThreads) {
     msg << "num_threads must be in [0, " << kMaxThreads << "] (got " << num_threads << ")";
   } else {
@@ -114,7 +116,35 @@ KvldResult KvldFilter(const KvldPyramid& image_a, const KvldPyramid& image_b,
   result.k_used = options.k;
   if (matches.empty()) return result;
 
-  internal::RunKvldPasses(image_a, image_b, a, b, matches, options, &result);
+  // Each feature's first max_matches_per_feature matches go to the graph.
+  std::vector<int> uses_a(a.size(), 0), uses_b(b.size(), 0);
+  std::vector<int> taken;  // indices into matches
+  taken.reserve(matches.size());
+  for (std::size_t m = 0; m < matches.size(); ++m) {
+    const auto& [ia, ib] = matches[m];
+    if (uses_a[ia] < options.max_matches_per_feature && uses_b[ib] < options.max_matches_per_feature) {
+      ++uses_a[ia];
+      ++uses_b[ib];
+      taken.push_back(static_cast<int>(m));
+    }
+  }
+  if (taken.size() == matches.size()) {
+    internal::RunKvldPasses(image_a, image_b, a, b, matches, options, &result);
+    return result;
+  }
+  std::vector<std::pair<int, int>> subset(taken.size());
+  for (std::size_t t = 0; t < taken.size(); ++t) subset[t] = matches[taken[t]];
+  KvldResult part;
+  internal::RunKvldPasses(image_a, image_b, a, b, subset, options, &part);
+  result = part;
+  result.kept.assign(matches.size(), 0);
+  result.consistent_neighbours.assign(matches.size(), 0);
+  result.score.assign(matches.size(), std::numeric_limits<double>::quiet_NaN());
+  for (std::size_t t = 0; t < taken.size(); ++t) {
+    result.kept[taken[t]] = part.kept[t];
+    result.consistent_neighbours[taken[t]] = part.consistent_neighbours[t];
+    result.score[taken[t]] = part.score[t];
+  }
   return result;
 }
 

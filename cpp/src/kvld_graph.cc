@@ -1,5 +1,6 @@
 #include "kvld_graph.h"
 
+#include "gsvloc/interrupt.h"
 #include "kvld_internal.h"
 
 #include <omp.h>
@@ -165,6 +166,7 @@ class KvldGraph {
     std::vector<std::pair<int, int>> conflicts;
     bool change = true;
     while (change) {
+      ThrowIfInterrupted("kvld_filter");
       // Step 1: consistent neighbours among the matches valid now.
       snapshot_ = valid_;
       order.clear();
@@ -360,6 +362,7 @@ class KvldGraph {
     std::vector<std::uint64_t> requests;
     std::vector<float> distances;
     for (std::size_t begin = 0; begin < order.size(); begin += kWalkBlock) {
+      ThrowIfInterrupted("kvld_filter");
       const std::size_t end = std::min(order.size(), begin + kWalkBlock);
       todo.assign(order.begin() + begin, order.begin() + end);
       while (!todo.empty()) {

@@ -15,7 +15,10 @@
 
 #include <Eigen/Dense>
 
+#include "ceres_interrupt.h"
 #include "gsvloc/cost_functions.h"
+#include "gsvloc/interrupt.h"
+#include "gsvloc/threads.h"
 #include "local_bundle_internal.h"
 
 namespace gsvloc {
@@ -262,10 +265,11 @@ ceres::Solver::Options SolverOptions(const BundleOptions& options, const BundleR
     solver.linear_solver_ordering = ordering;
   }
   solver.max_num_iterations = options.max_iterations;
-  solver.num_threads = options.num_threads;
+  solver.num_threads = ResolveThreads(options.num_threads);
   solver.function_tolerance = 1e-10;
   solver.parameter_tolerance = 1e-10;
   solver.logging_type = ceres::SILENT;
+  solver.callbacks.push_back(internal::InterruptCallbackInstance());
   return solver;
 }
 
@@ -280,6 +284,7 @@ bool SolveRobustStages(const BundleOptions& options, const ceres::Solver::Option
                    ceres::TAKE_OWNERSHIP);
     ceres::Solver::Summary summary;
     ceres::Solve(solver, &lp->problem, &summary);
+    ThrowIfInterrupted("LocalBundle.solve");
     result->iterations += summary.num_successful_steps + summary.num_unsuccessful_steps;
     result->initial_cost = summary.initial_cost;
     result->final_cost = summary.final_cost;
@@ -320,6 +325,7 @@ bool PolishOnBounds(const BundleOptions& options, const ceres::Solver::Options& 
     if (!grew) break;
     ceres::Solver::Summary summary;
     ceres::Solve(solver, &lp->problem, &summary);
+    ThrowIfInterrupted("LocalBundle.solve");
     result->iterations += summary.num_successful_steps + summary.num_unsuccessful_steps;
     if (!summary.IsSolutionUsable()) return false;
     result->final_cost = summary.final_cost;
@@ -449,7 +455,7 @@ void ComputeCenterCovariance(const BundleOptions& options, LocalProblem* lp, Bun
   auto compute = [&]() {
     ceres::Covariance::Options cov_options;
     cov_options.algorithm_type = ceres::SPARSE_QR;
-    cov_options.num_threads = options.num_threads;
+    cov_options.num_threads = ResolveThreads(options.num_threads);
     ceres::Covariance covariance(cov_options);
     return covariance.Compute(blocks, &problem) && covariance.GetCovarianceBlock(center, center, cov.data()) &&
            cov.allFinite();
@@ -539,14 +545,18 @@ bool BundleOptions::Check(std::string* error) const {
   if (!positive(tukey_c)) return fail("tukey_c must be finite and > 0");
   if (!std::isfinite(initial_scale) || initial_scale < 1.0) return fail("initial_scale must be finite and >= 1");
   if (num_stages < 1 || num_stages > 10) return fail("num_stages must be in [1, 10]");
-  if (max_iterations < 1) return fail("max_iterations must be >= 1");
-  if (num_threads < 1 || num_threads > 256) return fail("num_threads must be in [1, 256]");
+  if (max_iterations < 1 || max_iterations > 1000) return fail("max_iterations must be in [1, 1000]");
+  if (num_threads < 0 || num_threads > kMaxThreads) {
+    return fail("num_threads must be in [0, 256] (0: OpenMP's default)");
+  }
   if (min_inliers < 3) return fail("min_inliers must be >= 3");
   if (!non_negative(min_depth_m)) return fail("min_depth_m must be finite and >= 0");
   if (!(min_spread_ratio >= 0.0 && min_spread_ratio < 1.0)) return fail("min_spread_ratio must be in [0, 1)");
   if (!positive(max_position_sigma_m)) return fail("max_position_sigma_m must be finite and > 0");
   if (!positive(essential_threshold_px)) return fail("essential_threshold_px must be finite and > 0");
-  if (essential_iterations < 1) return fail("essential_iterations must be >= 1");
+  if (essential_iterations < 1 || essential_iterations > 100000) {
+    return fail("essential_iterations must be in [1, 100000]");
+  }
   if (min_pair_matches < 8) return fail("min_pair_matches must be >= 8 (the 8-point algorithm)");
   if (!(max_start_prior_sigmas >= 0.0) || !std::isfinite(max_start_prior_sigmas)) {
     return fail("max_start_prior_sigmas must be finite and >= 0");

@@ -1,5 +1,7 @@
 #include "gsvloc/relative_pose.h"
 
+#include "gsvloc/interrupt.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -45,6 +47,7 @@ bool RansacEssential(const std::vector<Eigen::Vector3d>& x1, const std::vector<E
   std::uniform_int_distribution<int> pick(0, n - 1);
   int needed = iterations;
   for (int it = 0; it < needed && it < iterations; ++it) {
+    ThrowIfInterrupted("essential matrix RANSAC");
     for (int k = 0; k < 8; ++k) {
       int j;
       do {

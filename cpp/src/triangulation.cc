@@ -41,8 +41,8 @@ bool TriangulationOptions::Check(std::string* error) const {
     if (error != nullptr) *error = "min_parallax_deg must be in [0, 180)";
     return false;
   }
-  if (max_iterations < 1) {
-    if (error != nullptr) *error = "max_iterations must be >= 1";
+  if (max_iterations < 1 || max_iterations > 1000) {
+    if (error != nullptr) *error = "max_iterations must be in [1, 1000]";
     return false;
   }
   return true;

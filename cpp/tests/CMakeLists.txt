@@ -10,6 +10,7 @@ add_executable(gsvloc_tests
   cost_functions_test.cc
   features_test.cc
   geodesy_test.cc
+  interrupt_test.cc
   kvld_test.cc
   render_test.cc
 )

@@ -302,7 +302,7 @@ TEST(BundleOptions, DefaultsAreValidAndEachBadValueIsNamed) {
     add("initial_scale", [](BundleOptions* o) { o->initial_scale = 0.5; });
     add("num_stages", [](BundleOptions* o) { o->num_stages = 0; });
     add("max_iterations", [](BundleOptions* o) { o->max_iterations = 0; });
-    add("num_threads", [](BundleOptions* o) { o->num_threads = 0; });
+    add("num_threads", [](BundleOptions* o) { o->num_threads = -1; });
     add("min_inliers", [](BundleOptions* o) { o->min_inliers = 2; });
     add("min_depth_m", [](BundleOptions* o) { o->min_depth_m = -0.1; });
     add("essential_threshold_px", [](BundleOptions* o) { o->essential_threshold_px = 0.0; });

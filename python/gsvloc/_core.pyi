@@ -562,6 +562,14 @@ class KvldOptions:
     def max_contrast(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
+    def max_matches_per_feature(self) -> int:
+        """
+        A feature of either image takes part in at most this many matches (its first ones, in input order); the later ones are not kept. Bounds the graph's cost on many-to-many matches.
+        """
+    @max_matches_per_feature.setter
+    def max_matches_per_feature(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
     def max_retries(self) -> int:
         """
         At most this many reruns (the reference's loop: 4).

@@ -78,6 +78,12 @@ struct KvldOptions {
   // i.e. 4 reruns, hence the default.
   bool retry = true;
   int max_retries = 4;
+  // A feature of either image takes part in at most this many matches, its
+  // first ones in input order; its later matches are not kept. The graph's
+  // cost grows with the square of the matches a point shares (1,600 matches
+  // among 40 x 40 points take 1 s, 6,400 among 80 x 80 took minutes), while
+  // a ratio-tested or cross-checked matcher gives one or two per feature.
+  int max_matches_per_feature = 16;
   // Worker threads for the VLDs and the graph steps; 0 uses the OpenMP
   // default (OMP_NUM_THREADS). Results do not depend on it.
   int num_threads = 0;
