@@ -122,7 +122,12 @@ Convention:
         [](const py::object& image_a, const py::object& image_b, const gsvloc::Features& a,
            const gsvloc::Features& b, const gsvloc::Matches& matches, const py::object& options_obj) {
           const auto pyramid = [](const py::object& image, const char* name) {
-            if (py::isinstance<gsvloc::KvldPyramid>(image)) return image.cast<std::shared_ptr<gsvloc::KvldPyramid>>();
+            if (py::isinstance<gsvloc::KvldPyramid>(image)) {
+              // As a reference first: an instance made by __new__ is refused with TypeError
+              // (class_guards.cc), where its holder's cast would raise a bare RuntimeError.
+              static_cast<void>(image.cast<const gsvloc::KvldPyramid&>());
+              return image.cast<std::shared_ptr<gsvloc::KvldPyramid>>();
+            }
             const auto packed = PackedImage(image, "kvld_filter", name);
             const auto view = PackedView(packed);
             py::gil_scoped_release release;
