@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+import core_override  # noqa: F401  (first: it may swap in the sanitizer build of gsvloc._core)
 import cv2
 import numpy as np
 import pytest

@@ -20,6 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+import core_override  # noqa: F401  (first: it may swap in the sanitizer build of gsvloc._core)
 import gsvloc
 from gsvloc import _core
 
