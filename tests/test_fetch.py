@@ -671,7 +671,7 @@ def test_the_source_interface_is_what_the_runner_uses(tmp_path):
 
 
 def test_import_folder_can_import_only_some_ids(tmp_path):
-    ok, buf = cv2.imencode(".jpg", np.zeros((16, 32, 3), np.uint8))
+    ok, buf = cv2.imencode(".jpg", np.zeros((32, 64, 3), np.uint8))
     lines = ["pano_id,file,lat_deg,lon_deg,heading_deg"]
     for i in range(3):
         (tmp_path / f"p{i}.jpg").write_bytes(buf.tobytes())

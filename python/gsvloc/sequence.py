@@ -166,6 +166,9 @@ class _Sequence:
         self.last_position_update = -math.inf
         # (t_s, camera centre ENU, quat_wxyz of enu_from_cam) per source, for the TUM files.
         self.poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {"fused": [], "streetview": []}
+        # Panoramas that street-view fixes skipped (unreadable images): pano_id -> [frames, first reason].
+        self.skipped_panoramas: dict[str, list] = {}
+        self.cache_failures_before = getattr(drive.panoramas, "cache_write_failures", 0)
 
     def _runner(self, heading_at: tuple[float, float] | None = None) -> InsRunner:
         drive, options = self.drive, self.options
@@ -249,6 +252,8 @@ class _Sequence:
             self.emit_gps_until(i, t)
             if self.vo is not None and image is not None:
                 self._vo_step(i, t, image, update=False)
+            elif image is None and drive.image is not None:
+                self._bad_image_rows(i, t, image_error)
             self.emit(SequenceRow(i, t, "fused", status, message=message))
             return
         if t > runner.t_end:
@@ -258,18 +263,30 @@ class _Sequence:
         runner.advance(t)
         self.flush_updates()
         self.emit_gps_until(i, t)
-        if self.vo is not None:
-            if image is not None:
+        if image is None and drive.image is not None:
+            self._bad_image_rows(i, t, image_error)
+        else:
+            if self.vo is not None and image is not None:
                 self._vo_step(i, t, image, update=True)
-            else:
-                self.emit(SequenceRow(i, t, "vo", "bad_image", message=image_error))
-        if k > 0 and i % k == 0 and drive.panoramas is not None and drive.camera is not None:
-            if image is not None:
+            streetview_frame = k > 0 and i % k == 0 and drive.panoramas is not None and drive.camera is not None
+            if streetview_frame and image is not None:
                 self._streetview(i, t, image)
-            elif drive.image is not None:
-                self.emit(SequenceRow(i, t, "streetview", "bad_image", message=image_error))
         self.flush_updates()
         self.fused_row(i, t)
+
+    def _bad_image_rows(self, i: int, t: float, image_error: str) -> None:
+        """A frame whose image cannot be used (missing, undecodable, truncated): "bad_image" rows for VO and,
+        on a street-view frame, for street view, with the reason."""
+        k = self.options.streetview_every
+        if self.vo is not None:
+            self.emit(SequenceRow(i, t, "vo", "bad_image", message=image_error))
+        if k > 0 and i % k == 0 and self.drive.panoramas is not None and self.drive.camera is not None:
+            self.emit(SequenceRow(i, t, "streetview", "bad_image", message=image_error))
+
+    def note_skipped(self, result: FrameResult) -> None:
+        """Count the panoramas that a street-view fix skipped, for summary.json."""
+        for pano_id, reason in result.skipped_panoramas.items():
+            self.skipped_panoramas.setdefault(pano_id, [0, reason])[0] += 1
 
     def fused_row(self, i: int, t: float) -> None:
         """The filter's state at frame i as its "fused" row (after writing the frame's updates)."""
@@ -327,6 +344,7 @@ class _Sequence:
         heading_sigma = max(options.prior_min_heading_sigma_deg, heading_sigma_deg(ekf.covariance))
         prior = Prior(float(lat), float(lon), float(heading), sigma, heading_sigma)
         result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
+        self.note_skipped(result)
         if not result.ok:
             self.emit(SequenceRow(i, t, "streetview", result.status, message=result.message))
             return
@@ -342,9 +360,10 @@ class _Sequence:
         report = ekf.update_streetview(cam_sv, result.enu_from_cam, cov, drive.cam_from_device, drive.cam_in_device,
                                        use_altitude=has_alt, heading_sigma_deg=options.streetview_heading_sigma_deg)
         self.poses["streetview"].append((t, cam_sv.copy(), quat_wxyz_from_rotation(result.enu_from_cam)))
+        message = "; ".join(m for m in ("" if report.accepted else f"gated out (nis {report.nis:.3g})",
+                                         result.message) if m)  # an ok result's message names skipped panoramas
         self.emit(self.geodetic_row(i, t, "streetview", "ok" if report.accepted else "rejected", cam_sv,
-                                    result.heading_deg, horizontal_sigma_m(cov), result.num_inliers,
-                                    "" if report.accepted else f"gated out (nis {report.nis:.3g})"))
+                                    result.heading_deg, horizontal_sigma_m(cov), result.num_inliers, message))
 
     def _start_from_streetview(self, i: int, t: float, image: np.ndarray) -> bool:
         """Before the course gives a heading: a street-view fix with its heading searched starts the filter."""
@@ -357,6 +376,7 @@ class _Sequence:
         prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
                       max(options.prior_min_sigma_m, float(gps.horizontal_accuracy_m[k])), 180.0)
         result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
+        self.note_skipped(result)
         if not result.ok or result.num_inliers < options.start_min_inliers:
             self.emit(SequenceRow(i, t, "streetview", result.status if not result.ok else "not_used",
                                   num_inliers=result.num_inliers,
@@ -381,11 +401,18 @@ class _Sequence:
     def summary(self, elapsed_s: float, interrupted: bool) -> dict:
         """The content of ``summary.json`` (:func:`gsvloc.outputs.run_summary`)."""
         started = self.runner is not None
-        return run_summary(self.drive, self.rows, self.runner.ekf.reports if started else [], self.options.to_dict(),
-                           elapsed_s=elapsed_s, interrupted=interrupted,
-                           filter_start_t_s=self.runner.t_start if started else None,
-                           filter_started_from=self.started_from if started else None,
-                           filter_start_error=self.start_error)
+        summary = run_summary(self.drive, self.rows, self.runner.ekf.reports if started else [],
+                              self.options.to_dict(), elapsed_s=elapsed_s, interrupted=interrupted,
+                              filter_start_t_s=self.runner.t_start if started else None,
+                              filter_started_from=self.started_from if started else None,
+                              filter_start_error=self.start_error)
+        # Panoramas left out of street-view fixes for an unreadable image: per pano id, the frames and why.
+        summary["skipped_panoramas"] = {pano_id: {"frames": n, "reason": reason}
+                                        for pano_id, (n, reason) in sorted(self.skipped_panoramas.items())}
+        # Views not written to the store's cache because another connection kept it locked.
+        summary["cache_write_failures"] = getattr(self.drive.panoramas, "cache_write_failures", 0) - \
+            self.cache_failures_before
+        return summary
 
     def close(self) -> None:
         self.writer.close()

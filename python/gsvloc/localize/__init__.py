@@ -52,11 +52,11 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 
 from gsvloc import _core
-from gsvloc.io import grey_image
+from gsvloc.io import InputError, grey_image
 from gsvloc.localize.matching import FrameFeatures, ViewMatcher, build_tracks, match_panoramas
 from gsvloc.localize.options import MATCHING_FIELDS, LocalizeOptions, Panorama, PanoramaLike, Prior
 from gsvloc.localize.pose import solve
-from gsvloc.localize.result import STATUSES, FrameResult, PanoramaUse, failed_result, virtual_cam_angles
+from gsvloc.localize.result import STATUSES, FrameResult, PanoramaUse, failed_result, virtual_cam_angles, with_skipped
 from gsvloc.localize.views import (PanoramaSource, clear_view_cache, find_panoramas, view_camera,
                                    view_window)
 
@@ -135,7 +135,12 @@ def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequen
     t0 = time.perf_counter()
     if prior is None and not source.items:
         return failed("no_panorama_in_range", "no panoramas were given")
-    nearby = find_panoramas(source, prior, options)
+    try:
+        nearby = find_panoramas(source, prior, options)
+    except InputError as exc:  # a gsvloc.store.StoreError: locked beyond its busy timeout, or damaged
+        if source.store is None:
+            raise
+        return failed("store_unavailable", str(exc))
     timings["panoramas"] = (time.perf_counter() - t0) * 1e3
     if not nearby.panoramas:
         note = (f" with a heading ({nearby.num_headingless} without one: estimate their headings with "
@@ -157,13 +162,13 @@ def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequen
     # 4. Tracks.
     tracks = build_tracks(matched, nearby, matcher, options, t_start)
     if len(tracks.obs_frame) == 0:
-        note = "".join(f"; {k}: {v}" for k, v in matcher.unreadable.items())
         found = ", ".join(f"{u.num_matches}/{u.num_kvld}" for u in tracks.uses)
-        return failed("too_few_matches", f"no panorama kept {options.min_matches} or more matches after K-VLD "
-                      f"(ratio-test/K-VLD matches per panorama: {found})" + note, nearby.origin, tracks.uses)
+        return [with_skipped(r, matcher.unreadable) for r in failed(
+            "too_few_matches", f"no panorama kept {options.min_matches} or more matches after K-VLD "
+            f"(ratio-test/K-VLD matches per panorama: {found})", nearby.origin, tracks.uses)]
 
-    # 5-6. Each variant's pose, in WGS-84.
-    return [solve(tracks, o) for o in all_options]
+    # 5-6. Each variant's pose, in WGS-84; every result names the panoramas skipped.
+    return [with_skipped(solve(tracks, o), matcher.unreadable) for o in all_options]
 
 
 def _check_arguments(frame, panoramas, camera, prior, variants) -> tuple[np.ndarray, list[LocalizeOptions],

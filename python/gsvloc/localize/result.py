@@ -15,7 +15,7 @@ from gsvloc.geo import LocalFrame, wrap_deg
 from gsvloc.io import json_value
 
 STATUSES = ("ok", "no_panorama_in_range", "too_few_matches", "too_few_tracks", "initialization_failed",
-            "degenerate_geometry", "solver_failed", "too_few_inliers", "implausible_solution")
+            "degenerate_geometry", "solver_failed", "too_few_inliers", "implausible_solution", "store_unavailable")
 
 
 
@@ -39,8 +39,10 @@ class FrameResult:
     """The localization of one frame.
 
     Attributes:
-        status: one of :data:`STATUSES`; the pose fields are NaN unless it is "ok".
-        message: why a frame failed ("" when ok).
+        status: one of :data:`STATUSES`; the pose fields are NaN unless it is "ok";
+            "store_unavailable": the store could not be queried (locked or damaged).
+        message: why a frame failed; for every status it also names the panoramas
+            skipped because their image could not be read ("" when ok and none was).
         lat_deg, lon_deg, alt_m: camera centre, WGS-84 (alt_m NaN when no panorama
             had an altitude).
         heading_deg, pitch_deg, roll_deg: camera orientation, virtual-camera convention.
@@ -56,6 +58,8 @@ class FrameResult:
         rms_reprojection_px: phone-frame RMS reprojection error of the inliers.
         timings_ms: per stage ("panoramas", "views", "frame_features", "matching",
             "kvld", "geometry", "total").
+        skipped_panoramas: pano_id -> why, for each nearby panorama whose image could not
+            be read or used (missing, undecodable, truncated, too small); it was left out.
     """
 
     status: str
@@ -77,6 +81,7 @@ class FrameResult:
     num_inliers: int
     rms_reprojection_px: float
     timings_ms: dict[str, float]
+    skipped_panoramas: dict[str, str] = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -134,7 +139,7 @@ class FrameResult:
             ValueError: a field is missing or unknown, or an array has the wrong shape.
         """
         names = [f.name for f in dataclasses.fields(cls)]
-        missing, unknown = set(names) - set(values), set(values) - set(names)
+        missing, unknown = set(names) - set(values) - {"skipped_panoramas"}, set(values) - set(names)
         if missing or unknown:
             raise ValueError(f"FrameResult.from_dict: missing fields {sorted(missing)}, unknown {sorted(unknown)}")
         out = dict(values)
@@ -169,6 +174,23 @@ def virtual_cam_angles(enu_from_cam: np.ndarray) -> tuple[float, float, float]:
     roll = float(wrap_deg(math.degrees(math.atan2(m[1, 0], m[0, 0]))))
     return heading, pitch, roll
 
+
+
+def skipped_message(skipped: Mapping[str, str]) -> str:
+    """The part of a frame's message that names its skipped panoramas ("" for none)."""
+    if not skipped:
+        return ""
+    return f"skipped {len(skipped)} unreadable panorama(s): " + "; ".join(f"{k}: {v}" for k, v in skipped.items())
+
+
+def with_skipped(result: FrameResult, skipped: Mapping[str, str]) -> FrameResult:
+    """``result`` with the skipped panoramas in its field and named in its message."""
+    if not skipped:
+        return result
+    note = skipped_message(skipped)
+    message = note if not result.message else result.message if note in result.message else \
+        f"{result.message}; {note}"
+    return dataclasses.replace(result, message=message, skipped_panoramas=dict(skipped))
 
 
 def failed_result(options, timings: dict[str, float], t_start: float, status: str, message: str,

@@ -15,7 +15,7 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc.geo import LocalFrame, wrap_deg
-from gsvloc.io import grey_image, read_image
+from gsvloc.io import check_panorama_size, grey_image, read_image
 from gsvloc.localize.options import LocalizeOptions, PanoramaLike, Prior, check_real
 
 if TYPE_CHECKING:
@@ -167,8 +167,11 @@ class PanoramaSource:
                 for name in ("pano_id", "lat_deg", "lon_deg", "heading_deg"):
                     if not hasattr(p, name):
                         raise TypeError(f"localize_frame: panoramas[{i}] has no {name} (got {type(p).__name__})")
-                if getattr(p, "image", None) is None and getattr(p, "image_path", None) is None:
+                image = getattr(p, "image", None)
+                if image is None and getattr(p, "image_path", None) is None:
                     raise ValueError(f"localize_frame: panoramas[{i}] ({p.pano_id}) has neither image nor image_path")
+                if image is not None:
+                    check_panorama_size("localize_frame", f"panoramas[{i}].image ({p.pano_id})", np.asarray(image))
                 for name in ("lat_deg", "lon_deg") + (("heading_deg",) if p.heading_deg is not None else ()):
                     check_real("localize_frame", f"panoramas[{i}].{name}", getattr(p, name), -1e6, 1e6)
             self.items: list[PanoramaLike] = list(panoramas)
@@ -192,12 +195,15 @@ class PanoramaSource:
         return usable[:k], len(found) - len(usable)
 
     def image(self, pano: PanoramaLike) -> np.ndarray:
+        """The panorama's pixels; InputError where they cannot be read or are too small to use."""
         if self.store is not None:
-            return self.store.image(pano.pano_id)
-        image = getattr(pano, "image", None)
-        if image is not None:
-            return np.asarray(image)
-        return read_image(getattr(pano, "image_path"))  # __init__ checked that it has one of the two
+            image = self.store.image(pano.pano_id)
+        elif getattr(pano, "image", None) is not None:
+            return np.asarray(pano.image)  # checked by __init__
+        else:
+            image = read_image(getattr(pano, "image_path"))  # __init__ checked that it has one of the two
+        check_panorama_size("localize_frame", f"the image of panorama {pano.pano_id}", image)
+        return image
 
     def view(self, pano: PanoramaLike, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
              options: LocalizeOptions) -> View:
@@ -228,8 +234,8 @@ class PanoramaSource:
         view = View(heading_deg, cam, grey, features)
         if memory_key is not None:
             VIEWS.put(memory_key, view)
-            if self.store is not None:
-                self.store.put_cached(pano.pano_id, key, {
+            if self.store is not None:  # skipped (and counted) while another connection keeps it locked
+                self.store.try_put_cached(pano.pano_id, key, {
                     "intrinsics": np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height]),
                     "image": grey, "xy": features.xy, "scale": features.scale,
                     "orientation_rad": features.orientation_rad, "response": features.response,
