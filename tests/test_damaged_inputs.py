@@ -18,6 +18,7 @@ import pytest
 import gsvloc
 from gsvloc import cli
 from gsvloc.localize import STATUSES
+from gsvloc.outputs import BAD_IMAGE
 from gsvloc.sequence import localize_sequence
 from gsvloc.sim.simulate import SimulationOptions, simulate
 from gsvloc.sim.trajectory import RouteOptions
@@ -63,7 +64,7 @@ def test_a_truncated_frame_is_a_bad_image_and_the_run_goes_on(drive, tmp_path, c
     for i in (2, 6):
         for source in ("vo", "streetview"):
             (row,) = _rows(result, i, source)
-            assert row.status == "bad_image", (i, source, row)
+            assert row.status == BAD_IMAGE, (i, source, row)
             assert "is damaged (truncated JPEG" in row.message and dataset.frames[i].file in row.message
     assert "Corrupt JPEG" not in capfd.readouterr().err
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())

@@ -53,6 +53,11 @@ FUSED_STATUSES = ("ok", "coasting", "not_initialized", "no_imu")
 # Everything a run may write into its folder; a run refuses a folder that holds any of them.
 OUTPUT_FILES = ("frames.csv", "updates.csv", "summary.json", "trajectory_fused.tum", "trajectory_streetview.tum",
                 "trajectory_gps.tum", "tracks.geojson", "tracks.gpx", "tracks.kml", "trajectory.png", "errors.png")
+# Status of a "vo" or "streetview" row whose frame image could not be used: missing, undecodable, or
+# truncated or corrupt (gsvloc.io.read_image); its message says why. A street-view row otherwise has
+# one of gsvloc.localize.STATUSES ("store_unavailable": the panorama store could not be queried),
+# "rejected" (gated out) or "not_used"; its message also names the panoramas skipped as unreadable.
+BAD_IMAGE = "bad_image"
 
 
 @dataclass(frozen=True)
@@ -365,5 +370,5 @@ def write_outputs(out: Path, drive: Drive, rows: list[SequenceRow],
     return files
 
 
-__all__ = ["COASTING_AFTER_S", "FRAME_COLUMNS", "FUSED_STATUSES", "OUTPUT_FILES", "UPDATE_COLUMNS", "CsvAppender",
+__all__ = ["BAD_IMAGE", "COASTING_AFTER_S", "FRAME_COLUMNS", "FUSED_STATUSES", "OUTPUT_FILES", "UPDATE_COLUMNS", "CsvAppender",
            "RunWriter", "SequenceResult", "SequenceRow", "enu_origin", "run_summary", "write_outputs"]
