@@ -13,7 +13,7 @@ A writer waits at most :data:`BUSY_TIMEOUT_S` (5 s; ``PanoramaStore(busy_timeout
 skips caching its views while the store stays locked and counts the skipped writes
 (``cache_write_failures`` in summary.json), and a frame whose panoramas cannot be
 queried gets the status ``store_unavailable``. Opening a store checks it
-(``PRAGMA quick_check`` and the R*Tree against the panorama table, about 5 ms for
+(``PRAGMA quick_check`` and the R*Tree against the panorama table, about 2 ms for
 1000 panoramas) and refuses a damaged one with :class:`StoreCorruptError`, which says
 how to rebuild: :meth:`PanoramaStore.rebuild_index` (``gsvloc import STORE
 --rebuild-index``) for a bad spatial index, a new store for a malformed file.

@@ -155,8 +155,8 @@ class PanoramaStore:
     Opening checks the file (``check=True``): ``PRAGMA quick_check`` (of the whole file up
     to 256 MiB, beyond that of every table but the cache of views), and that the R*Tree
     index holds exactly the stored panoramas, each inside its box, and passes
-    ``rtreecheck``. This costs about 1 ms per MiB of file, about 5 ms for 1000 panoramas
-    without cached views. A damaged file is refused with :class:`StoreCorruptError`: a
+    ``rtreecheck``. This costs about 2 ms for 1000 panoramas, plus about 0.7 ms per MiB
+    of cached views. A damaged file is refused with :class:`StoreCorruptError`: a
     malformed file cannot be repaired in place (import its sources into a new store, or
     restore a copy); a bad spatial index is rebuilt from the panorama table by
     :meth:`rebuild_index` or ``gsvloc import STORE --rebuild-index``.
