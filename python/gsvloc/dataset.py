@@ -49,13 +49,15 @@ from gsvloc.readers import (
     parse_gps_csv,
     parse_ground_truth_csv,
     parse_imu_csv,
+    parse_imu_csv_checked,
     parse_panoramas_csv,
     parse_panoramas_truth_csv,
     parse_polyline_csv,
     read_text,
     rotation_from_quat_wxyz,
 )
-from gsvloc.types import FrameRecord, GeoPoses, GpsFixes, ImuSamples, PanoramaRecord, PoseSeries
+from gsvloc.types import (IMU_MAX_ACCEL_M_S2, IMU_MAX_GYRO_RAD_S, FrameRecord, GeoPoses, GpsFixes, ImuSamples,
+                          PanoramaRecord, PoseSeries)
 
 FORMAT = "gsvloc-dataset"
 FORMAT_VERSION = 1
@@ -193,6 +195,9 @@ class Dataset:
         polyline: (M, 2) float64 (lat_deg, lon_deg) of ground_truth_polyline.csv, or None.
         panoramas: one PanoramaRecord per row of panoramas/panoramas.csv (``[]`` when absent).
         panoramas_truth: panoramas_truth.csv (records and outlier flags), or None.
+        imu_implausible: one message per row of imu.csv dropped as physically
+            impossible, naming the file, the line and the columns
+            (:func:`gsvloc.readers.parse_imu_csv_checked`).
 
     Convention:
         See the module docstring and docs/dataset-format.md. Frame files are
@@ -214,9 +219,11 @@ class Dataset:
     panoramas: list[PanoramaRecord]
     panoramas_truth: PanoramaTruth | None
     _pano_index: dict[str, int] = field(repr=False)
+    imu_implausible: tuple[str, ...] = ()
 
     @classmethod
-    def open(cls, path: str | Path) -> Dataset:
+    def open(cls, path: str | Path, *, max_accel_m_s2: float = IMU_MAX_ACCEL_M_S2,
+             max_gyro_rad_s: float = IMU_MAX_GYRO_RAD_S) -> Dataset:
         """Open and validate the dataset folder ``path``.
 
         Checks dataset.json (format, version, required keys and their types),
@@ -225,7 +232,15 @@ class Dataset:
         order, referenced image files that exist, positive GPS accuracy,
         latitude/longitude ranges, unit quaternions, unique panorama ids,
         ground-truth frames and truth panorama ids that exist. Extra columns
-        are ignored.
+        are ignored. Rows of imu.csv that no IMU can have measured (a norm of the
+        specific force beyond ``max_accel_m_s2`` or of the angular rate beyond
+        ``max_gyro_rad_s``; 0: no limit) are dropped and listed in
+        ``imu_implausible`` with their lines.
+
+        Args:
+            path: the dataset folder.
+            max_accel_m_s2: plausible |accel| in imu.csv, m/s^2 (default 16 g).
+            max_gyro_rad_s: plausible |gyro| in imu.csv, rad/s (default 2000 deg/s).
 
         Raises:
             InputError: naming the file, line and column of the first problem.
@@ -241,12 +256,14 @@ class Dataset:
 
         frames = table(FRAMES_FILE, lambda text, name: parse_frames_csv(text, name, root / FRAMES_DIR))
         panoramas = table(PANORAMAS_FILE, lambda text, name: parse_panoramas_csv(text, name, root / PANORAMAS_DIR))
+        imu_read = table(IMU_FILE, lambda text, name: parse_imu_csv_checked(
+            text, name, max_accel_m_s2=max_accel_m_s2, max_gyro_rad_s=max_gyro_rad_s))
         num_frames = None if frames is None else len(frames)
         pano_ids = None if panoramas is None else [record.pano_id for record in panoramas]
         return cls(
             path=root, meta=meta, camera=camera, enu_origin=enu_origin, cam_from_device=cam_from_device,
             frames=frames or [],
-            imu=table(IMU_FILE, parse_imu_csv),
+            imu=None if imu_read is None else imu_read[0],
             gps=table(GPS_FILE, parse_gps_csv),
             arkit=table(ARKIT_FILE, parse_arkit_csv),
             ground_truth=table(GROUND_TRUTH_FILE,
@@ -256,6 +273,7 @@ class Dataset:
             panoramas_truth=table(PANORAMAS_TRUTH_FILE, lambda text, name: parse_panoramas_truth_csv(
                 text, name, root / PANORAMAS_DIR, pano_ids)),
             _pano_index={pano_id: i for i, pano_id in enumerate(pano_ids or [])},
+            imu_implausible=() if imu_read is None else imu_read[1],
         )
 
     @property

@@ -49,7 +49,9 @@ UPDATE_COLUMNS = ["t_s", "t_from_start_s", "kind", "nis", "accepted"]
 # Status of a "fused" row: the filter has a state, but no position update (GNSS or street view)
 # was accepted within COASTING_AFTER_S.
 COASTING_AFTER_S = 2.0
-FUSED_STATUSES = ("ok", "coasting", "not_initialized", "no_imu")
+# "diverged": the filter's state failed its health checks (gsvloc.fusion.health); the row has no position.
+FUSED_STATUSES = ("ok", "coasting", "not_initialized", "diverged", "no_imu")
+MAX_LISTED_ROWS = 20  # summary.json lists at most this many dropped rows per log (it counts them all)
 # Everything a run may write into its folder; a run refuses a folder that holds any of them.
 OUTPUT_FILES = ("frames.csv", "updates.csv", "summary.json", "trajectory_fused.tum", "trajectory_streetview.tum",
                 "trajectory_gps.tum", "tracks.geojson", "tracks.gpx", "tracks.kml", "trajectory.png", "errors.png")
@@ -264,7 +266,9 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
         "sources": sources,
         "updates": kinds,
         "cleaning": {name: {"input": r.num_input, "non_finite": r.num_non_finite, "duplicates": r.num_duplicates,
-                            "out_of_order": r.num_out_of_order} for name, r in drive.cleaning.items()},
+                            "out_of_order": r.num_out_of_order, "implausible": r.num_implausible,
+                            "implausible_rows": list(r.implausible[:MAX_LISTED_ROWS])}
+                     for name, r in drive.cleaning.items()},
         "options": json_value(options_dict),
         "versions": {"gsvloc": gsvloc.__version__, "numpy": np.__version__, "opencv_python": cv2.__version__,
                      "native": json_value(gsvloc.build_info())},

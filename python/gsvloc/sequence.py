@@ -164,6 +164,7 @@ class _Sequence:
             self.vo = VisualOdometry(drive.camera, scale=drive.arkit, options=options.vo)
         self.last_vo_t: float | None = None
         self.last_position_update = -math.inf
+        self.events_reported = 0  # the runner's events (divergences, restarts) already in a fused row
         # (t_s, camera centre ENU, quat_wxyz of enu_from_cam) per source, for the TUM files.
         self.poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {"fused": [], "streetview": []}
         # Panoramas that street-view fixes skipped (unreadable images): pano_id -> [frames, first reason].
@@ -289,16 +290,36 @@ class _Sequence:
             self.skipped_panoramas.setdefault(pano_id, [0, reason])[0] += 1
 
     def fused_row(self, i: int, t: float) -> None:
-        """The filter's state at frame i as its "fused" row (after writing the frame's updates)."""
+        """The filter's state at frame i as its "fused" row (after writing the frame's updates).
+
+        A diverged filter (:meth:`gsvloc.fusion.InsRunner.check_health`) gives a "diverged" row
+        without a position; the first row after a restart names what it restarted from.
+        """
         self.flush_updates()
-        ekf = self.runner.ekf
+        runner = self.runner
+        healthy = runner.check_health()  # the frame's VO and street-view updates too
+        events = runner.events[self.events_reported:]
+        self.events_reported = len(runner.events)
+        for event in events:
+            if event.kind == "reinitialized":  # a restart puts the state on a fix, as a position update would
+                self.last_position_update = max(self.last_position_update, event.t_s)
+        if not healthy:
+            since = next(e for e in reversed(runner.events) if e.kind == "diverged")
+            self.emit(SequenceRow(i, t, "fused", "diverged",
+                                  message=f"the filter diverged at t_s {since.t_s!r}: {since.message}; it restarts "
+                                          f"from the next GNSS fix"))
+            return
+        restarts = [f"re-initialized at t_s {e.t_s!r} from {e.message}" for e in events if e.kind == "reinitialized"]
+        ekf = runner.ekf
         cam, enu_from_cam = self.camera_pose()
         sigma = horizontal_sigma_m(position_covariance(ekf.covariance))
         status = "ok" if t - self.last_position_update <= COASTING_AFTER_S else "coasting"
-        self.emit(self.geodetic_row(i, t, "fused", status, cam, virtual_cam_angles(enu_from_cam)[0], sigma))
+        self.emit(self.geodetic_row(i, t, "fused", status, cam, virtual_cam_angles(enu_from_cam)[0], sigma,
+                                    message="; ".join(restarts)))
         self.poses["fused"].append((t, cam.copy(), quat_wxyz_from_rotation(enu_from_cam)))
 
     def _vo_step(self, i: int, t: float, image: np.ndarray, update: bool) -> None:
+        update = update and not (self.runner is not None and self.runner.diverged)  # no state to update
         step = self.vo.add(image, t)
         dt = math.nan if self.last_vo_t is None else t - self.last_vo_t
         self.last_vo_t = t
@@ -336,13 +357,21 @@ class _Sequence:
                               message=f"nis {report.nis:.3g}"))
 
     def _streetview(self, i: int, t: float, image: np.ndarray) -> None:
+        if not self.runner.check_health():
+            self.emit(SequenceRow(i, t, "streetview", "not_used",
+                                  message="the filter diverged: no prior to localize the frame with"))
+            return
         drive, options, ekf = self.drive, self.options, self.runner.ekf
         cam, enu_from_cam = self.camera_pose()
         lat, lon, _ = drive.frame.to_geodetic(cam)
         heading = virtual_cam_angles(enu_from_cam)[0]
         sigma = max(options.prior_min_sigma_m, horizontal_sigma_m(position_covariance(ekf.covariance)))
         heading_sigma = max(options.prior_min_heading_sigma_deg, heading_sigma_deg(ekf.covariance))
-        prior = Prior(float(lat), float(lon), float(heading), sigma, heading_sigma)
+        try:
+            prior = Prior(float(lat), float(lon), float(heading), sigma, heading_sigma)
+        except ValueError as exc:  # a state the health checks let through, yet no prior: a status, not an abort
+            self.emit(SequenceRow(i, t, "streetview", "not_used", message=f"no prior from the filter ({exc})"))
+            return
         result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
         self.note_skipped(result)
         if not result.ok:
@@ -414,6 +443,23 @@ class _Sequence:
             self.cache_failures_before
         return summary
 
+    def filter_health(self) -> dict:
+        """``summary.json``'s ``filter_health``: IMU samples rejected, divergences and restarts of the filter."""
+        cleaning = self.drive.cleaning.get("imu")
+        read = cleaning.num_implausible if cleaning is not None else 0
+        runner = self.runner
+        refused = runner.num_imu_refused if runner is not None else 0
+        events = runner.events if runner is not None else []
+        return {
+            "imu_samples_rejected": read + refused,
+            "imu_samples_rejected_when_read": read,  # by the reader or the cleaning: cleaning.imu.implausible_rows
+            "imu_samples_refused_by_filter": refused,
+            "divergences": sum(e.kind == "diverged" for e in events),
+            "reinitializations": sum(e.kind == "reinitialized" for e in events),
+            "events": [{"t_s": e.t_s, "t_from_start_s": e.t_s - self.drive.t_start_s, "kind": e.kind,
+                        "message": e.message} for e in events],
+        }
+
     def close(self) -> None:
         self.writer.close()
 
@@ -438,7 +484,10 @@ def localize_sequence(dataset, options: SequenceOptions | Mapping[str, Any] | No
     Returns:
         A :class:`SequenceResult`. Every frame has a ``fused`` row whose status is
         "ok", "coasting" (no position update accepted for 2 s), "not_initialized"
-        (before the filter could start) or "no_imu" (after the IMU log).
+        (before the filter could start), "diverged" (the filter's state failed its
+        health checks, no position; it restarts from the next GNSS fix) or "no_imu"
+        (after the IMU log). ``summary["filter_health"]`` counts the IMU samples
+        rejected, the divergences and the restarts.
 
     Raises:
         InputError: a drive that cannot be read.
@@ -462,6 +511,7 @@ def localize_sequence(dataset, options: SequenceOptions | Mapping[str, Any] | No
         run.flush_updates()
         run.close()
         summary = run.summary(time.perf_counter() - start, interrupted)
+        summary["filter_health"] = run.filter_health()
         if out is not None:
             # The summary first, so that a failure (or another interrupt) while plotting cannot lose it.
             summary["files"] = {"frames": "frames.csv", "updates": "updates.csv"}

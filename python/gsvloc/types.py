@@ -80,6 +80,54 @@ class ImuSamples:
         return len(self.t_s)
 
 
+# Physical plausibility of an IMU sample: the full scales of consumer MEMS IMUs (phones, dashcams).
+# A car never comes near either; a sample beyond them is a corrupt record, not a measurement.
+IMU_MAX_ACCEL_M_S2 = 16.0 * 9.80665  # m/s^2, 16 g: the largest accelerometer range of phone IMUs
+IMU_MAX_GYRO_RAD_S = float(np.radians(2000.0))  # rad/s, 2000 deg/s: the largest gyroscope range
+
+
+def implausible_imu_rows(accel_m_s2, gyro_rad_s, max_accel_m_s2: float = IMU_MAX_ACCEL_M_S2,
+                         max_gyro_rad_s: float = IMU_MAX_GYRO_RAD_S) -> list[tuple[int, str]]:
+    """The rows of an IMU log that no IMU can have measured, each with the reason.
+
+    Args:
+        accel_m_s2: (N, 3) specific force; gyro_rad_s: (N, 3) angular rate.
+        max_accel_m_s2: the largest plausible norm of the specific force; 0: no limit.
+        max_gyro_rad_s: the largest plausible norm of the angular rate; 0: no limit.
+
+    Returns:
+        ``(row, reason)`` for every row with a value that is not finite or whose norm
+        is beyond its limit, in row order; the reason quotes the value and the limit.
+
+    Convention:
+        Norms over the three axes; limits in m/s^2 and rad/s (defaults
+        :data:`IMU_MAX_ACCEL_M_S2`, 16 g, and :data:`IMU_MAX_GYRO_RAD_S`, 2000 deg/s).
+    """
+    accel = np.asarray(accel_m_s2, dtype=np.float64).reshape(-1, 3)
+    gyro = np.asarray(gyro_rad_s, dtype=np.float64).reshape(-1, 3)
+    bad: list[tuple[int, str]] = []
+    for name, unit, values, limit in (("accel", "m/s^2", accel, max_accel_m_s2), ("gyro", "rad/s", gyro,
+                                                                                   max_gyro_rad_s)):
+        finite = np.all(np.isfinite(values), axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            norm = np.where(finite, np.max(np.abs(values), axis=1), np.inf)
+            # the norm without overflow: scale by the largest component first
+            scale = np.where(norm > 0, norm, 1.0)
+            norm = np.where(finite, scale * np.linalg.norm(values / scale[:, None], axis=1), np.inf)
+        over = ~finite | ((norm > limit) if limit > 0 else np.zeros(len(values), bool))
+        for row in np.flatnonzero(over):
+            if not finite[row]:
+                bad.append((int(row), f"{name} {values[row].tolist()} is not finite"))
+            else:
+                bad.append((int(row), f"|{name}| = {norm[row]:.4g} {unit} is beyond the plausible {limit:.4g} "
+                                      f"{unit}"))
+    bad.sort(key=lambda item: item[0])
+    merged: dict[int, str] = {}
+    for row, reason in bad:
+        merged[row] = f"{merged[row]}; {reason}" if row in merged else reason
+    return list(merged.items())
+
+
 @dataclass(frozen=True)
 class GpsFixes:
     """GNSS fixes. A dropout is a missing row, never a NaN."""

@@ -11,7 +11,10 @@ Prediction runs at IMU rate from trapezoidal delta-angles and delta-velocities
 of consecutive samples. Every update is gated by its Mahalanobis distance
 against a chi-square quantile; a rejected update is reported, not applied. The
 covariance update is Joseph's form and is symmetrised after every step; the
-rotation is re-orthonormalised.
+rotation is re-orthonormalised. An IMU sample no IMU can have measured is
+refused; a state that fails its health checks (non-finite, asymmetric, too
+uncertain, too fast, far from every fix) is declared diverged and restarted
+from the next fix.
 
 Modules, in the order of the filter:
 
@@ -20,6 +23,7 @@ Modules, in the order of the filter:
   ``VELOCITY``, ``GYRO_BIAS``, ``ACCEL_BIAS``), the start covariance, the injection;
 - :mod:`~gsvloc.fusion.propagation`: the strapdown prediction;
 - :mod:`~gsvloc.fusion.update`: the one gated Joseph-form update;
+- :mod:`~gsvloc.fusion.health`: whether an IMU sample is plausible and the state still an estimate;
 - :mod:`~gsvloc.fusion.measurements`: every measurement model;
 - :mod:`~gsvloc.fusion.ekf`: :class:`InsEkf`, the state and its ``update_*`` methods;
 - :mod:`~gsvloc.fusion.runner`: :class:`InsRunner` and :func:`fuse_imu_gnss` over whole logs;
@@ -38,9 +42,10 @@ from gsvloc.fusion.cleaning import CleaningReport, clean_samples, cleaned_gps, c
 from gsvloc.fusion.ekf import InsEkf
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2
-from gsvloc.fusion.runner import MIN_START_SPEED_M_S, FusedTrack, InsRunner, course_from_fixes, fuse_imu_gnss
+from gsvloc.fusion.runner import (MIN_START_SPEED_M_S, FilterEvent, FusedTrack, InsRunner, course_from_fixes,
+                                  fuse_imu_gnss)
 from gsvloc.fusion.update import Measurement, UpdateReport, gated_update, update_position_fix
 
-__all__ = ["CleaningReport", "FusedTrack", "GRAVITY_M_S2", "InsEkf", "InsOptions", "InsRunner", "MIN_START_SPEED_M_S",
-           "Measurement", "UpdateReport", "clean_samples", "cleaned_gps", "cleaned_imu", "course_from_fixes",
+__all__ = ["CleaningReport", "FilterEvent", "FusedTrack", "GRAVITY_M_S2", "InsEkf", "InsOptions", "InsRunner",
+           "MIN_START_SPEED_M_S", "Measurement", "UpdateReport", "clean_samples", "cleaned_gps", "cleaned_imu", "course_from_fixes",
            "fuse_imu_gnss", "gated_update", "measurements", "state", "update_position_fix"]

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gsvloc.fusion import measurements
+from gsvloc.fusion.health import divergence
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2, propagate
 from gsvloc.fusion.state import DIM, initial_covariance
@@ -38,6 +39,8 @@ class InsEkf:
         gyro_bias_rad_s, accel_bias_m_s2: (3,) body-frame biases.
         covariance: (15, 15) error-state covariance, laid out as :mod:`gsvloc.fusion.state` says.
         reports: every update, accepted or rejected.
+        num_imu_refused: IMU intervals the prediction refused (a sample not finite or
+            beyond the plausible norms) and coasted over.
     """
 
     options: InsOptions
@@ -50,6 +53,7 @@ class InsEkf:
     covariance: np.ndarray = field(default_factory=lambda: np.eye(DIM))
     reports: list[UpdateReport] = field(default_factory=list)
     rejections_in_a_row: dict[str, int] = field(default_factory=dict)
+    num_imu_refused: int = 0
 
     @classmethod
     def start(cls, t_s: float, position_m, velocity_m_s, heading_deg: float, accel_m_s2=None,
@@ -98,12 +102,18 @@ class InsEkf:
         p, v = self.position_m, self.velocity_m_s
         return np.array([*q, p[1], p[0], v[1], v[0]])
 
-    def predict(self, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> None:
+    def predict(self, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
         """Propagate from ``self.t_s`` to ``t_s`` with two consecutive IMU samples (trapezoid rule).
 
         A gap longer than ``max_dt_s`` is bridged in equal sub-steps with the same samples.
+        A sample no IMU can have measured is refused and coasted over
+        (:func:`gsvloc.fusion.propagation.propagate`); returns False then.
         """
-        propagate(self, t_s, gyro_a, gyro_b, accel_a, accel_b)
+        return propagate(self, t_s, gyro_a, gyro_b, accel_a, accel_b)
+
+    def divergence(self) -> str:
+        """Why the state is no longer an estimate, or "" (:func:`gsvloc.fusion.health.divergence`)."""
+        return divergence(self)
 
     # ------------------------------------------------------------------ updates
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from gsvloc._options import Options, check_number
+from gsvloc.types import IMU_MAX_ACCEL_M_S2, IMU_MAX_GYRO_RAD_S
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,16 @@ class InsOptions(Options):
     # kind accepted in between, the next one resets: the position and velocity covariance is inflated by its
     # innovation first (0: never)
     max_dt_s: float = 0.1  # a larger gap between IMU samples is bridged in steps no longer than this
+    # Physical plausibility of an IMU sample (norms; consumer IMU full scales): a sample beyond either is
+    # refused by the reader, the cleaning and the prediction, which coasts over it (0: no limit)
+    max_accel_m_s2: float = IMU_MAX_ACCEL_M_S2  # m/s^2, |specific force|, 16 g
+    max_gyro_rad_s: float = IMU_MAX_GYRO_RAD_S  # rad/s, |angular rate|, 2000 deg/s
+    # Divergence: a state beyond any of these is no estimate; the filter says so and restarts from the next
+    # GNSS (or street-view) fix. Non-finite values, an asymmetric covariance or a non-positive variance always are.
+    max_speed_m_s: float = 100.0  # m/s, the speed of the state (360 km/h)
+    max_position_sigma_m: float = 1000.0  # m, the horizontal position 1-sigma of the covariance
+    divergence_innovation_m: float = 250.0  # m, GNSS fixes this far from the state, rejected max(1,
+    # max_rejections) times in a row, mean the state diverged (instead of the reset above)
 
     def check(self) -> None:
         for name in ("gyro_noise_rad_s_sqrt_hz", "accel_noise_m_s2_sqrt_hz", "gyro_bias_walk_rad_s2_sqrt_hz",
@@ -46,6 +57,10 @@ class InsOptions(Options):
         check_number(self, "max_update_rate_hz", low=0.0, low_open=True)
         check_number(self, "gate_probability", low=0.0, high=1.0, low_open=True)
         check_number(self, "max_rejections", low=0, integer=True)
+        for name in ("max_accel_m_s2", "max_gyro_rad_s"):
+            check_number(self, name, low=0.0)
+        for name in ("max_speed_m_s", "max_position_sigma_m", "divergence_innovation_m"):
+            check_number(self, name, low=0.0, low_open=True)
 
 
 __all__ = ["InsOptions"]

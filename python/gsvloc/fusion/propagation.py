@@ -3,7 +3,8 @@
 The interval between two consecutive IMU samples is integrated with the trapezoid
 rule on the delta-angle and delta-velocity; the attitude uses the mid-step rotation
 for the specific force. The covariance goes through the second-order transition
-matrix of the error state and the discrete process noise, and is symmetrised.
+matrix of the error state and the discrete process noise, and is symmetrised. A
+sample no IMU can have measured is refused, and the interval coasted over.
 
 Convention:
     Body axes FRD; specific force in m/s^2 (at rest, level: (0, 0, -9.81)), rates
@@ -17,6 +18,7 @@ import math
 
 import numpy as np
 
+from gsvloc.fusion.health import plausible_imu_sample
 from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY
 from gsvloc.geometry import exp_so3, nearest_rotation, skew
 
@@ -49,10 +51,20 @@ def transition(enu_from_body_mid: np.ndarray, specific_force_enu_m_s2: np.ndarra
     return np.eye(DIM) + a * dt_s + 0.5 * (a @ a) * dt_s * dt_s
 
 
-def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> None:
+def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
     """Propagate ``ekf`` from ``ekf.t_s`` to ``t_s`` with two consecutive IMU samples (trapezoid rule).
 
     A gap longer than ``ekf.options.max_dt_s`` is bridged in equal sub-steps with the same samples.
+
+    A sample that is not finite or beyond the plausible norms (``ekf.options.max_accel_m_s2``,
+    ``max_gyro_rad_s``; :func:`gsvloc.fusion.health.plausible_imu_sample`) is refused: the
+    interval uses the other sample alone, or, when both are refused, coasts (attitude held,
+    velocity constant, the process noise still added). So does an interval whose
+    delta-angle or delta-velocity comes out non-finite. Each refused interval is counted in
+    ``ekf.num_imu_refused``.
+
+    Returns:
+        Whether the interval's samples were used (False: refused, coasted over).
 
     Raises:
         ValueError: ``t_s`` is not after the filter's time.
@@ -62,15 +74,31 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> None:
         raise ValueError(f"InsEkf.predict: time must increase (from {ekf.t_s} to {t_s})")
     wa, wb = np.asarray(gyro_a, float), np.asarray(gyro_b, float)
     fa, fb = np.asarray(accel_a, float), np.asarray(accel_b, float)
+    good_a, good_b = (plausible_imu_sample(ekf.options, w, f) for w, f in ((wa, fa), (wb, fb)))
+    used = good_a and good_b
+    if not used:
+        ekf.num_imu_refused += 1
+        if good_a or good_b:  # the plausible sample for the whole interval
+            wa, fa = (wa, fa) if good_a else (wb, fb)
+            wb, fb = wa, fa
     steps = max(1, math.ceil(dt_total / ekf.options.max_dt_s))
     dt = dt_total / steps
     q = process_noise(ekf.options, dt)
     g = np.array([0.0, 0.0, -GRAVITY_M_S2])
     for _ in range(steps):
-        d_theta = 0.5 * (wa + wb) * dt - ekf.gyro_bias_rad_s * dt
-        d_vel = 0.5 * (fa + fb) * dt - ekf.accel_bias_m_s2 * dt
+        if good_a or good_b:
+            d_theta = 0.5 * (wa + wb) * dt - ekf.gyro_bias_rad_s * dt
+            d_vel = 0.5 * (fa + fb) * dt - ekf.accel_bias_m_s2 * dt
+        if not (good_a or good_b) or not (np.all(np.isfinite(d_theta)) and np.all(np.isfinite(d_vel))):
+            if used:
+                ekf.num_imu_refused += 1
+                used = False
+            # Coast: no rotation, and the specific force that holds the velocity (-g in ENU).
+            d_theta = np.zeros(3)
+            d_vel = ekf.rotation.T @ -g * dt
         r0 = ekf.rotation
-        r1 = nearest_rotation(r0 @ exp_so3(d_theta))
+        r1 = r0 @ exp_so3(d_theta)
+        r1 = nearest_rotation(r1) if np.all(np.isfinite(r1)) else r1  # (SVD refuses NaN)
         r_mid = r0 @ exp_so3(0.5 * d_theta)  # only used within this step
         v0 = ekf.velocity_m_s
         v1 = v0 + r_mid @ d_vel + g * dt
@@ -78,9 +106,11 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> None:
         ekf.velocity_m_s = v1
         ekf.rotation = r1
         phi = transition(r_mid, r_mid @ (d_vel / dt), dt)
-        ekf.covariance = phi @ ekf.covariance @ phi.T + q
-        ekf.covariance = 0.5 * (ekf.covariance + ekf.covariance.T)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged covariance: the health check says so
+            ekf.covariance = phi @ ekf.covariance @ phi.T + q
+            ekf.covariance = 0.5 * (ekf.covariance + ekf.covariance.T)
     ekf.t_s = float(t_s)
+    return used
 
 
 __all__ = ["GRAVITY_M_S2", "process_noise", "propagate", "transition"]

@@ -14,14 +14,29 @@ import numpy as np
 
 from gsvloc.fusion.ekf import InsEkf
 from gsvloc.fusion.options import InsOptions
-from gsvloc.fusion.state import POSITION
+from gsvloc.fusion.state import POSITION, VELOCITY
 from gsvloc.fusion.update import UpdateReport
 from gsvloc.geo import LocalFrame
 from gsvloc.geometry import heading_deg_of
-from gsvloc.types import GnssCourse, SpeedSamples
-from gsvloc.types import GpsFixes, ImuSamples
+from gsvloc.types import GnssCourse, GpsFixes, ImuSamples, SpeedSamples, implausible_imu_rows
 
 MIN_START_SPEED_M_S = 2.0  # a course below this speed gives no heading to start from
+REINIT_VELOCITY_SIGMA_M_S = 5.0  # velocity 1-sigma of a re-initialization without a course to take it from
+
+
+@dataclass(frozen=True)
+class FilterEvent:
+    """Something that happened to the filter's state: it ``"diverged"`` or was ``"reinitialized"``.
+
+    Attributes:
+        t_s: when (the filter's time).
+        kind: "diverged" or "reinitialized".
+        message: why it diverged (the failed check, with its value), or what it was re-initialized from.
+    """
+
+    t_s: float
+    kind: str
+    message: str
 
 
 @dataclass(frozen=True)
@@ -34,6 +49,8 @@ class FusedTrack:
         heading_deg: (N,) heading of the body x axis.
         position_sigma_m: (N, 3) 1-sigma of the ENU position.
         reports: every update, accepted or rejected.
+        events: every divergence and re-initialization (:class:`FilterEvent`); while
+            the filter is diverged, its recorded position, velocity and sigma are NaN.
     """
 
     t_s: np.ndarray
@@ -42,6 +59,7 @@ class FusedTrack:
     heading_deg: np.ndarray
     position_sigma_m: np.ndarray
     reports: list[UpdateReport]
+    events: tuple[FilterEvent, ...] = ()
 
     def position_at(self, t_s) -> np.ndarray:
         """ENU positions at times ``t_s`` (linear interpolation; NaN outside the track)."""
@@ -93,9 +111,19 @@ class InsRunner:
     The filter starts at the first GNSS fix whose course is faster than 2 m/s: position
     from the fix, heading and velocity from the course, roll and pitch from the mean
     specific force of the next second. Without a course, it is derived from the fixes
-    (:func:`course_from_fixes`). IMU samples that are not finite or not after the
-    previous one are skipped. ``advance(t)`` predicts to exactly ``t`` (with the IMU
-    interpolated there) and applies the GNSS and speed data up to ``t``.
+    (:func:`course_from_fixes`). IMU samples that are not finite, beyond the plausible
+    norms (``options.max_accel_m_s2``, ``max_gyro_rad_s``) or not after the previous one
+    are skipped (the first two counted in :attr:`num_imu_refused`). ``advance(t)`` predicts
+    to exactly ``t`` (with the IMU interpolated there) and applies the GNSS and speed
+    data up to ``t``.
+
+    After every step the state's health is checked (:func:`gsvloc.fusion.health.divergence`,
+    and GNSS fixes rejected far from the state, ``options.divergence_innovation_m``). A
+    state that fails is no estimate: :attr:`diverged` says why, nothing more is predicted or
+    updated, and at the first IMU sample after the next kept GNSS fix the filter restarts
+    from it (heading and speed from its course, else the last healthy heading), or from
+    what :meth:`reinitialize` is given (e.g. a street-view fix). Each is a :class:`FilterEvent`
+    in :attr:`events`; the run goes on.
 
     Args:
         imu: :class:`gsvloc.types.ImuSamples` (device FRD axes).
@@ -139,15 +167,16 @@ class InsRunner:
                                                  gps.horizontal_accuracy_m[k]), frame)
         self.imu_t = np.asarray(imu.t_s, float)
         self.gyro, self.accel = np.asarray(imu.gyro_rad_s, float), np.asarray(imu.accel_m_s2, float)
-        self.good = np.all(np.isfinite(self.accel), axis=1) & np.all(np.isfinite(self.gyro), axis=1) & \
-            np.isfinite(self.imu_t)
+        self.good = np.isfinite(self.imu_t)
+        self.good[[row for row, _ in implausible_imu_rows(self.accel, self.gyro, options.max_accel_m_s2,
+                                                          options.max_gyro_rad_s)]] = False
+        self.course = course
+        self.num_imu_refused_by_runner = 0
+        self.events: list[FilterEvent] = []
+        self.diverged = ""  # why the state is no estimate; "" while it is one
+        self.num_far_rejections = 0  # GNSS fixes rejected in a row, farther than divergence_innovation_m
         kept = np.flatnonzero(self.gps_keep)
-
-        def course_at(i: int) -> int | None:
-            """The course row of fix i when it is fast enough to give a heading."""
-            j = int(np.clip(np.searchsorted(course.t_s, gps.t_s[i]), 0, len(course.t_s) - 1))
-            ok = course.speed_m_s[j] > MIN_START_SPEED_M_S and abs(course.t_s[j] - gps.t_s[i]) <= 1.0
-            return j if ok else None
+        course_at = self._course_at
 
         if heading_at is not None:
             # The last kept fix at or before the heading's time (else the first after it).
@@ -182,6 +211,7 @@ class InsRunner:
         position = self.fix_enu[i] + velocity * (t0 - gps.t_s[i] + self.gps_latency_s)
         self.ekf = InsEkf.start(t0, position, velocity, heading, self.accel[level] if level.any() else None, options,
                                 forward_accel_m_s2=float(v1 - v0))
+        self.last_heading_deg = heading  # of the last healthy state
         self.t_start = t0
         self.gps_i = i + 1
         self.speed_i = 0 if speed is None else int(np.searchsorted(speed.t_s, t0, side="right"))
@@ -193,10 +223,116 @@ class InsRunner:
         if record:
             self._record()
 
+    def _course_at(self, i: int) -> int | None:
+        """The course row of fix i when it is fast enough to give a heading."""
+        course, t_fix = self.course, self.gps.t_s[i]
+        j = int(np.clip(np.searchsorted(course.t_s, t_fix), 0, len(course.t_s) - 1))
+        ok = course.speed_m_s[j] > MIN_START_SPEED_M_S and abs(course.t_s[j] - t_fix) <= 1.0
+        return j if ok else None
+
     def _record(self) -> None:
         e = self.ekf
+        if self.diverged:
+            nan = np.full(3, np.nan)
+            self.track.append((e.t_s, nan, nan, math.nan, nan))
+            return
         self.track.append((e.t_s, e.position_m.copy(), e.velocity_m_s.copy(), heading_deg_of(e.rotation),
                            np.sqrt(np.diag(e.covariance)[POSITION])))
+
+    @property
+    def num_imu_refused(self) -> int:
+        """IMU samples skipped as not finite or implausible, plus intervals the prediction refused."""
+        return self.num_imu_refused_by_runner + self.ekf.num_imu_refused
+
+    @property
+    def num_divergences(self) -> int:
+        return sum(e.kind == "diverged" for e in self.events)
+
+    @property
+    def num_reinitializations(self) -> int:
+        return sum(e.kind == "reinitialized" for e in self.events)
+
+    def check_health(self) -> bool:
+        """Check the state (:func:`gsvloc.fusion.health.divergence`, far rejected fixes); False once diverged.
+
+        A failed check marks the filter diverged (:attr:`diverged`, a :class:`FilterEvent`).
+        """
+        if self.diverged:
+            return False
+        reason = self.ekf.divergence()
+        limit = max(1, self.options.max_rejections)
+        if not reason and self.num_far_rejections >= limit:
+            reason = (f"{self.num_far_rejections} GNSS fixes in a row were rejected more than "
+                      f"{self.options.divergence_innovation_m:g} m (divergence_innovation_m) from the state")
+        if reason:
+            self.diverged = reason
+            self.num_far_rejections = 0
+            self.events.append(FilterEvent(self.ekf.t_s, "diverged", reason))
+            return False
+        self.last_heading_deg = heading_deg_of(self.ekf.rotation)
+        return True
+
+    def reinitialize(self, t_s: float, position_m, heading_deg: float, speed_m_s: float, source: str, *,
+                     velocity_sigma_m_s: float | None = None) -> None:
+        """Restart the filter at ``t_s`` (not before its time) from a position, a heading and a speed.
+
+        Roll and pitch come from the IMU over the next second, as at the start; the
+        covariance is the start's (:class:`InsOptions`' initial sigmas), the velocity's
+        ``velocity_sigma_m_s`` when given. The updates so far and the counts are kept.
+
+        Args:
+            t_s: the time of the new state.
+            position_m: (3,) ENU position of the device at ``t_s``.
+            heading_deg: heading of the body x axis; speed_m_s: along it.
+            source: what the state comes from, in words (for :attr:`events`).
+            velocity_sigma_m_s: 1-sigma of each velocity axis, or None for the start's.
+        """
+        t_s = float(t_s)
+        if not math.isfinite(t_s) or t_s < self.ekf.t_s:
+            raise ValueError(f"InsRunner.reinitialize: t_s must not go back (from {self.ekf.t_s} to {t_s})")
+        for name, value in (("heading_deg", heading_deg), ("speed_m_s", speed_m_s)):
+            if not math.isfinite(value):
+                raise ValueError(f"InsRunner.reinitialize: {name} must be finite (got {value!r})")
+        position = np.asarray(position_m, float).reshape(3)
+        if not np.all(np.isfinite(position)):
+            raise ValueError(f"InsRunner.reinitialize: position_m must be finite (got {position.tolist()})")
+        old = self.ekf
+        b = math.radians(heading_deg)
+        velocity = float(speed_m_s) * np.array([math.sin(b), math.cos(b), 0.0])
+        level = self.good & (self.imu_t >= t_s) & (self.imu_t <= t_s + 1.0)
+        ekf = InsEkf.start(t_s, position, velocity, heading_deg, self.accel[level] if level.any() else None,
+                           self.options)
+        if velocity_sigma_m_s is not None:
+            ekf.covariance[VELOCITY, VELOCITY] = np.eye(3) * float(velocity_sigma_m_s) ** 2
+        ekf.reports, ekf.num_imu_refused = old.reports, old.num_imu_refused
+        self.ekf = ekf
+        # The IMU at t_s: the last good sample at or before it.
+        before = np.flatnonzero(self.good[:self.next_imu] & (self.imu_t[:self.next_imu] <= t_s))
+        k = int(before[-1]) if len(before) else max(self.next_imu - 1, 0)
+        self.prev_sample = (self.gyro[k], self.accel[k])
+        self.last_constraint = -math.inf
+        self.num_far_rejections = 0
+        self.diverged = ""
+        self.last_heading_deg = float(heading_deg) % 360.0
+        self.events.append(FilterEvent(t_s, "reinitialized", source))
+
+    def _reinitialize_from_fix(self, i: int, t_s: float) -> None:
+        """Restart from GNSS fix i at ``t_s`` (at or after the fix): heading and speed from its course."""
+        j = self._course_at(i)
+        if j is not None:
+            heading, speed = float(self.course.bearing_deg[j]), float(self.course.speed_m_s[j])
+            sigma, how = None, "heading and speed from its course"
+        else:  # too slow for a course heading: the last healthy heading, and a speed of its order
+            jj = int(np.clip(np.searchsorted(self.course.t_s, self.gps.t_s[i]), 0, len(self.course.t_s) - 1))
+            near = abs(self.course.t_s[jj] - self.gps.t_s[i]) <= 1.0 if len(self.course.t_s) else False
+            heading = self.last_heading_deg
+            speed = float(self.course.speed_m_s[jj]) if near else 0.0
+            sigma, how = REINIT_VELOCITY_SIGMA_M_S, "the heading of the last healthy state"
+        b = math.radians(heading)
+        velocity = speed * np.array([math.sin(b), math.cos(b), 0.0])
+        position = self.fix_enu[i] + velocity * (t_s - self.gps.t_s[i] + self.gps_latency_s)
+        self.reinitialize(t_s, position, heading, speed, f"the GNSS fix at t_s {float(self.gps.t_s[i])!r} ({how})",
+                          velocity_sigma_m_s=sigma)
 
     @property
     def t_end(self) -> float:
@@ -207,8 +343,17 @@ class InsRunner:
         """GNSS, speed and constraint updates with times up to ``t_s`` (the filter is at ``t_s``)."""
         ekf, gps, options = self.ekf, self.gps, self.options
         while self.gps_i < len(gps.t_s) and gps.t_s[self.gps_i] <= t_s:
-            if self.gps_keep[self.gps_i]:
-                ekf.update_gps(self.fix_enu[self.gps_i], gps.horizontal_accuracy_m[self.gps_i], self.gps_latency_s)
+            i = self.gps_i
+            if self.gps_keep[i]:
+                # The innovation's horizontal length (the fix carried forward by the latency, as the update does).
+                with np.errstate(over="ignore", invalid="ignore"):
+                    offset = self.fix_enu[i][:2] + ekf.velocity_m_s[:2] * self.gps_latency_s - ekf.position_m[:2]
+                    distance = float(np.hypot(*offset))
+                report = ekf.update_gps(self.fix_enu[i], gps.horizontal_accuracy_m[i], self.gps_latency_s)
+                if report.accepted:
+                    self.num_far_rejections = 0
+                elif not distance <= options.divergence_innovation_m:  # NaN counts as far
+                    self.num_far_rejections += 1
             self.gps_i += 1
         due = ekf.t_s >= self.last_constraint + 1.0 / options.max_update_rate_hz
         if self.speed is not None:
@@ -232,15 +377,24 @@ class InsRunner:
         while self.next_imu < len(self.imu_t) and self.imu_t[self.next_imu] <= t_s:
             k = self.next_imu
             self.next_imu += 1
-            if not self.good[k] or self.imu_t[k] <= ekf.t_s:
+            if not self.good[k]:
+                self.num_imu_refused_by_runner += 1
                 continue
-            gyro_a, accel_a = self.prev_sample
-            ekf.predict(self.imu_t[k], gyro_a, self.gyro[k], accel_a, self.accel[k])
-            self.prev_sample = (self.gyro[k], self.accel[k])
-            self._measurements(ekf.t_s)
+            if self.imu_t[k] <= self.ekf.t_s:
+                continue
+            if self.diverged:
+                self._wait_for_fix(k)
+            else:
+                ekf = self.ekf
+                gyro_a, accel_a = self.prev_sample
+                ekf.predict(self.imu_t[k], gyro_a, self.gyro[k], accel_a, self.accel[k])
+                self.prev_sample = (self.gyro[k], self.accel[k])
+                self._measurements(ekf.t_s)
+                self.check_health()
             if self.record:
                 self._record()
-        if t_s > ekf.t_s and self.next_imu < len(self.imu_t):
+        ekf = self.ekf
+        if t_s > ekf.t_s and self.next_imu < len(self.imu_t) and not self.diverged:
             # Between two samples: predict to t_s with the sample interpolated there.
             k = self.next_imu
             while k < len(self.imu_t) and not self.good[k]:
@@ -252,12 +406,28 @@ class InsRunner:
                 ekf.predict(t_s, gyro_a, sample[0], accel_a, sample[1])
                 self.prev_sample = sample
                 self._measurements(ekf.t_s)
+                self.check_health()
+
+    def _wait_for_fix(self, k: int) -> None:
+        """Diverged, at IMU sample k: restart from the latest kept GNSS fix since, if any; else only move on."""
+        gps, fix = self.gps, None
+        while self.gps_i < len(gps.t_s) and gps.t_s[self.gps_i] <= self.imu_t[k]:
+            if self.gps_keep[self.gps_i]:
+                fix = self.gps_i
+            self.gps_i += 1
+        if self.speed is not None:  # speed samples of the diverged span are stale by the restart
+            self.speed_i = int(np.searchsorted(self.speed.t_s, self.imu_t[k], side="right"))
+        if fix is not None:
+            self._reinitialize_from_fix(fix, float(self.imu_t[k]))
+        else:
+            self.ekf.t_s = float(self.imu_t[k])
+        self.prev_sample = (self.gyro[k], self.accel[k])
 
     def fused_track(self) -> FusedTrack:
         """The recorded states (``record=True``) as a :class:`FusedTrack`."""
         t, p, v, h, s = zip(*self.track) if self.track else ((),) * 5
         return FusedTrack(np.array(t), np.array(p).reshape(-1, 3), np.array(v).reshape(-1, 3), np.array(h),
-                          np.array(s).reshape(-1, 3), self.ekf.reports)
+                          np.array(s).reshape(-1, 3), self.ekf.reports, tuple(self.events))
 
 
 def fuse_imu_gnss(imu: ImuSamples, gps: GpsFixes, frame: LocalFrame, *, course: GnssCourse | None = None,
@@ -276,4 +446,4 @@ def fuse_imu_gnss(imu: ImuSamples, gps: GpsFixes, frame: LocalFrame, *, course: 
     return runner.fused_track()
 
 
-__all__ = ["FusedTrack", "InsRunner", "MIN_START_SPEED_M_S", "course_from_fixes", "fuse_imu_gnss"]
+__all__ = ["FilterEvent", "FusedTrack", "InsRunner", "MIN_START_SPEED_M_S", "course_from_fixes", "fuse_imu_gnss"]

@@ -5,7 +5,8 @@ Every measurement model (:mod:`gsvloc.fusion.measurements`) gives a
 covariance. :func:`gated_update` tests the residual's normalised innovation
 squared (NIS) against a chi-square quantile and, when it passes, applies the
 Kalman gain with Joseph's covariance update (symmetrised) and injects the error
-into the nominal state. A rejected update is reported, not applied. Position
+into the nominal state. A rejected update is reported, not applied; so is one whose
+innovation, innovation covariance, gain or result is not finite. Position
 fixes go through :func:`update_position_fix`, which adds the reset after
 repeated rejections.
 
@@ -71,25 +72,37 @@ def gated_update(ekf, measurement: Measurement) -> UpdateReport:
     covariance or a NIS beyond the gate leaves the filter as it was.
     """
     kind, y, h, r = measurement.kind, measurement.residual, measurement.jacobian, measurement.noise
-    s = h @ ekf.covariance @ h.T + r
-    s = 0.5 * (s + s.T)
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged state is refused below, not warned about
+        s = h @ ekf.covariance @ h.T + r
+        s = 0.5 * (s + s.T)
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(y))):
+        # A non-finite innovation or innovation covariance: nothing to gate on (the state is diverged).
+        report = UpdateReport(ekf.t_s, kind, math.inf, False)
+        ekf.reports.append(report)
+        return report
     try:
         s_inv = np.linalg.inv(s)
     except np.linalg.LinAlgError:
         report = UpdateReport(ekf.t_s, kind, math.inf, False)
         ekf.reports.append(report)
         return report
-    nis = float(y @ s_inv @ y)
+    with np.errstate(over="ignore", invalid="ignore"):
+        nis = float(y @ s_inv @ y)
     gate = chi2_quantile(ekf.options.gate_probability, len(y))
     if not math.isfinite(nis) or nis > gate:
         report = UpdateReport(ekf.t_s, kind, nis, False)
         ekf.reports.append(report)
         return report
-    k = ekf.covariance @ h.T @ s_inv
-    dx = k @ y
-    i_kh = np.eye(DIM) - k @ h
-    ekf.covariance = i_kh @ ekf.covariance @ i_kh.T + k @ r @ k.T  # Joseph form
-    ekf.covariance = 0.5 * (ekf.covariance + ekf.covariance.T)
+    with np.errstate(over="ignore", invalid="ignore"):
+        k = ekf.covariance @ h.T @ s_inv
+        dx = k @ y
+        i_kh = np.eye(DIM) - k @ h
+        covariance = i_kh @ ekf.covariance @ i_kh.T + k @ r @ k.T  # Joseph form
+    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(covariance))):
+        report = UpdateReport(ekf.t_s, kind, math.inf, False)
+        ekf.reports.append(report)
+        return report
+    ekf.covariance = 0.5 * (covariance + covariance.T)
     inject(ekf, dx)
     report = UpdateReport(ekf.t_s, kind, nis, True)
     ekf.reports.append(report)
@@ -110,8 +123,9 @@ def update_position_fix(ekf, measurement: Measurement) -> UpdateReport:
     if limit and ekf.rejections_in_a_row.get(kind, 0) >= limit:
         # Make room for this fix (and the velocity that led astray), then update as usual.
         pos = position_slice(len(y))
-        ekf.covariance[pos, pos] += np.outer(y, y) + c
-        ekf.covariance[VELOCITY, VELOCITY] += np.eye(3) * (float(y @ y) / 4.0 + 1.0)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: the health check says so
+            ekf.covariance[pos, pos] += np.outer(y, y) + c
+            ekf.covariance[VELOCITY, VELOCITY] += np.eye(3) * (float(y @ y) / 4.0 + 1.0)
         report = gated_update(ekf, measurement)
         report.reset = True
     else:

@@ -13,6 +13,7 @@ Convention:
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path, PurePosixPath
 from typing import Any, Sequence
@@ -22,6 +23,8 @@ import numpy as np
 from gsvloc.io import InputError
 from gsvloc.readers.table import QUAT_NORM_TOLERANCE, Table, _first_bad, parse_csv, read_text
 from gsvloc.types import (
+    IMU_MAX_ACCEL_M_S2,
+    IMU_MAX_GYRO_RAD_S,
     PANORAMA_COLUMNS,
     FrameRecord,
     GeoPoses,
@@ -30,6 +33,7 @@ from gsvloc.types import (
     PanoramaRecord,
     PanoramaTruth,
     PoseSeries,
+    implausible_imu_rows,
 )
 
 # Required columns of each dataset table and the type of their cells (docs/dataset-format.md).
@@ -83,8 +87,12 @@ def parse_frames_csv(text: str, name: str = "frames.csv", folder: Path | None = 
     return [FrameRecord(int(f), float(t), file) for f, t, file in zip(table["frame"], table["t_s"], table["file"])]
 
 
-def parse_imu_csv(text: str, name: str = "imu.csv") -> ImuSamples:
+def parse_imu_csv(text: str, name: str = "imu.csv", *, max_accel_m_s2: float = IMU_MAX_ACCEL_M_S2,
+                  max_gyro_rad_s: float = IMU_MAX_GYRO_RAD_S) -> ImuSamples:
     """Parse ``imu.csv`` (specific force and angular rate in the device frame).
+
+    Rows that no IMU can have measured are dropped (see :func:`parse_imu_csv_checked`,
+    which also says which).
 
     Convention:
         Device axes x forward, y right, z down; accel in m/s^2 (at rest, level:
@@ -93,10 +101,51 @@ def parse_imu_csv(text: str, name: str = "imu.csv") -> ImuSamples:
     Raises:
         InputError: naming the file, line and column of the first problem.
     """
+    return parse_imu_csv_checked(text, name, max_accel_m_s2=max_accel_m_s2, max_gyro_rad_s=max_gyro_rad_s)[0]
+
+
+def parse_imu_csv_checked(text: str, name: str = "imu.csv", *, max_accel_m_s2: float = IMU_MAX_ACCEL_M_S2,
+                          max_gyro_rad_s: float = IMU_MAX_GYRO_RAD_S) -> tuple[ImuSamples, tuple[str, ...]]:
+    """Parse ``imu.csv`` and drop the rows that no IMU can have measured, saying which.
+
+    A row whose specific force has a norm beyond ``max_accel_m_s2`` or whose angular
+    rate has a norm beyond ``max_gyro_rad_s`` is a corrupt record (a bit flip, a unit
+    slip), not a measurement: the row is dropped, and reported, rather than failing
+    the whole log or reaching the filter. The times of all rows, dropped ones
+    included, must still increase.
+
+    Args:
+        text: the file's text; name: its name in the reports and errors.
+        max_accel_m_s2: the largest plausible norm of the specific force, m/s^2
+            (default 16 g, the largest range of phone accelerometers); 0: no limit.
+        max_gyro_rad_s: the largest plausible norm of the angular rate, rad/s
+            (default 2000 deg/s, the largest range of phone gyroscopes); 0: no limit.
+
+    Returns:
+        The samples kept, and one message per dropped row naming the file, its line
+        and the columns, e.g. ``imu.csv line 1502, columns ax_m_s2..az_m_s2:
+        |accel| = 1e+06 m/s^2 is beyond the plausible 156.9 m/s^2``.
+
+    Raises:
+        InputError: naming the file, line and column of the first problem.
+    """
+    for limit_name, limit in (("max_accel_m_s2", max_accel_m_s2), ("max_gyro_rad_s", max_gyro_rad_s)):
+        if isinstance(limit, bool) or not (isinstance(limit, (int, float)) and math.isfinite(limit) and limit >= 0):
+            raise ValueError(f"parse_imu_csv: {limit_name} must be a finite number >= 0, 0 for no limit "
+                             f"(got {limit!r})")
     table = parse_csv(text, name, IMU_COLUMNS)
     table.require_increasing("t_s")
-    return ImuSamples(table["t_s"], table.stack("ax_m_s2", "ay_m_s2", "az_m_s2"),
-                      table.stack("gx_rad_s", "gy_rad_s", "gz_rad_s"))
+    accel = table.stack("ax_m_s2", "ay_m_s2", "az_m_s2")
+    gyro = table.stack("gx_rad_s", "gy_rad_s", "gz_rad_s")
+    keep = np.ones(len(table), bool)
+    messages = []
+    for row, reason in implausible_imu_rows(accel, gyro, max_accel_m_s2, max_gyro_rad_s):
+        columns = "ax_m_s2..az_m_s2" if reason.startswith(("accel", "|accel|")) else "gx_rad_s..gz_rad_s"
+        if ";" in reason:
+            columns = "ax_m_s2..gz_rad_s"
+        messages.append(f"{name} line {table.lines[row]}, columns {columns}: {reason}")
+        keep[row] = False
+    return ImuSamples(table["t_s"][keep], accel[keep], gyro[keep]), tuple(messages)
 
 
 def parse_gps_csv(text: str, name: str = "gps.csv") -> GpsFixes:
