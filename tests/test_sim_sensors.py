@@ -137,7 +137,8 @@ def test_options_round_trip_through_json(cls):
     (RouteOptions(length_m=-1.0), "length_m"),
     (RouteOptions(num_turns=1), "num_turns"),
     (RouteOptions(num_turns=2.0), "num_turns"),
-    (RouteOptions(length_m=150.0), "length_m"),
+    (RouteOptions(length_m=80.0), "length_m"),
+    (RouteOptions(length_m=150.0, min_straight_m=40.0), "length_m"),
     (RouteOptions(num_stops=3), "num_stops"),
     (RouteOptions(turn_angle_deg=185.0), "turn_angle_deg"),
     (RouteOptions(transition_length_m=30.0), "transition_length_m"),
@@ -156,6 +157,42 @@ def test_options_round_trip_through_json(cls):
 def test_bad_option_raises_value_error_naming_the_field(options, field):
     with pytest.raises(ValueError, match=rf"\.{field} "):
         options.check()
+
+
+# The shortest route of the default options: two turns of at most 100 deg at 12 m radius with 6 m
+# clothoids, and three straights of 10 m.
+SHORTEST_ROUTE_M = 2 * (np.radians(100.0) * 12.0 + 6.0) + 3 * 10.0
+
+
+@pytest.mark.parametrize("length_m", [150.0, SHORTEST_ROUTE_M, 173.0, 174.0, 1000.0])
+def test_short_routes_scale_their_straights_and_drive(length_m):
+    """The default route options lay out any length down to the turns and 10 m straights (150 m once failed)."""
+    o = RouteOptions(length_m=length_m, num_stops=1)
+    o.check()
+    route = make_route(o, np.random.default_rng(5))
+    assert route.length_m == pytest.approx(length_m)
+    straights = np.diff(route.straight_s, axis=1)[:, 0]
+    assert straights.min() >= min(o.effective_min_straight_m(), 40.0) - 1e-9
+    assert 10.0 <= o.effective_min_straight_m() <= 40.0
+    assert np.all(route.stop_s > route.straight_s[:-1, 0][:len(route.stop_s)] - 1e-9)
+    trajectory = drive(route, o, np.random.default_rng(6))
+    state = trajectory.state_at(np.linspace(0.0, trajectory.duration_s, 2001))
+    assert state.speed_m_s[0] == 0.0 and state.speed_m_s[-1] == 0.0 and state.speed_m_s.max() > 2.0
+    # Routes long enough for 40 m straights are laid out as they always were.
+    if length_m >= 174.0:
+        assert o.effective_min_straight_m() == 40.0
+
+
+def test_a_route_too_short_names_the_length_it_needs_in_one_line():
+    shortest = SHORTEST_ROUTE_M
+    assert RouteOptions().min_length_m() == pytest.approx(shortest)
+    with pytest.raises(ValueError) as info:
+        RouteOptions(length_m=shortest - 1.0).check()
+    message = str(info.value)
+    assert "\n" not in message and message.startswith("RouteOptions.length_m is too short")
+    assert f"give length_m >= {np.ceil(shortest * 10) / 10:.1f}" in message and "turn_radius_m" in message
+    with pytest.raises(ValueError, match="or a smaller turn_radius_m or turn_angle_deg or min_straight_m"):
+        RouteOptions(length_m=150.0, min_straight_m=40.0).check()
 
 
 def test_entry_points_check_options_and_generator(trajectory):

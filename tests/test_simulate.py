@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import gsvloc
+from gsvloc import cli
 from gsvloc.dataset import Dataset
 from gsvloc.sim.simulate import SimulationOptions, simulate
 from gsvloc.sim.trajectory import RouteOptions
@@ -159,6 +160,27 @@ def test_cli_simulate_errors_are_clean(tmp_path):
     proc = subprocess.run(exe + ["simulate", str(tmp_path / "o"), "--options", str(bad)], capture_output=True,
                           text=True)
     assert proc.returncode == 2 and "pano_width" in proc.stderr
+
+
+@pytest.mark.parametrize("length_m", ["150", "84"])
+def test_cli_simulates_short_drives_with_the_default_route(tmp_path, length_m):
+    """``gsvloc simulate --length-m 150`` once failed: the default straights did not fit. 84 m is the shortest."""
+    small = tmp_path / "small.json"
+    small.write_text('{"pano_width": 512, "frame_width": 160, "frame_height": 120, "frame_rate_hz": 1.0}')
+    out = tmp_path / "drive"
+    assert cli.main(["simulate", str(out), "--length-m", length_m, "--options", str(small), "--photos",
+                     str(SHARED_DATA), "-q"]) == 0
+    ds = Dataset.open(out)
+    enu = ds.enu_origin.to_enu(ds.polyline[:, 0], ds.polyline[:, 1])
+    assert np.sum(np.linalg.norm(np.diff(enu[:, :2], axis=0), axis=1)) == pytest.approx(float(length_m), rel=0.02)
+    assert ds.num_frames > 0 and abs(len(ds.panoramas) - float(length_m) / 10.0) <= 1.0
+
+
+def test_cli_simulate_a_route_too_short_is_a_one_line_error(tmp_path, capsys):
+    assert cli.main(["simulate", str(tmp_path / "drive"), "--length-m", "60", "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "length_m is too short" in err and "give length_m >= 83.9" in err
+    assert not (tmp_path / "drive" / "dataset.json").exists()
 
 
 def test_cli_import_into_a_store(small_drive, tmp_path):

@@ -23,6 +23,7 @@ Convention:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,8 @@ _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(16)
 _POLYLINE_SPACING_M = 0.5
 _ARC_LENGTH_TOLERANCE_M = 1e-6
 _TIME_TOLERANCE_S = 1e-9
+DEFAULT_MIN_STRAIGHT_M = 40.0  # m, the shortest straight of a route long enough for it
+SHORTEST_STRAIGHT_M = 10.0  # m, the shortest straight a short route scales down to (room for a stop line)
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,9 @@ class RouteOptions(Options):
     turn_angle_spread_deg: float = 10.0  # deg, magnitudes are uniform in turn_angle_deg +- this
     turn_radius_m: float = 12.0  # m, radius of each turn's circular arc
     transition_length_m: float = 6.0  # m, clothoid on either side of each arc (0: arcs meet straights)
-    min_straight_m: float = 40.0  # m, shortest straight between (and before and after) the turns
+    # m, shortest straight between (and before and after) the turns; None scales with the route: 40 m where that
+    # fits, else half of each straight's share of the length left after the turns, but at least 10 m
+    min_straight_m: float | None = None
     start_heading_deg: float | None = None  # deg, initial heading; None draws it uniformly in [0, 360)
     num_stops: int = 1  # stops, each before a different turn (at most num_turns)
     stop_before_turn_m: float = 8.0  # m, from a stop line to the start of the turn after it
@@ -73,11 +78,16 @@ class RouteOptions(Options):
         check_number(self, "turn_radius_m", low=0.0, low_open=True)
         smallest_turn_m = np.radians(self.turn_angle_deg - self.turn_angle_spread_deg) * self.turn_radius_m
         check_number(self, "transition_length_m", low=0.0, high=smallest_turn_m)
-        check_number(self, "min_straight_m", low=0.0, low_open=True)
+        if self.min_straight_m is not None:
+            check_number(self, "min_straight_m", low=0.0, low_open=True)
         if self.start_heading_deg is not None:
             check_number(self, "start_heading_deg")
         check_number(self, "num_stops", low=0, high=self.num_turns, integer=True)
-        check_number(self, "stop_before_turn_m", low=0.0, high=self.min_straight_m, high_open=True)
+        straight_m = self.effective_min_straight_m()
+        if self.num_stops:
+            check_number(self, "stop_before_turn_m", low=0.0, high=straight_m, high_open=True)
+        else:
+            check_number(self, "stop_before_turn_m", low=0.0)
         check_number(self, "stop_duration_s", low=0.0)
         check_number(self, "rest_at_start_s", low=0.0)
         check_number(self, "rest_at_end_s", low=0.0)
@@ -87,11 +97,38 @@ class RouteOptions(Options):
         check_number(self, "max_decel_m_s2", low=0.0, low_open=True)
         check_number(self, "max_lateral_accel_m_s2", low=0.0, low_open=True)
         check_number(self, "accel_ramp_s", low=0.0, low_open=True)
-        largest_turn_m = (np.radians(self.turn_angle_deg + self.turn_angle_spread_deg) * self.turn_radius_m
-                          + self.transition_length_m)
-        if self.length_m < self.num_turns * largest_turn_m + (self.num_turns + 1) * self.min_straight_m:
-            fail(self, "length_m", f"is too short for {self.num_turns} turns of up to {largest_turn_m:.1f} m "
-                                   f"and {self.num_turns + 1} straights of at least {self.min_straight_m} m")
+        shortest_m = self.min_length_m()
+        if self.length_m < shortest_m:
+            smaller = ["turn_radius_m", "turn_angle_deg"] + (["min_straight_m"] if self.min_straight_m else [])
+            change = ("fewer num_turns or " if self.num_turns > 2 else "") + f"a smaller {' or '.join(smaller)}"
+            fail(self, "length_m", f"is too short for {self.num_turns} turns of up to {self._largest_turn_m():.1f} m "
+                                   f"and {self.num_turns + 1} straights of at least {straight_m:.1f} m: give "
+                                   f"length_m >= {math.ceil(shortest_m * 10) / 10:.1f}, or {change}")
+
+    def _largest_turn_m(self) -> float:
+        """Arc length of the longest turn the options allow (m)."""
+        return float(np.radians(self.turn_angle_deg + self.turn_angle_spread_deg) * self.turn_radius_m
+                     + self.transition_length_m)
+
+    def effective_min_straight_m(self) -> float:
+        """The shortest straight of the route (m): ``min_straight_m``, or when None, scaled to ``length_m``.
+
+        The scaled floor is :data:`DEFAULT_MIN_STRAIGHT_M` (40 m) wherever the longest possible
+        turns and straights that long fit (so every such route is what it always was); on a
+        shorter route, half of each straight's share of the length left after the turns (so that
+        the straights still differ), but never below :data:`SHORTEST_STRAIGHT_M` (10 m).
+        """
+        if self.min_straight_m is not None:
+            return float(self.min_straight_m)
+        share_m = (self.length_m - self.num_turns * self._largest_turn_m()) / (self.num_turns + 1)
+        if share_m >= DEFAULT_MIN_STRAIGHT_M:
+            return DEFAULT_MIN_STRAIGHT_M
+        return float(max(0.5 * share_m, SHORTEST_STRAIGHT_M))
+
+    def min_length_m(self) -> float:
+        """The shortest ``length_m`` these options lay out (m): the longest turns and the shortest straights."""
+        straight_m = SHORTEST_STRAIGHT_M if self.min_straight_m is None else float(self.min_straight_m)
+        return self.num_turns * self._largest_turn_m() + (self.num_turns + 1) * straight_m
 
 
 class Route:
@@ -198,7 +235,8 @@ def make_route(options: RouteOptions, rng: np.random.Generator) -> Route:
     The route has exactly ``options.length_m`` of arc length. Turn magnitudes are uniform in
     ``turn_angle_deg +- turn_angle_spread_deg``, each left or right with equal odds; the length
     left after the turns is split at random among the straights, each at least
-    ``min_straight_m``. Each stop lies ``stop_before_turn_m`` before a different turn, chosen at
+    ``min_straight_m`` (:meth:`RouteOptions.effective_min_straight_m`: by default 40 m, less on a
+    short route). Each stop lies ``stop_before_turn_m`` before a different turn, chosen at
     random. The same generator state gives the same route.
 
     Args:
@@ -227,8 +265,9 @@ def make_route(options: RouteOptions, rng: np.random.Generator) -> Route:
     angles_deg = rng.choice([-1.0, 1.0], size=n) * magnitudes_deg
     transition_m = options.transition_length_m
     turn_lengths_m = np.radians(magnitudes_deg) * options.turn_radius_m + transition_m
-    spare_m = options.length_m - turn_lengths_m.sum() - (n + 1) * options.min_straight_m
-    straights_m = options.min_straight_m + spare_m * rng.dirichlet(np.ones(n + 1))
+    min_straight_m = options.effective_min_straight_m()
+    spare_m = options.length_m - turn_lengths_m.sum() - (n + 1) * min_straight_m
+    straights_m = min_straight_m + spare_m * rng.dirichlet(np.ones(n + 1))
     stop_turns = np.sort(rng.choice(n, size=options.num_stops, replace=False))
 
     lengths, kappa0, kappa_rate = [], [], []
