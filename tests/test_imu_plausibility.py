@@ -251,3 +251,16 @@ def test_a_spike_with_street_view_on_does_not_abort(drive_path, tmp_path, limits
         assert [r.status for r in result.of("streetview") if r.frame == 35] == ["not_used"]
     else:
         assert health["imu_samples_rejected"] == 1 and health["divergences"] == 0
+
+
+def test_without_gnss_updates_a_diverged_filter_restarts_from_a_street_view_fix(drive_path, tmp_path):
+    folder, _ = spiked_drive(drive_path, tmp_path, 1e12, t_s=17.01)
+    result = localize_sequence(folder, {"ins": NO_LIMITS, "max_frames": 46, "use_vo": False, "use_gps": False})
+    events = result.summary["filter_health"]["events"]
+    assert [e["kind"] for e in events] == ["diverged", "reinitialized"]
+    assert events[1]["message"].startswith("the street-view fix of frame ")
+    fused = result.of("fused")
+    assert fused[35].status == "diverged"
+    restart = next(r for r in fused if "re-initialized" in r.message)
+    assert "street-view fix" in restart.message and restart.status == "ok"
+    assert all(r.error_m < 20.0 for r in fused if r.status in ("ok", "coasting"))

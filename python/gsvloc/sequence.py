@@ -43,6 +43,7 @@ from gsvloc._options import Options, check_number, fail
 from gsvloc.drive import APE_MAX_DT_S, Drive, drive_ape, open_drive
 from gsvloc.evaluate import distance_to_polyline
 from gsvloc.fusion import InsOptions, InsRunner, measurements
+from gsvloc.fusion.runner import REINIT_VELOCITY_SIGMA_M_S
 from gsvloc.fusion.state import heading_sigma_deg, horizontal_sigma_m, position_covariance
 from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
 from gsvloc.io import InputError, write_json_atomic
@@ -307,7 +308,7 @@ class _Sequence:
             since = next(e for e in reversed(runner.events) if e.kind == "diverged")
             self.emit(SequenceRow(i, t, "fused", "diverged",
                                   message=f"the filter diverged at t_s {since.t_s!r}: {since.message}; it restarts "
-                                          f"from the next GNSS fix"))
+                                          f"from the next GNSS or street-view fix"))
             return
         restarts = [f"re-initialized at t_s {e.t_s!r} from {e.message}" for e in events if e.kind == "reinitialized"]
         ekf = runner.ekf
@@ -358,8 +359,9 @@ class _Sequence:
 
     def _streetview(self, i: int, t: float, image: np.ndarray) -> None:
         if not self.runner.check_health():
-            self.emit(SequenceRow(i, t, "streetview", "not_used",
-                                  message="the filter diverged: no prior to localize the frame with"))
+            if not (self.can_start_from_streetview and self._restart_from_streetview(i, t, image)):
+                self.emit(SequenceRow(i, t, "streetview", "not_used",
+                                      message="the filter diverged: no prior to localize the frame with"))
             return
         drive, options, ekf = self.drive, self.options, self.runner.ekf
         cam, enu_from_cam = self.camera_pose()
@@ -422,6 +424,38 @@ class _Sequence:
         self.started_from = "streetview"
         runner.advance(t)
         self.flush_updates()
+        self._apply_streetview(i, t, result)
+        return True
+
+    def _restart_from_streetview(self, i: int, t: float, image: np.ndarray) -> bool:
+        """A diverged filter: a street-view fix with its heading searched (about the last GNSS fix) restarts it.
+
+        Returns whether the frame's street-view row was written (the fix restarted the filter, or failed).
+        """
+        drive, options, gps = self.drive, self.options, self.drive.gps
+        kept = np.flatnonzero((gps.t_s <= t + 1.0) & self.gps_usable)
+        if not len(kept):
+            return False
+        k = int(kept[-1])
+        prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
+                      max(options.prior_min_sigma_m, float(gps.horizontal_accuracy_m[k])), 180.0)
+        result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
+        self.note_skipped(result)
+        if not result.ok or result.num_inliers < options.start_min_inliers:
+            self.emit(SequenceRow(i, t, "streetview", result.status if not result.ok else "not_used",
+                                  num_inliers=result.num_inliers,
+                                  message=result.message or "the filter diverged, and too few inliers to restart it"))
+            return True
+        alt = result.alt_m if math.isfinite(result.alt_m) else float(gps.alt_m[k])
+        camera = drive.frame.to_enu(result.lat_deg, result.lon_deg, alt).reshape(3)
+        device, enu_from_device = measurements.device_pose_of_camera(camera, result.enu_from_cam,
+                                                                    drive.cam_from_device, drive.cam_in_device)
+        course = self.runner.course
+        j = int(np.clip(np.searchsorted(course.t_s, t), 0, len(course.t_s) - 1))
+        speed = float(course.speed_m_s[j]) if len(course.t_s) and abs(course.t_s[j] - t) <= 1.0 else 0.0
+        self.runner.reinitialize(t, device, heading_deg_of(enu_from_device), speed,
+                                 f"the street-view fix of frame {i} ({result.num_inliers} inliers)",
+                                 velocity_sigma_m_s=REINIT_VELOCITY_SIGMA_M_S)
         self._apply_streetview(i, t, result)
         return True
 
