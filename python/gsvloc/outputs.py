@@ -238,9 +238,9 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
             entry["ape"] = drive_ape(drive, np.array([r.t_s for r in used]), enu)
         sources[source] = entry
     kinds: dict[str, dict[str, int]] = {}
-    for r in reports:
-        k = kinds.setdefault(r.kind, {"accepted": 0, "rejected": 0})
-        k["accepted" if r.accepted else "rejected"] += 1
+    for report in reports:
+        k = kinds.setdefault(report.kind, {"accepted": 0, "rejected": 0})
+        k["accepted" if report.accepted else "rejected"] += 1
     t_start = drive.t_start_s
     outage = options_dict.get("gps_outage_s")
     return {

@@ -147,7 +147,7 @@ class FrameResult:
             out[name] = math.nan if out[name] is None else float(out[name])
         for name, shape in (("center_enu", (3,)), ("enu_from_cam", (3, 3)), ("position_covariance", (3, 3))):
             array = np.array(out[name], dtype=object)
-            array = np.where(np.equal(array, None), np.nan, array).astype(np.float64)
+            array = np.where(array == None, np.nan, array).astype(np.float64)  # noqa: E711 (elementwise)
             if array.shape != shape:
                 raise ValueError(f"FrameResult.from_dict: {name} must have shape {shape} (got {array.shape})")
             out[name] = array

@@ -199,7 +199,7 @@ class PanoramaSource:
         if self.store is not None:
             image = self.store.image(pano.pano_id)
         elif getattr(pano, "image", None) is not None:
-            return np.asarray(pano.image)  # checked by __init__
+            return np.asarray(getattr(pano, "image"))  # checked by __init__
         else:
             image = read_image(getattr(pano, "image_path"))  # __init__ checked that it has one of the two
         check_panorama_size("localize_frame", f"the image of panorama {pano.pano_id}", image)

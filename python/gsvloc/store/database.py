@@ -403,7 +403,7 @@ class PanoramaStore:
         rows = []
         for i, record in enumerate(records):
             raw = {name: (f"field {name!r}", getattr(record, name, None)) for name in PANORAMA_COLUMNS}
-            image = path_of(i) if path_of is not None else Path(root) / "panoramas" / record.file
+            image = path_of(i) if path_of is not None else Path(str(root)) / "panoramas" / record.file
             rows.append(_make_row(f"dataset {source}: panoramas[{i}]", raw, lambda _: Path(image), source))
         return self._import(rows, source, {}, verify_images, progress)
 
@@ -498,7 +498,7 @@ class PanoramaStore:
                         "they are imported and sampled with the equirectangular formulas")
         ecef = _ecef_ground(np.array([r.lat_deg for r in rows]), np.array([r.lon_deg for r in rows]))
         db = self._db
-        counts = Counter()
+        counts: Counter[str] = Counter()
         with _transaction(db):
             stored = self._stored_values([r.pano_id for r in rows])
             for start in range(0, len(rows), _WRITE_CHUNK):
@@ -637,6 +637,7 @@ class PanoramaStore:
             else:
                 reach = _FIRST_RADIUS_M
                 ids, pano_ids, distance_m = self._within(query, reach)
+                assert k is not None  # radius_m is None, so k was given (checked above)
                 while len(ids) < k and reach < _MAX_CHORD_M:
                     reach = min(reach * _RADIUS_GROWTH, _MAX_CHORD_M)
                     ids, pano_ids, distance_m = self._within(query, reach)
@@ -920,6 +921,9 @@ def _row_values(row: _Row, facts: _ImageFacts | None, ecef: np.ndarray, old: tup
     """The write-tuple of ``row`` (columns _WRITE_COLUMNS). An unverified image at an unchanged
     path keeps the size and digest stored for it."""
     image_path = str(row.image_path)
+    width: int | None
+    height: int | None
+    sha256: str | None
     if facts is not None:
         width, height, sha256 = facts.width_px, facts.height_px, facts.sha256
     elif old is not None and old[1] == image_path:
@@ -945,5 +949,5 @@ def _encode_arrays(arrays: Mapping[str, np.ndarray]) -> bytes:
                              f"(got {type(name).__name__} -> {array.dtype})")
         converted[name] = array
     buffer = BytesIO()
-    np.savez(buffer, **converted)
+    np.savez(buffer, allow_pickle=False, **converted)
     return buffer.getvalue()

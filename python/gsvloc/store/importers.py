@@ -142,8 +142,8 @@ def _rows_from_csv(csv_path: Path, heading_required: bool = True) -> list[_Row]:
             value = table[name][i]
             if not (isinstance(value, float) and math.isnan(value)):
                 raw[name] = (f"column {name!r}", value)
-        rows.append(_make_row(f"{csv_path}: line {table.lines[i]}", raw, lambda _, f=table["file"][i]: folder / f,
-                              source, heading_required))
+        rows.append(_make_row(f"{csv_path}: line {table.lines[i]}", raw,
+                              _image_in(folder / str(table["file"][i])), source, heading_required))
     return rows
 
 
@@ -154,7 +154,8 @@ def _rows_from_json(json_path: Path, heading_required: bool = True) -> tuple[lis
     except json.JSONDecodeError as exc:
         raise InputError(f"{json_path}: line {exc.lineno}, column {exc.colno}: invalid JSON ({exc.msg})") from None
     records = document if isinstance(document, list) else [document]
-    rows, skipped = [], Counter()
+    rows: list[_Row] = []
+    skipped: Counter[str] = Counter()
     for n, record in enumerate(records, start=1):
         where = f"{json_path}: record {n}"
         if not isinstance(record, dict):
@@ -204,6 +205,11 @@ def _json_image(where: str, raw: dict, pano_id: str, folder: Path) -> Path:
             return candidate
     raise InputError(f"{where} (pano_id {pano_id!r}): no image: the record has no 'file' key and none of "
                      f"{', '.join(c.name for c in candidates)} is in {folder}")
+
+
+def _image_in(path: Path) -> Callable[[str], Path]:
+    """The image locator of a record whose image is at ``path``."""
+    return lambda _: path
 
 
 def _make_row(where: str, raw: dict[str, tuple[str, object]], image_of: Callable[[str], Path], source: str,
