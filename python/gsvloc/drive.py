@@ -150,7 +150,7 @@ def open_drive(source: Dataset | Comma2k19Segment | str | os.PathLike, options: 
         else:
             raise InputError(f"{path}: neither a gsvloc dataset (dataset.json) nor a comma2k19 segment "
                              f"(processed_log/ and global_pose/)")
-    limits = {"max_accel_m_s2": options.ins.max_accel_m_s2, "max_gyro_rad_s": options.ins.max_gyro_rad_s}
+    limits = (options.ins.max_accel_m_s2, options.ins.max_gyro_rad_s)  # |accel| m/s^2, |gyro| rad/s
     if isinstance(source, Dataset):
         return _drive_of_dataset(source, panoramas, limits)
     if isinstance(source, Comma2k19Segment):
@@ -160,13 +160,14 @@ def open_drive(source: Dataset | Comma2k19Segment | str | os.PathLike, options: 
 
 
 def _drive_of_dataset(ds: Dataset, panoramas: PanoramaStore | Sequence[Panorama] | None,
-                      limits: dict[str, float]) -> Drive:
+                      limits: tuple[float, float]) -> Drive:
     if ds.imu is None or len(ds.imu) < 2:
         raise InputError(f"{ds.path}: the drive needs imu.csv with at least 2 samples")
     if ds.gps is None or len(ds.gps) == 0:
         raise InputError(f"{ds.path}: the drive needs gps.csv with at least one fix")
     # The reader dropped (and listed) the physically impossible rows of imu.csv already.
-    imu, imu_report = cleaned_imu(ds.imu, **limits, name="imu.csv", implausible=ds.imu_implausible)
+    imu, imu_report = cleaned_imu(ds.imu, max_accel_m_s2=limits[0], max_gyro_rad_s=limits[1], name="imu.csv",
+                                  implausible=ds.imu_implausible)
     gps, _, gps_report = cleaned_gps(ds.gps, None)
     rotation, translation = ds.cam_from_device
     truth_t = truth_enu = None
@@ -190,8 +191,9 @@ def _drive_of_dataset(ds: Dataset, panoramas: PanoramaStore | Sequence[Panorama]
 
 
 def _drive_of_comma2k19(seg: Comma2k19Segment, receiver: str,
-                        panoramas: PanoramaStore | Sequence[Panorama] | None, limits: dict[str, float]) -> Drive:
-    imu, imu_report = cleaned_imu(seg.imu, **limits, name=f"{seg.path.name}/processed_log/IMU")
+                        panoramas: PanoramaStore | Sequence[Panorama] | None, limits: tuple[float, float]) -> Drive:
+    imu, imu_report = cleaned_imu(seg.imu, max_accel_m_s2=limits[0], max_gyro_rad_s=limits[1],
+                                  name=f"{seg.path.name}/processed_log/IMU")
     gps, course, gps_report = cleaned_gps(getattr(seg, f"gnss_{receiver}"), getattr(seg, f"gnss_{receiver}_course"))
     ref = seg.reference
     # The default mount of docs/dataset-format.md: cam x = device y, cam y = device z, cam z = device x.

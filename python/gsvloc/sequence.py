@@ -432,9 +432,9 @@ class _Sequence:
 
         Returns whether the frame's street-view row was written (the fix restarted the filter, or failed).
         """
-        drive, options, gps = self.drive, self.options, self.drive.gps
+        drive, options, gps, runner = self.drive, self.options, self.drive.gps, self.runner
         kept = np.flatnonzero((gps.t_s <= t + 1.0) & self.gps_usable)
-        if not len(kept):
+        if runner is None or drive.panoramas is None or drive.camera is None or not len(kept):
             return False
         k = int(kept[-1])
         prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
@@ -450,10 +450,10 @@ class _Sequence:
         camera = drive.frame.to_enu(result.lat_deg, result.lon_deg, alt).reshape(3)
         device, enu_from_device = measurements.device_pose_of_camera(camera, result.enu_from_cam,
                                                                     drive.cam_from_device, drive.cam_in_device)
-        course = self.runner.course
+        course = runner.course
         j = int(np.clip(np.searchsorted(course.t_s, t), 0, len(course.t_s) - 1))
         speed = float(course.speed_m_s[j]) if len(course.t_s) and abs(course.t_s[j] - t) <= 1.0 else 0.0
-        self.runner.reinitialize(t, device, heading_deg_of(enu_from_device), speed,
+        runner.reinitialize(t, device, heading_deg_of(enu_from_device), speed,
                                  f"the street-view fix of frame {i} ({result.num_inliers} inliers)",
                                  velocity_sigma_m_s=REINIT_VELOCITY_SIGMA_M_S)
         self._apply_streetview(i, t, result)

@@ -115,12 +115,12 @@ def implausible_imu_rows(accel_m_s2, gyro_rad_s, max_accel_m_s2: float = IMU_MAX
             scale = np.where(norm > 0, norm, 1.0)
             norm = np.where(finite, scale * np.linalg.norm(values / scale[:, None], axis=1), np.inf)
         over = ~finite | ((norm > limit) if limit > 0 else np.zeros(len(values), bool))
-        for row in np.flatnonzero(over):
-            if not finite[row]:
-                bad.append((int(row), f"{name} {values[row].tolist()} is not finite"))
+        for index in np.flatnonzero(over):
+            if not finite[index]:
+                bad.append((int(index), f"{name} {values[index].tolist()} is not finite"))
             else:
-                bad.append((int(row), f"|{name}| = {norm[row]:.4g} {unit} is beyond the plausible {limit:.4g} "
-                                      f"{unit}"))
+                bad.append((int(index), f"|{name}| = {norm[index]:.4g} {unit} is beyond the plausible {limit:.4g} "
+                                        f"{unit}"))
     bad.sort(key=lambda item: item[0])
     merged: dict[int, str] = {}
     for row, reason in bad:
