@@ -99,7 +99,7 @@ class Drive:
     def truth_at(self, t_s) -> np.ndarray:
         """(..., 3) ground truth of the camera centre at ``t_s`` (NaN outside it or without one)."""
         t = np.asarray(t_s, float)
-        if self.truth_t is None or len(self.truth_t) == 0:
+        if self.truth_t is None or self.truth_enu is None or len(self.truth_t) == 0:
             return np.full(t.shape + (3,), np.nan)
         return np.stack([np.interp(t, self.truth_t, self.truth_enu[:, i], left=np.nan, right=np.nan)
                          for i in range(3)], axis=-1)

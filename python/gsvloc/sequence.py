@@ -92,7 +92,7 @@ class SequenceOptions(Options):
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> SequenceOptions:
         values = dict(values)
-        groups = {"localize": LocalizeOptions, "ins": InsOptions, "vo": VoOptions}
+        groups: dict[str, type[Options]] = {"localize": LocalizeOptions, "ins": InsOptions, "vo": VoOptions}
         for name, kind in groups.items():
             if isinstance(values.get(name), Mapping):
                 base = _default_localize().to_dict() if name == "localize" else {}
@@ -225,9 +225,16 @@ class _Sequence:
 
     # -------------------------------------------------------------- one frame
 
+    @property
+    def live(self) -> InsRunner:
+        """The started filter: the steps that use it run only once it has started."""
+        if self.runner is None:
+            raise RuntimeError("_Sequence: the filter has not started")
+        return self.runner
+
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The filter's camera centre (ENU) and enu_from_cam."""
-        ekf = self.runner.ekf
+        ekf = self.live.ekf
         return ekf.position_m + ekf.rotation @ self.drive.cam_in_device, ekf.rotation @ self.drive.cam_from_device.T
 
     def frame(self, i: int) -> None:
@@ -297,7 +304,7 @@ class _Sequence:
         without a position; the first row after a restart names what it restarted from.
         """
         self.flush_updates()
-        runner = self.runner
+        runner = self.live
         healthy = runner.check_health()  # the frame's VO and street-view updates too
         events = runner.events[self.events_reported:]
         self.events_reported = len(runner.events)
@@ -321,6 +328,8 @@ class _Sequence:
 
     def _vo_step(self, i: int, t: float, image: np.ndarray, update: bool) -> None:
         update = update and not (self.runner is not None and self.runner.diverged)  # no state to update
+        if self.vo is None:
+            return
         step = self.vo.add(image, t)
         dt = math.nan if self.last_vo_t is None else t - self.last_vo_t
         self.last_vo_t = t
@@ -333,11 +342,12 @@ class _Sequence:
             # The image does not move and the AR poses barely do (their noise is about 1 cm per frame):
             # the vehicle stands still, or creeps at most at the AR speed, which becomes the sigma.
             try:
-                ar_speed = translation_norm_between(self.drive.arkit, t - dt, t) / dt
+                arkit = self.drive.arkit
+                ar_speed = translation_norm_between(arkit, t - dt, t) / dt if arkit is not None else math.inf
             except ValueError:
                 ar_speed = math.inf
             if ar_speed < options.standstill_speed_m_s:
-                report = self.runner.ekf.update_zero_velocity(max(options.zero_velocity_sigma_m_s, ar_speed))
+                report = self.live.ekf.update_zero_velocity(max(options.zero_velocity_sigma_m_s, ar_speed))
                 self.emit(SequenceRow(i, t, "vo", "standing" if report.accepted else "rejected",
                                       num_inliers=motion.num_inliers, message=f"nis {report.nis:.3g}"))
                 return
@@ -353,17 +363,19 @@ class _Sequence:
             self.emit(SequenceRow(i, t, "vo", "implausible", num_inliers=motion.num_inliers,
                                   message=f"{angle:.0f} deg off the forward axis"))
             return
-        report = self.runner.ekf.update_vo_velocity(v_device, options.vo_sigma_m_s, options.vo_sigma_fraction)
+        report = self.live.ekf.update_vo_velocity(v_device, options.vo_sigma_m_s, options.vo_sigma_fraction)
         self.emit(SequenceRow(i, t, "vo", "ok" if report.accepted else "rejected", num_inliers=motion.num_inliers,
                               message=f"nis {report.nis:.3g}"))
 
     def _streetview(self, i: int, t: float, image: np.ndarray) -> None:
-        if not self.runner.check_health():
+        if not self.live.check_health():
             if not (self.can_start_from_streetview and self._restart_from_streetview(i, t, image)):
                 self.emit(SequenceRow(i, t, "streetview", "not_used",
                                       message="the filter diverged: no prior to localize the frame with"))
             return
-        drive, options, ekf = self.drive, self.options, self.runner.ekf
+        drive, options, ekf = self.drive, self.options, self.live.ekf
+        if drive.panoramas is None or drive.camera is None:  # not a street-view frame (see frame())
+            return
         cam, enu_from_cam = self.camera_pose()
         lat, lon, _ = drive.frame.to_geodetic(cam)
         heading = virtual_cam_angles(enu_from_cam)[0]
@@ -383,7 +395,7 @@ class _Sequence:
 
     def _apply_streetview(self, i: int, t: float, result: FrameResult) -> None:
         """A street-view fix as a gated position update (and heading, when accepted), with its row."""
-        drive, options, ekf = self.drive, self.options, self.runner.ekf
+        drive, options, ekf = self.drive, self.options, self.live.ekf
         cam, _ = self.camera_pose()
         has_alt = math.isfinite(result.alt_m)
         cam_sv = drive.frame.to_enu(result.lat_deg, result.lon_deg, result.alt_m if has_alt else cam[2])
@@ -401,7 +413,7 @@ class _Sequence:
         drive, options = self.drive, self.options
         gps = drive.gps
         kept = np.flatnonzero((gps.t_s <= t + 1.0) & self.gps_usable)
-        if not len(kept):
+        if not len(kept) or drive.panoramas is None or drive.camera is None:
             return False
         k = int(kept[-1])
         prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
@@ -463,10 +475,11 @@ class _Sequence:
 
     def summary(self, elapsed_s: float, interrupted: bool) -> dict:
         """The content of ``summary.json`` (:func:`gsvloc.outputs.run_summary`)."""
-        started = self.runner is not None
-        summary = run_summary(self.drive, self.rows, self.runner.ekf.reports if started else [],
+        runner = self.runner
+        started = runner is not None
+        summary = run_summary(self.drive, self.rows, runner.ekf.reports if runner is not None else [],
                               self.options.to_dict(), elapsed_s=elapsed_s, interrupted=interrupted,
-                              filter_start_t_s=self.runner.t_start if started else None,
+                              filter_start_t_s=runner.t_start if runner is not None else None,
                               filter_started_from=self.started_from if started else None,
                               filter_start_error=self.start_error)
         # Panoramas left out of street-view fixes for an unreadable image: per pano id, the frames and why.
