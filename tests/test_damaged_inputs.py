@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import shutil
 import sqlite3
+import threading
 
 import numpy as np
 import pytest
@@ -138,3 +139,70 @@ def test_a_panorama_smaller_than_64x32_is_refused_by_localize_frame():
     with pytest.raises(ValueError, match=r"localize_frame: panoramas\[0\]\.image \(tiny\) is 2x1 pixels; a panorama "
                                          r"must be at least 64x32"):
         gsvloc.localize_frame(frame, [tiny], camera)
+
+
+@pytest.fixture(scope="module")
+def long_drive(tmp_path_factory):
+    """A 400 m drive (about 40 s): room for a 20 s GNSS outage with fixes before and after it."""
+    out = tmp_path_factory.mktemp("sim-long") / "drive"
+    simulate(out, SimulationOptions(seed=11, route=RouteOptions(length_m=400.0), pano_width=512, frame_width=160,
+                                    frame_height=120, frame_rate_hz=2.0, frame_format=".jpg", pano_format=".jpg"),
+             progress=False, photo_dir=SHARED_DATA)
+    return out
+
+
+def test_a_drive_with_every_fault_at_once_completes_and_counts_them(long_drive, tmp_path, monkeypatch):
+    drive = shutil.copytree(long_drive, tmp_path / "drive")
+    dataset = gsvloc.Dataset.open(drive)
+    # The store first (it verifies the images), then the damage to what it points at.
+    store_path = tmp_path / "panoramas.sqlite"
+    assert cli.main(["import", str(store_path), str(drive), "-q"]) == 0
+    # 10 % of the frames truncated.
+    bad_frames = [i for i in range(dataset.num_frames) if i % 10 == 4]  # street-view frames (every 2nd)
+    for i in bad_frames:
+        _truncate(drive / "frames" / dataset.frames[i].file)
+    # One panorama missing, one corrupt.
+    ids = [p.pano_id for p in dataset.panoramas]
+    dataset.panorama_path(ids[3]).unlink()
+    dataset.panorama_path(ids[4]).write_bytes(b"\xff\xd8 not a JPEG" * 50)
+    # One absurd accelerometer sample.
+    imu_text = (drive / "imu.csv").read_text().split("\n")
+    header = imu_text[0].split(",")
+    row = imu_text[400].split(",")
+    row[header.index("ax_m_s2")] = "1e6"
+    imu_text[400] = ",".join(row)
+    (drive / "imu.csv").write_text("\n".join(imu_text))
+    # The store locked by another process for the first seconds of the run.
+    monkeypatch.setattr(store_database, "BUSY_TIMEOUT_S", 0.2)
+    other = sqlite3.connect(store_path, isolation_level=None, check_same_thread=False)
+    other.execute("BEGIN EXCLUSIVE")
+    release = threading.Timer(4.0, lambda: other.execute("ROLLBACK"))
+    release.start()
+    out = tmp_path / "run"
+    options = {"streetview_every": 2, "gps_outage_s": [8.0, 28.0], "localize": {"num_panoramas": 7}}
+    try:
+        with gsvloc.PanoramaStore(store_path) as store:
+            result = localize_sequence(drive, options, out_dir=out, panoramas=store)
+    finally:
+        release.join()
+        other.close()
+    summary = json.loads((out / "summary.json").read_text())
+    # The run completes, and every frame carries a status.
+    assert summary["frames_processed"] == dataset.num_frames and not summary["interrupted"]
+    assert {r.frame for r in result.of("fused")} == set(range(dataset.num_frames))
+    assert all(r.status for r in result.rows)
+    # No estimate says ok while more than 5 m off (gps rows are the receiver's own fixes, noise and all).
+    wrong = [(r.frame, r.source, r.error_m) for r in result.rows
+             if r.source != "gps" and r.status == "ok" and r.error_m > 5.0]
+    assert not wrong, wrong
+    # Every fault met is counted.
+    assert summary["sources"]["streetview"]["statuses"]["bad_image"] == len(bad_frames)
+    assert summary["sources"]["vo"]["statuses"]["bad_image"] == len(bad_frames)
+    assert {ids[3], ids[4]} <= set(summary["skipped_panoramas"])
+    assert summary["cleaning"]["imu"]["implausible"] == 1
+    assert summary["filter_health"]["imu_samples_rejected"] == 1
+    assert summary["cache_write_failures"] >= 1
+    assert summary["gps_outage"]["t_from_start_s"] == [8.0, 28.0]
+    assert summary["sources"]["gps"]["statuses"]["dropped"] >= 15  # about 1 Hz fixes over 20 s
+    assert summary["sources"]["fused"]["statuses"].get("ok", 0) + summary["sources"]["fused"]["statuses"].get(
+        "coasting", 0) >= dataset.num_frames // 2

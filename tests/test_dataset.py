@@ -220,8 +220,6 @@ CASES = {
                            "frames.csv line 3, column file: '000001.png' does not exist in "),
     "file outside the folder": (lambda d: _set_cell(d / "frames.csv", 2, "file", "../dataset.json"),
                                 "frames.csv line 2, column file: '../dataset.json' is not a file name relative"),
-    "missing panorama file": (lambda d: (d / "panoramas" / "pano-B.png").unlink(),
-                              "panoramas/panoramas.csv line 3, column file: 'pano-B.png' does not exist in "),
     "accuracy not positive": (lambda d: _set_cell(d / "gps.csv", 2, "horizontal_accuracy_m", "0"),
                               "gps.csv line 2, column horizontal_accuracy_m: 0.0 is not positive"),
     "latitude out of range": (lambda d: _set_cell(d / "ground_truth.csv", 4, "lat_deg", "90.5"),
@@ -310,6 +308,16 @@ def test_frame_image_of_the_wrong_size_fails_when_read(dataset_dir):
 def test_corrupt_panorama_image_fails_when_read_naming_the_file(dataset_dir):
     (dataset_dir / "panoramas" / "pano-B.png").write_bytes(b"")
     ds = Dataset.open(dataset_dir)
+    with pytest.raises(InputError, match=r"^panoramas/panoramas\.csv line 3, column file: .*pano-B\.png"):
+        ds.panorama_image("pano-B")
+
+
+def test_a_missing_panorama_image_is_reported_on_open_and_fails_when_read(dataset_dir):
+    (dataset_dir / "panoramas" / "pano-B.png").unlink()
+    ds = Dataset.open(dataset_dir)  # a run skips the panorama and names it; the rest of the drive is usable
+    assert "pano-B" in [p.pano_id for p in ds.panoramas]
+    (message,) = ds.missing_panoramas
+    assert message.startswith("panoramas/panoramas.csv line 3, column file: 'pano-B.png' does not exist in ")
     with pytest.raises(InputError, match=r"^panoramas/panoramas\.csv line 3, column file: .*pano-B\.png"):
         ds.panorama_image("pano-B")
 

@@ -198,6 +198,10 @@ class Dataset:
         imu_implausible: one message per row of imu.csv dropped as physically
             impossible, naming the file, the line and the columns
             (:func:`gsvloc.readers.parse_imu_csv_checked`).
+        missing_panoramas: one message per row of panoramas/panoramas.csv whose
+            image file is missing, naming the line and the file. Such a panorama
+            stays in ``panoramas``: localization skips it and names it, as it does
+            any panorama whose image cannot be read.
 
     Convention:
         See the module docstring and docs/dataset-format.md. Frame files are
@@ -220,6 +224,7 @@ class Dataset:
     panoramas_truth: PanoramaTruth | None
     _pano_index: dict[str, int] = field(repr=False)
     imu_implausible: tuple[str, ...] = ()
+    missing_panoramas: tuple[str, ...] = ()
 
     @classmethod
     def open(cls, path: str | Path, *, max_accel_m_s2: float = IMU_MAX_ACCEL_M_S2,
@@ -255,7 +260,11 @@ class Dataset:
             return parse(read_text(root / name, name), name) if (root / name).exists() else None
 
         frames = table(FRAMES_FILE, lambda text, name: parse_frames_csv(text, name, root / FRAMES_DIR))
-        panoramas = table(PANORAMAS_FILE, lambda text, name: parse_panoramas_csv(text, name, root / PANORAMAS_DIR))
+        # A missing panorama image is reported, not fatal: a run skips that panorama (and names it).
+        panoramas = table(PANORAMAS_FILE, lambda text, name: parse_panoramas_csv(text, name))
+        missing = tuple(f"{PANORAMAS_FILE} line {line}, column file: {record.file!r} does not exist in "
+                        f"{root / PANORAMAS_DIR}" for line, record in enumerate(panoramas or [], start=2)
+                        if not (root / PANORAMAS_DIR / record.file).is_file())
         imu_read = table(IMU_FILE, lambda text, name: parse_imu_csv_checked(
             text, name, max_accel_m_s2=max_accel_m_s2, max_gyro_rad_s=max_gyro_rad_s))
         num_frames = None if frames is None else len(frames)
@@ -271,9 +280,10 @@ class Dataset:
             polyline=table(POLYLINE_FILE, parse_polyline_csv),
             panoramas=panoramas or [],
             panoramas_truth=table(PANORAMAS_TRUTH_FILE, lambda text, name: parse_panoramas_truth_csv(
-                text, name, root / PANORAMAS_DIR, pano_ids)),
+                text, name, None, pano_ids)),
             _pano_index={pano_id: i for i, pano_id in enumerate(pano_ids or [])},
             imu_implausible=() if imu_read is None else imu_read[1],
+            missing_panoramas=missing,
         )
 
     @property
