@@ -408,13 +408,18 @@ class _Sequence:
         self.emit(self.geodetic_row(i, t, "streetview", "ok" if report.accepted else "rejected", cam_sv,
                                     result.heading_deg, horizontal_sigma_m(cov), result.num_inliers, message))
 
-    def _start_from_streetview(self, i: int, t: float, image: np.ndarray) -> bool:
-        """Before the course gives a heading: a street-view fix with its heading searched starts the filter."""
-        drive, options = self.drive, self.options
-        gps = drive.gps
+    def _searched_fix(self, i: int, t: float, image: np.ndarray, why: str) -> tuple[FrameResult | None, int]:
+        """A street-view fix with its heading searched, about the last usable GNSS fix at ``t``.
+
+        Returns the result when it is ok with ``start_min_inliers`` inliers (and the GNSS
+        fix's index), else None after writing the frame's street-view row (``why``: the
+        message of a result with too few inliers); (None, -1) when there is no GNSS fix
+        or no panoramas to search, with no row written.
+        """
+        drive, options, gps = self.drive, self.options, self.drive.gps
         kept = np.flatnonzero((gps.t_s <= t + 1.0) & self.gps_usable)
         if not len(kept) or drive.panoramas is None or drive.camera is None:
-            return False
+            return None, -1
         k = int(kept[-1])
         prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
                       max(options.prior_min_sigma_m, float(gps.horizontal_accuracy_m[k])), 180.0)
@@ -422,8 +427,15 @@ class _Sequence:
         self.note_skipped(result)
         if not result.ok or result.num_inliers < options.start_min_inliers:
             self.emit(SequenceRow(i, t, "streetview", result.status if not result.ok else "not_used",
-                                  num_inliers=result.num_inliers,
-                                  message=result.message or "too few inliers to start the filter from"))
+                                  num_inliers=result.num_inliers, message=result.message or why))
+            return None, k
+        return result, k
+
+    def _start_from_streetview(self, i: int, t: float, image: np.ndarray) -> bool:
+        """Before the course gives a heading: a street-view fix with its heading searched starts the filter."""
+        drive = self.drive
+        result, _ = self._searched_fix(i, t, image, "too few inliers to start the filter from")
+        if result is None:
             return False
         heading = heading_deg_of(measurements.enu_from_device(result.enu_from_cam, drive.cam_from_device))
         try:
@@ -444,20 +456,12 @@ class _Sequence:
 
         Returns whether the frame's street-view row was written (the fix restarted the filter, or failed).
         """
-        drive, options, gps, runner = self.drive, self.options, self.drive.gps, self.runner
-        kept = np.flatnonzero((gps.t_s <= t + 1.0) & self.gps_usable)
-        if runner is None or drive.panoramas is None or drive.camera is None or not len(kept):
+        drive, gps, runner = self.drive, self.drive.gps, self.runner
+        if runner is None:
             return False
-        k = int(kept[-1])
-        prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
-                      max(options.prior_min_sigma_m, float(gps.horizontal_accuracy_m[k])), 180.0)
-        result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
-        self.note_skipped(result)
-        if not result.ok or result.num_inliers < options.start_min_inliers:
-            self.emit(SequenceRow(i, t, "streetview", result.status if not result.ok else "not_used",
-                                  num_inliers=result.num_inliers,
-                                  message=result.message or "the filter diverged, and too few inliers to restart it"))
-            return True
+        result, k = self._searched_fix(i, t, image, "the filter diverged, and too few inliers to restart it")
+        if result is None:
+            return k >= 0  # a row was written when a fix was tried
         alt = result.alt_m if math.isfinite(result.alt_m) else float(gps.alt_m[k])
         camera = drive.frame.to_enu(result.lat_deg, result.lon_deg, alt).reshape(3)
         device, enu_from_device = measurements.device_pose_of_camera(camera, result.enu_from_cam,
