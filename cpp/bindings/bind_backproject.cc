@@ -35,12 +35,14 @@ py::array Render(py::array pano, const Camera& camera,
         return false;
       }
     }
-    return true;
+    // The base as well: a view at an odd byte offset has whole-element
+    // strides but misaligned elements (undefined behaviour to load).
+    return reinterpret_cast<std::uintptr_t>(pano.data()) % alignof(T) == 0;
   }();
   if (!strides_ok) {
-    // Strides that are not a whole number of elements: gather from a copy.
-    pano = py::array_t<T, py::array::c_style | py::array::forcecast>::ensure(
-        pano);
+    // Strides that are not a whole number of elements, or a misaligned base:
+    // gather from a fresh (aligned, C-ordered) copy.
+    pano = pano.attr("copy")().cast<py::array>();
   }
   std::vector<py::ssize_t> shape = {camera.height, camera.width};
   if (pano.ndim() == 3) shape.push_back(pano.shape(2));

@@ -234,7 +234,7 @@ Features Features::Deserialize(const std::string& bytes) {
                         std::make_pair(&f.orientation_rad, n), std::make_pair(&f.response, n),
                         std::make_pair(&f.descriptors, kDescriptorSize * n)}) {
     v->resize(len);
-    std::memcpy(v->data(), p, len * sizeof(float));
+    if (len > 0) std::memcpy(v->data(), p, len * sizeof(float));  // an empty vector's data() may be null
     p += len * sizeof(float);
   }
   std::string error;
