@@ -5,6 +5,8 @@
 #   scripts/dev.sh test     set up, then run every test: ctest (GoogleTest) and pytest
 #   scripts/dev.sh demo     set up, then run the end-to-end demo (writes into gsvloc-demo/)
 #   scripts/dev.sh bench    set up, then run the benchmarks and print their tables
+#   scripts/dev.sh sanitize set up, then build the core, bindings and C++ tests with ASan and UBSan
+#                           (in build-sanitize/) and run ctest and the binding tests (pytest -m bindings)
 #
 # Works on a bare Debian 12 machine with python3 and git (as root, or with sudo).
 set -euo pipefail
@@ -111,6 +113,30 @@ run_bench() {
   "$PY" bench/bench_streetview.py --singapore
 }
 
+run_sanitize() {
+  # AddressSanitizer and UndefinedBehaviorSanitizer over the native code: any report fails the run.
+  local build="$ROOT/build-sanitize" flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined"
+  say "building the core, the bindings and the C++ tests with $flags in $build"
+  cmake -S "$ROOT" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    "-DCMAKE_CXX_FLAGS=$flags -fno-omit-frame-pointer" "-DCMAKE_EXE_LINKER_FLAGS=$flags" \
+    "-DCMAKE_SHARED_LINKER_FLAGS=$flags" "-DCMAKE_MODULE_LINKER_FLAGS=$flags" \
+    -DGSVLOC_BUILD_PYTHON=ON -DGSVLOC_BUILD_TESTS=ON -DGSVLOC_BUILD_BENCH=OFF \
+    "-DPython_EXECUTABLE=$PY" "-Dpybind11_DIR=$("$PY" -m pybind11 --cmakedir)" >/dev/null
+  cmake --build "$build" -j "$(nproc)"
+  local -x ASAN_OPTIONS="detect_leaks=0:abort_on_error=1:strict_string_checks=1"
+  local -x UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+  say "C++ tests under the sanitizers"
+  ctest --test-dir "$build" --output-on-failure --no-tests=error -j "$(nproc)"
+  say "binding tests under the sanitizers (the sanitized gsvloc._core, LD_PRELOAD of the ASan runtime)"
+  # The ASan runtime first, and libstdc++ with it: the python binary does not link libstdc++, and ASan's
+  # __cxa_throw interceptor must find the real one when the first C++ exception is thrown.
+  local preload
+  preload="$(g++ -print-file-name=libasan.so):$(g++ -print-file-name=libstdc++.so)"
+  LD_PRELOAD="$preload" GSVLOC_CORE_OVERRIDE="$(ls "$build"/_core*.so)" \
+    "$PY" -m pytest -m bindings -p no:cacheprovider "$@"
+  say "no sanitizer report"
+}
+
 cmd="${1:-setup}"
 [ "$#" -gt 0 ] && shift
 case "$cmd" in
@@ -118,6 +144,7 @@ case "$cmd" in
   test) setup; run_tests "$@" ;;
   demo) setup; run_demo "$@" ;;
   bench) setup; run_bench "$@" ;;
-  -h|--help|help) sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//' ;;
-  *) die "unknown command '$cmd' (expected: setup, test, demo, bench)" ;;
+  sanitize) setup; run_sanitize "$@" ;;
+  -h|--help|help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//' ;;
+  *) die "unknown command '$cmd' (expected: setup, test, demo, bench, sanitize)" ;;
 esac
