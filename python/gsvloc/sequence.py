@@ -48,8 +48,8 @@ from gsvloc.fusion.state import heading_sigma_deg, horizontal_sigma_m, position_
 from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
 from gsvloc.io import InputError, write_json_atomic
 from gsvloc.localize import FrameResult, LocalizeOptions, Prior, localize_frame, virtual_cam_angles
-from gsvloc.outputs import (COASTING_AFTER_S, FRAME_COLUMNS, FUSED_STATUSES, OUTPUT_FILES, UPDATE_COLUMNS, RunWriter,
-                            SequenceResult, SequenceRow, run_summary, write_outputs)
+from gsvloc.outputs import (BAD_IMAGE, COASTING_AFTER_S, FRAME_COLUMNS, FUSED_STATUSES, OUTPUT_FILES, UPDATE_COLUMNS,
+                            RunWriter, SequenceResult, SequenceRow, run_summary, write_outputs)
 from gsvloc.progress import progress as show_progress
 from gsvloc.vo import VisualOdometry, VoOptions, translation_norm_between
 
@@ -288,9 +288,9 @@ class _Sequence:
         on a street-view frame, for street view, with the reason."""
         k = self.options.streetview_every
         if self.vo is not None:
-            self.emit(SequenceRow(i, t, "vo", "bad_image", message=image_error))
+            self.emit(SequenceRow(i, t, "vo", BAD_IMAGE, message=image_error))
         if k > 0 and i % k == 0 and self.drive.panoramas is not None and self.drive.camera is not None:
-            self.emit(SequenceRow(i, t, "streetview", "bad_image", message=image_error))
+            self.emit(SequenceRow(i, t, "streetview", BAD_IMAGE, message=image_error))
 
     def note_skipped(self, result: FrameResult) -> None:
         """Count the panoramas that a street-view fix skipped, for summary.json."""
