@@ -39,7 +39,6 @@ Convention:
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -59,6 +58,7 @@ from gsvloc.fetch.route import Route, ecef_ground, read_route
 from gsvloc.fetch.sources import SOURCES, PanoramaSource, SourcePanorama, make_source
 from gsvloc.io import InputError, write_bytes_atomic
 from gsvloc.progress import Progress
+from gsvloc.report import write_csv_atomic
 from gsvloc.types import PANORAMA_COLUMNS
 
 DEPTH_KEY = "depth-v1"
@@ -503,7 +503,8 @@ class _Run:
         batch, self.pending = self.pending, []
         ids = [pano_id for pano_id, _, _ in batch]
         try:
-            write_bytes_atomic(self.manifest_path, _manifest_text(self.manifest))
+            write_csv_atomic(self.manifest_path, PANORAMA_COLUMNS,
+                             ([row[c] for c in PANORAMA_COLUMNS] for row in self.manifest.values()))
             self.store.import_folder(self.manifest_path, pano_ids=ids, missing_heading="estimate")
         except (InputError, OSError) as exc:
             self.rows.extend(FetchRow(pano_id, sample, "import", "failed", str(exc)) for pano_id, sample, _ in batch)
@@ -530,12 +531,8 @@ class _Run:
         report_path = self.folder / REPORT_NAME
         counts = Counter(r.status for r in self.rows)
         failures = Counter(r.stage for r in self.rows if r.status == "failed")
-        buffer = io.StringIO()
-        writer = csv.writer(buffer, lineterminator="\n")
-        writer.writerow(REPORT_COLUMNS)
-        for r in self.rows:
-            writer.writerow([r.pano_id, "" if r.sample is None else r.sample, r.stage, r.status, r.message])
-        write_bytes_atomic(report_path, buffer.getvalue().encode())
+        write_csv_atomic(report_path, REPORT_COLUMNS,
+                         ([r.pano_id, r.sample, r.stage, r.status, r.message] for r in self.rows))
         return FetchReport(store=str(self.store.path), folder=str(self.folder), report_path=str(report_path),
                            samples=samples, samples_without_panorama=empty, found=found, kept=kept,
                            rows=tuple(self.rows), depth_kept=self.depth_kept, no_heading=self.no_heading,
@@ -590,11 +587,3 @@ def _read_manifest(path: Path) -> dict[str, dict[str, str]]:
                            "roll_deg": _number(r.roll_deg), "captured": r.captured}
     return rows
 
-
-def _manifest_text(rows: dict[str, dict[str, str]]) -> bytes:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(PANORAMA_COLUMNS)
-    for row in rows.values():
-        writer.writerow([row[c] for c in PANORAMA_COLUMNS])
-    return buffer.getvalue().encode()
