@@ -4,6 +4,9 @@ project(gsvloc VERSION 0.1.0 LANGUAGES CXX)
 option(GSVLOC_BUILD_PYTHON "Build the gsvloc._core Python extension" ON)
 option(GSVLOC_BUILD_TESTS "Build the GoogleTest unit tests (run with ctest)" OFF)
 option(GSVLOC_BUILD_BENCH "Build the Google Benchmark microbenchmarks" OFF)
+option(GSVLOC_PORTABLE "Build the self-contained extension of the portable wheel (scripts/wheel.sh): \
+static OpenCV, Ceres and GeographicLib from CMAKE_PREFIX_PATH, static libstdc++ and libgcc, \
+no symbol of theirs exported" OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -14,10 +17,12 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 # --- Dependencies (Debian 12 packages; see third_party_notes.md) -------------
+# The portable wheel finds the same libraries, built static by scripts/wheel.sh,
+# first on CMAKE_PREFIX_PATH and PKG_CONFIG_PATH.
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Ceres 2.0 REQUIRED)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann)
-find_package(flann CONFIG REQUIRED)
+include(cmake/OpenCVModules.cmake)
+gsvloc_find_opencv(core imgproc features2d calib3d flann)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(PkgConfig REQUIRED)
 # GeographicLib ships no CMake package config on Debian; pkg-config does.
@@ -27,11 +32,20 @@ pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
 # KDTreeIndex (see cmake/FlannVersion.cmake). The header's FLANN_VERSION_ is
 # what the core compiles against; pkg-config's version, when it has one, must
 # agree.
+# The core uses FLANN's C++ API, which is header-only; its headers compile in
+# LZ4 (index serialization), the one library it needs.
 include(cmake/FlannVersion.cmake)
-get_target_property(GSVLOC_FLANN_TARGET_INCLUDE_DIRS flann::flann_cpp INTERFACE_INCLUDE_DIRECTORIES)
-find_path(GSVLOC_FLANN_INCLUDE_DIR flann/config.h HINTS ${GSVLOC_FLANN_TARGET_INCLUDE_DIRS})
+find_path(GSVLOC_FLANN_INCLUDE_DIR flann/config.h)
 pkg_check_modules(GSVLOC_FLANN_PC QUIET flann)
 gsvloc_check_flann_version("${GSVLOC_FLANN_INCLUDE_DIR}" PKG_CONFIG_VERSION "${GSVLOC_FLANN_PC_VERSION}")
+if(GSVLOC_PORTABLE)
+  find_library(GSVLOC_LZ4_LIBRARY NAMES liblz4.a REQUIRED)
+else()
+  find_library(GSVLOC_LZ4_LIBRARY NAMES lz4 REQUIRED)
+endif()
+add_library(gsvloc_flann INTERFACE)
+target_include_directories(gsvloc_flann SYSTEM INTERFACE ${GSVLOC_FLANN_INCLUDE_DIR})
+target_link_libraries(gsvloc_flann INTERFACE ${GSVLOC_LZ4_LIBRARY})
 
 # --- Core library (no pybind11 here) -----------------------------------------
 add_library(gsvloc_core STATIC
@@ -59,10 +73,19 @@ target_link_libraries(gsvloc_core PUBLIC
   Eigen3::Eigen
   Ceres::ceres
   ${OpenCV_LIBS}
-  flann::flann_cpp
+  gsvloc_flann
   PkgConfig::GEOGRAPHICLIB
   OpenMP::OpenMP_CXX)
 target_compile_definitions(gsvloc_core PUBLIC GSVLOC_VERSION="${PROJECT_VERSION}")
+if(GSVLOC_PORTABLE)
+  target_compile_definitions(gsvloc_core PUBLIC GSVLOC_BUILD_KIND="portable")
+else()
+  target_compile_definitions(gsvloc_core PUBLIC GSVLOC_BUILD_KIND="system")
+endif()
+# Ceres built with miniglog (the portable wheel's) has no glog flags to set.
+if(CERES_USES_MINIGLOG)
+  target_compile_definitions(gsvloc_core PUBLIC GSVLOC_CERES_MINIGLOG=1)
+endif()
 # Both flags let the back-projection row loop vectorise (sqrt without errno,
 # selects without FP-trap semantics); the core reads neither errno nor FP traps.
 target_compile_options(gsvloc_core PRIVATE -Wall -Wextra -fno-math-errno
@@ -85,6 +108,12 @@ if(GSVLOC_BUILD_PYTHON)
     cpp/bindings/module.cc
   )
   target_link_libraries(_core PRIVATE gsvloc_core)
+  if(GSVLOC_PORTABLE)
+    # Only glibc and libgomp stay shared; the static libraries' symbols stay
+    # private, so they cannot clash with another copy (cv2's) in the process.
+    target_link_options(_core PRIVATE -static-libstdc++ -static-libgcc
+                        LINKER:--exclude-libs,ALL LINKER:--as-needed)
+  endif()
   install(TARGETS _core LIBRARY DESTINATION gsvloc)
 endif()
 

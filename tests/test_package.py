@@ -22,7 +22,9 @@ pytestmark = [pytest.mark.bindings, pytest.mark.cli, pytest.mark.realdata]
 
 def test_build_info_reports_every_native_library():
     info = gsvloc.build_info()
-    assert set(info) == {"gsvloc", "eigen", "ceres", "opencv", "flann", "geographiclib", "openmp", "compiler"}
+    assert set(info) == {"gsvloc", "build", "eigen", "ceres", "opencv", "flann", "geographiclib", "openmp",
+                         "compiler"}
+    assert info["build"] in ("system", "portable")  # Debian's shared libraries, or the wheel's static ones
     for key in ("gsvloc", "eigen", "ceres", "opencv", "flann", "geographiclib"):
         major = info[key].split(".")[0]
         assert major.isdigit(), (key, info[key])

@@ -19,6 +19,7 @@ namespace {
 std::map<std::string, std::string> BuildInfo() {
   return {
       {"gsvloc", GSVLOC_VERSION},
+      {"build", GSVLOC_BUILD_KIND},
       {"eigen", GSVLOC_STR(EIGEN_WORLD_VERSION) "." GSVLOC_STR(
                     EIGEN_MAJOR_VERSION) "." GSVLOC_STR(EIGEN_MINOR_VERSION)},
       {"ceres", CERES_VERSION_STRING},

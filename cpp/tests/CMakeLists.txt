@@ -1,6 +1,6 @@
 find_package(GTest CONFIG REQUIRED)
 # The K-VLD tests read the shared image pairs.
-find_package(OpenCV 4 REQUIRED COMPONENTS imgcodecs)
+gsvloc_find_opencv(imgcodecs)
 include(GoogleTest)
 
 add_executable(gsvloc_tests
