@@ -78,7 +78,8 @@ target_link_libraries(gsvloc_core PUBLIC
   OpenMP::OpenMP_CXX)
 target_compile_definitions(gsvloc_core PUBLIC GSVLOC_VERSION="${PROJECT_VERSION}")
 if(GSVLOC_PORTABLE)
-  target_compile_definitions(gsvloc_core PUBLIC GSVLOC_BUILD_KIND="portable")
+  # EIGEN_MPL2_ONLY: any Eigen header that is not MPL-2.0 stops the build.
+  target_compile_definitions(gsvloc_core PUBLIC GSVLOC_BUILD_KIND="portable" EIGEN_MPL2_ONLY)
 else()
   target_compile_definitions(gsvloc_core PUBLIC GSVLOC_BUILD_KIND="system")
 endif()

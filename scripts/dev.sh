@@ -7,6 +7,9 @@
 #   scripts/dev.sh bench    set up, then run the benchmarks and print their tables
 #   scripts/dev.sh sanitize set up, then build the core, bindings and C++ tests with ASan and UBSan
 #                           (in build-sanitize/) and run ctest and the binding tests (pytest -m bindings)
+#   scripts/dev.sh wheel    set up, then build the portable wheel dist/gsvloc-*-manylinux_*.whl
+#                           (static OpenCV, Ceres, GeographicLib built once into ~/.cache/gsvloc-wheel)
+#   scripts/dev.sh wheel-test  build the wheel, then check it in a clean room (scripts/wheel_cleanroom.sh)
 #
 # Works on a bare Debian 12 machine with python3 and git (as root, or with sudo).
 set -euo pipefail
@@ -145,6 +148,8 @@ case "$cmd" in
   demo) setup; run_demo "$@" ;;
   bench) setup; run_bench "$@" ;;
   sanitize) setup; run_sanitize "$@" ;;
-  -h|--help|help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//' ;;
-  *) die "unknown command '$cmd' (expected: setup, test, demo, bench, sanitize)" ;;
+  wheel) setup; "$ROOT/scripts/wheel.sh" build ;;
+  wheel-test) setup; "$ROOT/scripts/wheel.sh" test ;;
+  -h|--help|help) sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//' ;;
+  *) die "unknown command '$cmd' (expected: setup, test, demo, bench, sanitize, wheel, wheel-test)" ;;
 esac
