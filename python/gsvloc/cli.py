@@ -50,6 +50,18 @@ def _parse_span(text: str) -> tuple[float, float]:
     return t0, t1
 
 
+PHOTOS_HELP = ("folder of the real photographs cropped for the unique facades, or 'procedural' to draw them "
+               "(a folder of that name: ./procedural); default: $GSVLOC_PHOTO_DIR (a folder or 'procedural'), else "
+               "../shared/data when it exists, else procedural")
+
+
+def _photo_dir(text: str) -> Path | str:
+    """--photos: a folder, or gsvloc.sim.world.PROCEDURAL as given."""
+    from gsvloc.sim.world import PROCEDURAL
+
+    return PROCEDURAL if text == PROCEDURAL else Path(text)
+
+
 def _refuse_overwrite(paths: list[Path], force: bool) -> None:
     existing = [str(p) for p in paths if p.exists()]
     if existing and not force:
@@ -229,8 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--length-m", type=float, default=1000.0, help="route length in metres (default 1000)")
     demo.add_argument("--pano-size", type=int, default=4096, help="panorama width in pixels (default 4096)")
     demo.add_argument("--every", type=int, default=5, help="street view on every k-th frame (default 5)")
-    demo.add_argument("--photos", type=Path, help="folder of the real photographs used for textures "
-                                                   "(default: $GSVLOC_PHOTO_DIR or ../shared/data)")
+    demo.add_argument("--photos", type=_photo_dir, metavar="DIR|procedural", help=PHOTOS_HELP)
     demo.set_defaults(func=cmd_demo)
 
     views = sub.add_parser("views", parents=[common], help="render virtual-camera views of a panorama",
@@ -255,8 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--length-m", type=float, help="route length in metres (default 1000)")
     sim.add_argument("--pano-size", type=int, help="panorama width in pixels, height is half (default 2048)")
     sim.add_argument("--frame-format", choices=[".jpg", ".png"], help="phone frame image format (default .jpg)")
-    sim.add_argument("--photos", type=Path, help="folder of the real photographs used for textures "
-                                                  "(default: $GSVLOC_PHOTO_DIR or ../shared/data)")
+    sim.add_argument("--photos", type=_photo_dir, metavar="DIR|procedural", help=PHOTOS_HELP)
     sim.add_argument("--options", type=Path, help="JSON file of SimulationOptions fields (nested groups as objects)")
     sim.set_defaults(func=cmd_simulate)
 

@@ -68,7 +68,8 @@ def simulate_line(report) -> str:
     """What ``gsvloc simulate`` prints of a SimulationReport."""
     t = report.timings_s
     return (f"simulated {report.length_m:.0f} m ({report.duration_s:.0f} s): {report.num_frames} frames, "
-            f"{report.num_panoramas} panoramas, {report.num_quads} scene rectangles -> {report.path} "
+            f"{report.num_panoramas} panoramas, {report.num_quads} scene rectangles "
+            f"(facade textures: {report.world.texture_source}) -> {report.path} "
             f"in {t['total_s']:.1f} s (panoramas {t['panoramas_s']:.1f} s, frames {t['frames_s']:.1f} s)")
 
 
@@ -145,7 +146,8 @@ _DEMO_NAMES = {"gps": "GPS alone", "streetview": "street view alone", "fused": "
 def demo_lines(report) -> list[str]:
     """What ``gsvloc demo`` prints of a DemoReport: the stages' times, then the headline RMSE per source."""
     t = report.timings_s
-    lines = [f"demo: {report.result.summary['frames_processed']} frames; simulate {t['simulate_s']:.0f} s, "
+    lines = [f"demo: {report.result.summary['frames_processed']} frames (facade textures: "
+             f"{report.texture_source}); simulate {t['simulate_s']:.0f} s, "
              f"import {t['import_s']:.0f} s, localize {t['localize_s']:.0f} s; report in {report.run_dir}/",
              "horizontal RMSE (distance to the ground-truth polyline; time-aligned APE):"]
     for source, h in report.headline().items():

@@ -10,9 +10,10 @@
 4. the headline: RMSE of GPS alone, street view alone and fused, by the paper's
    metric (distance to the ground-truth polyline) and as time-aligned APE.
 
-An existing complete ``drive/`` made with the same options, and a store that
-holds exactly its panoramas, are reused, so a second demo only localizes
-again. A store that holds anything else is rebuilt from ``drive/``.
+An existing complete ``drive/`` made with the same options and the same
+kind of facade textures (photographs or procedural), and a store that holds
+exactly its panoramas, are reused, so a second demo only localizes again. A
+store that holds anything else is rebuilt from ``drive/``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from gsvloc.dataset import Dataset
 from gsvloc.io import InputError
 from gsvloc.sequence import SequenceOptions, SequenceResult, localize_sequence
 from gsvloc.sim.simulate import SimulationOptions, simulate
+from gsvloc.sim.world import texture_source
 from gsvloc.store import PanoramaStore, import_source
 
 DEMO_SOURCES = ("gps", "streetview", "fused")
@@ -51,6 +53,7 @@ class DemoReport:
     run_dir: Path
     result: SequenceResult
     timings_s: dict[str, float]
+    texture_source: str = "photos"  # the drive's unique facades: "photos" or "procedural"
 
     def headline(self) -> dict[str, dict[str, float | int | None]]:
         """Per source (gps, streetview, fused): count, RMSE to the polyline and time-aligned horizontal APE RMSE."""
@@ -63,8 +66,13 @@ class DemoReport:
         return out
 
 
-def _reusable_drive(path: Path, options: SimulationOptions) -> bool:
-    """Whether ``path`` holds a complete drive simulated with ``options``.
+def _drive_texture_source(dataset: Dataset) -> str:
+    """The kind of facade textures a simulated drive was made with (drives from before it was recorded: photos)."""
+    return dataset.meta.get("generator", {}).get("textures", {}).get("source", "photos")
+
+
+def _reusable_drive(path: Path, options: SimulationOptions, source: str) -> bool:
+    """Whether ``path`` holds a complete drive simulated with ``options`` and ``source`` textures.
 
     Raises:
         FileExistsError: it holds another drive, or an incomplete one (an interrupted simulation).
@@ -75,6 +83,9 @@ def _reusable_drive(path: Path, options: SimulationOptions) -> bool:
         raise FileExistsError(f"run_demo: {path} holds no complete drive ({exc}); remove it") from None
     if dataset.meta.get("generator", {}).get("options") != json.loads(json.dumps(options.to_dict())):
         raise FileExistsError(f"run_demo: {path} holds another drive; remove it or choose another folder")
+    if _drive_texture_source(dataset) != source:
+        raise FileExistsError(f"run_demo: {path} holds the drive with {_drive_texture_source(dataset)} facade "
+                              f"textures, not {source}; remove it or choose another folder")
     # The simulator writes these last: without them the simulation was interrupted.
     if dataset.imu is None or dataset.gps is None or dataset.arkit is None or dataset.ground_truth is None:
         raise FileExistsError(f"run_demo: {path} holds an incomplete drive (an interrupted simulation); remove it")
@@ -105,13 +116,15 @@ def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: Simulati
         out_dir: the demo folder (created).
         simulation: the drive (default :func:`demo_simulation`).
         sequence: options of :func:`gsvloc.localize_sequence` (default: its defaults).
-        photo_dir: the real photographs for the simulator's textures (default: its own search).
+        photo_dir: the real photographs for the simulator's textures, or "procedural"
+            (default: :func:`gsvloc.sim.world.texture_source`'s search, procedural when
+            it finds none).
         progress: progress bars.
         log: called with one line per stage, or None.
 
     Raises:
         FileExistsError: ``drive/`` exists but holds another or an incomplete drive.
-        ValueError: bad options, or no photographs for the textures.
+        ValueError: bad options, or a photo folder given that holds no photographs.
     """
     say = log or (lambda line: None)
     out = Path(out_dir)
@@ -120,8 +133,9 @@ def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: Simulati
     timings: dict[str, float] = {}
 
     dataset_dir = out / "drive"
+    source, _ = texture_source(photo_dir)
     t0 = time.perf_counter()
-    if dataset_dir.exists() and any(dataset_dir.iterdir()) and _reusable_drive(dataset_dir, simulation):
+    if dataset_dir.exists() and any(dataset_dir.iterdir()) and _reusable_drive(dataset_dir, simulation, source):
         say(f"1/4 reusing the simulated drive in {dataset_dir}")
     else:
         say(f"1/4 simulating a {simulation.route.length_m:.0f} m drive into {dataset_dir}")
@@ -149,7 +163,7 @@ def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: Simulati
         result = localize_sequence(dataset, sequence, out_dir=run_dir, panoramas=store, progress=progress)
     timings["localize_s"] = time.perf_counter() - t0
     say(f"4/4 evaluated against the ground truth; report in {run_dir}")
-    return DemoReport(out, dataset_dir, store_path, run_dir, result, timings)
+    return DemoReport(out, dataset_dir, store_path, run_dir, result, timings, _drive_texture_source(dataset))
 
 
 __all__ = ["DEMO_SOURCES", "DemoReport", "demo_simulation", "run_demo"]

@@ -19,6 +19,7 @@ Convention:
 from __future__ import annotations
 
 import concurrent.futures
+import logging
 import os
 import time
 from dataclasses import dataclass, field
@@ -36,7 +37,8 @@ from gsvloc._options import Options, check_number
 from gsvloc.sim.sensors import (ArkitOptions, GpsOptions, ImuOptions, PanoramaErrorOptions, perturb_panoramas,
                                 simulate_arkit, simulate_gps, simulate_imu)
 from gsvloc.sim.trajectory import RouteOptions, drive, enu_from_body, make_route
-from gsvloc.sim.world import World, WorldOptions, build_world, default_photo_dir, load_photos
+from gsvloc.sim.world import (PHOTO_DIR_ENV, PHOTO_FILES, PROCEDURAL, World, WorldOptions, build_world, load_photos,
+                              texture_source)
 from gsvloc.types import FrameRecord, GeoPoses, PanoramaRecord
 
 # Streams spawned from the seed, one per component (their order is part of the format of a seed).
@@ -153,19 +155,25 @@ def simulate(out_dir: str | os.PathLike[str], options: SimulationOptions = Simul
         out_dir: the dataset folder to create; it must not exist or be empty.
         options: everything that shapes the drive (the seed included).
         progress: show progress bars (tqdm) while rendering.
-        photo_dir: folder of the real photographs used for textures (default: see
-            :func:`gsvloc.sim.world.default_photo_dir`).
-        log: called with one line per stage, or None.
+        photo_dir: folder of the real photographs used for the unique facades, or
+            ``"procedural"`` (:data:`gsvloc.sim.world.PROCEDURAL`) to draw them; None
+            looks as :func:`gsvloc.sim.world.texture_source` says and draws them when
+            it finds no photographs (and says so in one line). dataset.json records
+            which (``generator.textures``).
+        log: called with one line per stage, or None (then the line about drawn
+            facades goes to the ``logging`` logger of this module).
 
     Returns:
         A report of what was written.
 
     Raises:
-        ValueError: invalid options, or no real photographs found.
+        ValueError: invalid options, or a photo folder given (photo_dir or
+            $GSVLOC_PHOTO_DIR) that is missing or holds no photographs.
         FileExistsError: out_dir exists and is not empty.
     """
     options.check()
     say = log or (lambda line: None)
+    source, photo_root = texture_source(photo_dir)  # before minutes of work: a bad folder fails now
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     streams = dict(zip(_STREAMS, (np.random.default_rng(s)
@@ -177,16 +185,20 @@ def simulate(out_dir: str | os.PathLike[str], options: SimulationOptions = Simul
     say(f"route: {route.length_m:.0f} m, {len(route.turn_angles_deg)} turns, {len(route.stop_s)} stop(s), "
         f"drive {trajectory.duration_s:.1f} s")
 
-    photo_root = Path(photo_dir) if photo_dir is not None else default_photo_dir()
-    if photo_root is None:
-        raise ValueError("simulate: no folder of real photographs found for textures; pass photo_dir (CLI: "
-                         "--photos DIR) or set GSVLOC_PHOTO_DIR (e.g. to ../shared/data)")
-    world = build_world(route.polyline_enu, streams["world"], load_photos(photo_root), options.world,
-                        stop_s=list(route.stop_s))
+    if source == PROCEDURAL and photo_dir is None and not os.environ.get(PHOTO_DIR_ENV):
+        (log or logging.getLogger(__name__).info)(
+            f"textures: procedural facades (no photographs found in ../shared/data; --photos DIR or "
+            f"${PHOTO_DIR_ENV} uses a folder of them)")
+    photos = load_photos(photo_root) if photo_root is not None else None
+    textures: dict = {"source": source}
+    if photo_root is not None:
+        textures["photo_files"] = [name for name in PHOTO_FILES if (photo_root / name).is_file()]
+    world = build_world(route.polyline_enu, streams["world"], photos, options.world, stop_s=list(route.stop_s))
     scene = world.scene
     timings["scene_s"] = time.perf_counter() - t_start
-    say(f"scene: {scene.num_quads} rectangles, {world.num_photo_textures} photo and "
-        f"{world.num_window_textures} window-grid facades")
+    unique = (f"{world.num_photo_textures} photo" if photos is not None
+              else f"{world.num_procedural_textures} procedural")
+    say(f"scene: {scene.num_quads} rectangles, {unique} and {world.num_window_textures} window-grid facades")
 
     camera = gsvloc.Camera.from_fov(options.frame_hfov_deg, options.frame_width, options.frame_height)
     device_to_cam = cam_from_device(options.mount_yaw_deg, options.mount_pitch_deg)
@@ -200,7 +212,7 @@ def simulate(out_dir: str | os.PathLike[str], options: SimulationOptions = Simul
                "panoramas": options.panoramas.to_dict()},
         name=f"sim-seed-{options.seed}",
         generator={"name": "gsvloc simulate", "version": gsvloc.__version__, "seed": options.seed,
-                   "options": options.to_dict()})
+                   "options": options.to_dict(), "textures": textures})
 
     # Encode and write images on a worker thread while the next one renders.
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:

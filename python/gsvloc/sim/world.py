@@ -4,12 +4,17 @@ The scene is a `gsvloc._core.Scene` of textured rectangles that the C++ ray
 caster renders into phone frames and panoramas. Everything is deterministic
 for a given `numpy.random.Generator`.
 
-Textures come in two kinds, and both are always present:
+Facade textures come in two kinds, and both are always present:
 
-- crops of real photographs read at run time from a folder of images (by
-  default ``../shared/data``): shop fronts, walls, street scenes;
-- procedural facades whose window grid repeats exactly, floor after floor and
-  bay after bay. Repeated windows are the hard case for matching.
+- unique facades: crops of real photographs read at run time from a folder of
+  images (by default ``../shared/data``: shop fronts, walls, street scenes),
+  or, where no such folder is found or ``PROCEDURAL`` is asked for, facades
+  drawn by :func:`gsvloc.sim.facades.procedural_facade` (wall material,
+  windows, shop fronts and details of their own);
+- window grids whose bay repeats exactly, floor after floor and bay after
+  bay. Repeated windows are the hard case for matching.
+
+:func:`texture_source` says which kind of unique facade a simulation uses.
 
 Convention:
     Local ENU metres (x east, y north, z up), ground at z = 0. The route is a
@@ -27,6 +32,7 @@ import cv2
 import numpy as np
 
 from gsvloc import _core
+from gsvloc.sim.facades import facade_px_per_m, procedural_facade
 
 # Real photographs used for textures, relative to the data folder. Only one
 # image of each shared pair is used.
@@ -38,6 +44,9 @@ PHOTO_FILES = [
     "pairs/ace/Ace_1.png",
     "kitti06/image_2_000012.png",
 ]
+PHOTO_DIR_ENV = "GSVLOC_PHOTO_DIR"  # a folder of the photographs, or PROCEDURAL
+PROCEDURAL = "procedural"  # as photo_dir (CLI: --photos procedural): drawn facades, no photographs
+TEXTURE_SOURCES = ("photos", PROCEDURAL)
 MARKING_LIFT_M = 0.012  # road markings float this far above the ground (no z-fighting)
 ROAD_LIFT_M = 0.005  # the road above the ground under it
 
@@ -53,7 +62,7 @@ class WorldOptions:
     building_depth_m: tuple[float, float] = (8.0, 14.0)
     building_height_m: tuple[float, float] = (6.0, 30.0)
     gap_probability: float = 0.15  # chance of an empty lot instead of a building
-    photo_facade_fraction: float = 0.35  # facades textured with real photo crops
+    photo_facade_fraction: float = 0.35  # unique facades (photo crops, or procedural facades); the rest window grids
     road_piece_m: float = 2.0  # length of the rectangles that pave the road
     dash_length_m: float = 3.0  # centre-line dashes
     dash_gap_m: float = 5.0
@@ -84,19 +93,57 @@ class World:
 
     scene: _core.Scene
     facades: list[dict] = field(default_factory=list)  # per front facade: corners, texture kind
+    texture_source: str = "photos"  # of the unique facades: "photos" or "procedural" (TEXTURE_SOURCES)
     num_photo_textures: int = 0
+    num_procedural_textures: int = 0
     num_window_textures: int = 0
 
 
+def _holds_photos(path: Path) -> bool:
+    return any((path / f).is_file() for f in PHOTO_FILES)
+
+
 def default_photo_dir() -> Path | None:
-    """The folder of real photographs: $GSVLOC_PHOTO_DIR, else ../shared/data beside the checkout or cwd."""
-    env = os.environ.get("GSVLOC_PHOTO_DIR")
-    candidates = [Path(env)] if env else []
-    candidates += [Path.cwd().parent / "shared" / "data", Path(__file__).resolve().parents[3].parent / "shared" / "data"]
+    """../shared/data beside the working directory or beside the checkout, if it holds any of PHOTO_FILES; else None."""
+    candidates = [Path.cwd().parent / "shared" / "data", Path(__file__).resolve().parents[3].parent / "shared" / "data"]
     for path in candidates:
-        if any((path / f).is_file() for f in PHOTO_FILES):
+        if _holds_photos(path):
             return path
     return None
+
+
+def texture_source(photo_dir: str | os.PathLike[str] | None = None) -> tuple[str, Path | None]:
+    """Where the unique facades' textures come from.
+
+    Args:
+        photo_dir: a folder of the real photographs (PHOTO_FILES), or the string
+            PROCEDURAL for drawn facades; None looks at $GSVLOC_PHOTO_DIR (a folder
+            or "procedural") when it is set, else :func:`default_photo_dir`, and
+            draws the facades when that finds none.
+
+    Returns:
+        ("photos", the folder) or ("procedural", None).
+
+    Raises:
+        ValueError: a folder given (as photo_dir or in $GSVLOC_PHOTO_DIR) that does not
+            exist or holds none of PHOTO_FILES.
+    """
+    given, origin = photo_dir, "photo_dir"
+    if given is None and os.environ.get(PHOTO_DIR_ENV):
+        given, origin = os.environ[PHOTO_DIR_ENV], f"${PHOTO_DIR_ENV}"
+    if isinstance(given, str) and given == PROCEDURAL:
+        return PROCEDURAL, None
+    if given is None:
+        found = default_photo_dir()
+        return ("photos", found) if found is not None else (PROCEDURAL, None)
+    path = Path(given)
+    if not path.is_dir():
+        raise ValueError(f"texture_source: {origin} {path} is not a folder (give a folder of the photographs, "
+                         f"or {PROCEDURAL!r} for procedural facades)")
+    if not _holds_photos(path):
+        raise ValueError(f"texture_source: none of {PHOTO_FILES} found under {origin} {path} (give a folder of "
+                         f"the photographs, or {PROCEDURAL!r} for procedural facades)")
+    return "photos", path
 
 
 def load_photos(photo_dir: Path) -> list[np.ndarray]:
@@ -246,23 +293,24 @@ def _road_pieces(s: np.ndarray, tangent: np.ndarray, piece_m: float, max_turn_de
     return pieces
 
 
-def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list[np.ndarray],
+def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list[np.ndarray] | None,
                 options: WorldOptions = WorldOptions(), stop_s: Iterable[float] = ()) -> World:
     """Builds the street scene along the (M, 2) ENU polyline of the road centreline.
 
     Args:
         polyline_enu: dense road centreline (at most a few metres between vertices).
         rng: random generator; the scene is a function of its state.
-        photos: real photographs (BGR) to crop facade textures from; at least one.
+        photos: real photographs (BGR) to crop the unique facades' textures from (at
+            least one), or None to draw them (:func:`gsvloc.sim.facades.procedural_facade`).
         options: street layout.
         stop_s: arc lengths of stops: each gets a crosswalk and a stop line.
     """
     options.check()
-    if not photos:
-        raise ValueError("build_world: at least one real photograph is needed for textures")
+    if photos is not None and not photos:
+        raise ValueError("build_world: photos must hold at least one photograph (or be None for procedural facades)")
     poly = np.asarray(polyline_enu, dtype=np.float64)
     scene = _core.Scene()
-    world = World(scene=scene)
+    world = World(scene=scene, texture_source="photos" if photos is not None else PROCEDURAL)
     sun = np.array([0.5, -0.6, 0.62])
     sun /= np.linalg.norm(sun)
 
@@ -363,12 +411,19 @@ def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list
             eu = np.append(right - left, 0.0)
             ev = np.array([0.0, 0.0, height])
             facing = -n
-            if rng.random() < options.photo_facade_fraction:
-                aspect = frontage / height
-                tex = scene.add_texture(photo_crop(photos, rng, aspect))
-                world.num_photo_textures += 1
+            if rng.random() < options.photo_facade_fraction:  # a unique facade
+                if photos is None:
+                    # Its own generator: the layout of the street does not depend on how a facade is drawn.
+                    facade_rng = np.random.default_rng(int(rng.integers(2**63)))
+                    image = procedural_facade(facade_rng, frontage, height, facade_px_per_m(frontage, height))
+                    world.num_procedural_textures += 1
+                    kind = PROCEDURAL
+                else:
+                    image = photo_crop(photos, rng, frontage / height)
+                    world.num_photo_textures += 1
+                    kind = "photo"
+                tex = scene.add_texture(image)
                 repeat_u = repeat_v = 1.0
-                kind = "photo"
             else:
                 bay, bay_w, floor_h = window_bay(rng)
                 tex = scene.add_texture(bay)
