@@ -9,13 +9,9 @@ convention is in docs/conventions.md.
 try:
     from gsvloc import _core
 except ImportError as exc:  # pragma: no cover - exercised in a subprocess test
-    raise ImportError(
-        "gsvloc's native module gsvloc._core is missing or failed to load "
-        f"({exc}). Build and install it from the source tree with "
-        "`scripts/dev.sh` (development set-up: system libraries, .venv, "
-        "editable build) or `pip install .` (needs the Debian packages listed "
-        "in third_party_notes.md)."
-    ) from exc
+    from gsvloc._native import native_import_message
+
+    raise ImportError(native_import_message(exc, __path__)) from exc
 
 from gsvloc._core import (
     BundleInit,
