@@ -35,7 +35,7 @@ pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
 # The core uses FLANN's C++ API, which is header-only; its headers compile in
 # LZ4 (index serialization), the one library it needs.
 include(cmake/FlannVersion.cmake)
-find_path(GSVLOC_FLANN_INCLUDE_DIR flann/config.h)
+find_path(GSVLOC_FLANN_INCLUDE_DIR flann/config.h HINTS $ENV{GSVLOC_FLANN_INCLUDE_DIR})
 pkg_check_modules(GSVLOC_FLANN_PC QUIET flann)
 gsvloc_check_flann_version("${GSVLOC_FLANN_INCLUDE_DIR}" PKG_CONFIG_VERSION "${GSVLOC_FLANN_PC_VERSION}")
 if(GSVLOC_PORTABLE)

@@ -21,12 +21,20 @@ BUILD="$ROOT/build"
 PY="$VENV/bin/python"
 SHARED="$ROOT/../shared"
 
+# Only the OpenCV modules the core links (not the libopencv-dev metapackage, which
+# adds contrib, VTK and the rest), imgcodecs for the C++ tests, and no libflann-dev:
+# FLANN's C++ API is header-only and that package would pull in boost, HDF5 and
+# Open MPI, so its headers are unpacked from the Debian package (ensure_flann_headers).
 APT_PACKAGES=(
   build-essential cmake ninja-build pkg-config git ca-certificates
   python3-venv python3-dev
-  libeigen3-dev libceres-dev libopencv-dev libflann-dev libgeographiclib-dev
+  libeigen3-dev libceres-dev libgeographiclib-dev liblz4-dev zlib1g-dev
+  libopencv-core-dev libopencv-imgproc-dev libopencv-features2d-dev libopencv-calib3d-dev
+  libopencv-flann-dev libopencv-imgcodecs-dev
   libgtest-dev libbenchmark-dev
 )
+FLANN_DEB=libflann-dev
+DEPS="$ROOT/.deps"
 
 say() { printf '[dev.sh] %s\n' "$*" >&2; }
 die() { say "error: $*"; exit 1; }
@@ -48,6 +56,32 @@ ensure_system_packages() {
   DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y --no-install-recommends "${missing[@]}"
 }
 
+# FLANN's headers: the system's when libflann-dev is installed, else unpacked from
+# Debian's libflann-dev package into .deps/ (nothing else of it is needed).
+ensure_flann_headers() {
+  if [ -f /usr/include/flann/config.h ]; then
+    export GSVLOC_FLANN_INCLUDE_DIR=/usr/include
+    return
+  fi
+  local dest="$DEPS/flann"
+  if [ ! -f "$dest/usr/include/flann/config.h" ]; then
+    say "unpacking FLANN's headers from Debian's $FLANN_DEB into $dest"
+    local tmp
+    tmp="$(mktemp -d)"
+    if ! (cd "$tmp" && apt-get download "$FLANN_DEB" >/dev/null 2>&1); then
+      local sudo=()
+      [ "$(id -u)" -ne 0 ] && sudo=(sudo)
+      "${sudo[@]}" apt-get update
+      (cd "$tmp" && apt-get download "$FLANN_DEB") || die "apt-get download $FLANN_DEB failed"
+    fi
+    rm -rf "$dest"
+    mkdir -p "$DEPS"
+    dpkg-deb -x "$tmp"/"$FLANN_DEB"_*.deb "$dest.part" && mv "$dest.part" "$dest"
+    rm -rf "$tmp"
+  fi
+  export GSVLOC_FLANN_INCLUDE_DIR="$dest/usr/include"
+}
+
 # Python dependencies are reinstalled only when pyproject.toml or this script change.
 deps_stamp() { cat pyproject.toml scripts/dev.sh | sha256sum | cut -d' ' -f1; }
 
@@ -64,6 +98,7 @@ ensure_venv() {
     "-Cbuild-dir=$BUILD"
     "-Ccmake.define.GSVLOC_BUILD_TESTS=ON"
     "-Ccmake.define.GSVLOC_BUILD_BENCH=ON"
+    "-Ccmake.define.GSVLOC_FLANN_INCLUDE_DIR=$GSVLOC_FLANN_INCLUDE_DIR"
   )
   if [ "$(cat "$stamp_file" 2>/dev/null)" != "$stamp" ]; then
     say "installing Python build and test dependencies into $VENV"
@@ -80,6 +115,7 @@ ensure_venv() {
 
 setup() {
   ensure_system_packages
+  ensure_flann_headers
   ensure_venv
 }
 

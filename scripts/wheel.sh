@@ -24,6 +24,9 @@ CACHE="${GSVLOC_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/gsvloc-wheel}"
 DIST="$ROOT/dist"
 JOBS="$(nproc)"
 MAX_WHEEL_MB=20
+# FLANN's headers: as scripts/dev.sh found them (the system's, or unpacked into .deps/).
+export GSVLOC_FLANN_INCLUDE_DIR="${GSVLOC_FLANN_INCLUDE_DIR:-$ROOT/.deps/flann/usr/include}"
+[ -f "$GSVLOC_FLANN_INCLUDE_DIR/flann/config.h" ] || GSVLOC_FLANN_INCLUDE_DIR=/usr/include
 
 say() { printf '[wheel] %s\n' "$*" >&2; }
 die() { say "error: $*"; exit 1; }
@@ -133,11 +136,14 @@ collect_licenses() {
   local dir="$1" pybind11_dir
   mkdir -p "$dir"
   cp "$OPENCV_PREFIX/share/licenses/LICENSE" "$dir/OpenCV-Apache-2.0.txt"
+  local f
+  for f in "$OPENCV_PREFIX"/share/licenses/opencv4/*; do  # code OpenCV's core carries (Berkeley SoftFloat)
+    cp "$f" "$dir/OpenCV-$(basename "$f")"
+  done
   cp "$CERES_PREFIX/share/licenses/LICENSE" "$dir/Ceres-Solver-BSD-3-Clause.txt"
   cp "$GEOGRAPHICLIB_PREFIX/share/licenses/LICENSE.txt" "$dir/GeographicLib-MIT.txt"
   cp /usr/share/common-licenses/MPL-2.0 "$dir/Eigen-MPL-2.0.txt"
-  cp /usr/share/doc/libflann-dev/copyright "$dir/FLANN-BSD-3-Clause.txt" 2>/dev/null \
-    || cp /usr/share/doc/libflann1.9/copyright "$dir/FLANN-BSD-3-Clause.txt"
+  cp "$GSVLOC_FLANN_INCLUDE_DIR/../share/doc/libflann-dev/copyright" "$dir/FLANN-BSD-3-Clause.txt"
   cp /usr/share/doc/liblz4-1/copyright "$dir/LZ4-BSD-2-Clause.txt"
   cp /usr/share/doc/zlib1g/copyright "$dir/zlib-Zlib.txt"
   pybind11_dir="$("$PY" -c 'import pybind11, pathlib; print(pathlib.Path(pybind11.__file__).parent)')"
