@@ -184,3 +184,5 @@ def test_cli_simulate_photos_procedural(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "is not a folder" in err and "'procedural'" in err
     assert not (tmp_path / "other").exists()
+    assert cli.main(["demo", "--out", str(tmp_path / "demo"), "--photos", str(tmp_path), "-q"]) == 2
+    assert "none of" in capsys.readouterr().err and not (tmp_path / "demo").exists()

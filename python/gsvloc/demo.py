@@ -127,13 +127,13 @@ def run_demo(out_dir: str | os.PathLike = "gsvloc-demo", *, simulation: Simulati
         ValueError: bad options, or a photo folder given that holds no photographs.
     """
     say = log or (lambda line: None)
+    source, _ = texture_source(photo_dir)  # a bad photo folder fails before anything is written
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     simulation = simulation or demo_simulation()
     timings: dict[str, float] = {}
 
     dataset_dir = out / "drive"
-    source, _ = texture_source(photo_dir)
     t0 = time.perf_counter()
     if dataset_dir.exists() and any(dataset_dir.iterdir()) and _reusable_drive(dataset_dir, simulation, source):
         say(f"1/4 reusing the simulated drive in {dataset_dir}")
