@@ -112,8 +112,10 @@ if(GSVLOC_BUILD_PYTHON)
   if(GSVLOC_PORTABLE)
     # Only glibc and libgomp stay shared; the static libraries' symbols stay
     # private, so they cannot clash with another copy (cv2's) in the process.
+    # arc4random (glibc 2.36) is redirected to getrandom: cpp/portable/glibc_compat.cc.
+    target_sources(_core PRIVATE cpp/portable/glibc_compat.cc)
     target_link_options(_core PRIVATE -static-libstdc++ -static-libgcc
-                        LINKER:--exclude-libs,ALL LINKER:--as-needed)
+                        LINKER:--exclude-libs,ALL LINKER:--as-needed LINKER:--wrap=arc4random)
   endif()
   install(TARGETS _core LIBRARY DESTINATION gsvloc)
 endif()

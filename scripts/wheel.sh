@@ -62,8 +62,12 @@ OPENCV_CMAKE=(
   -DOPENCV_GENERATE_PKGCONFIG=OFF -DBUILD_INFO_SKIP_TIMESTAMP=ON -DCV_TRACE=OFF
 )
 CERES_CMAKE=(
-  # miniglog logs errors only, as the development build does by default.
-  -DMINIGLOG=ON -DMINIGLOG_MAX_LOG_LEVEL=-2 -DGFLAGS=OFF
+  # miniglog logs fatal errors only. Ceres' errors reach gsvloc as failed solves
+  # and covariances, which its results report; logging them would also print
+  # messages the development build does not (Eigen's sparse QR calls a rank-
+  # deficient Jacobian, which gsvloc then regularises, an error; SuiteSparse's
+  # a warning).
+  -DMINIGLOG=ON -DMINIGLOG_MAX_LOG_LEVEL=-3 -DGFLAGS=OFF
   -DSUITESPARSE=OFF -DCXSPARSE=OFF -DLAPACK=OFF -DCUDA=OFF -DEIGENSPARSE=ON
   -DBUILD_TESTING=OFF -DBUILD_EXAMPLES=OFF -DBUILD_BENCHMARKS=OFF -DPROVIDE_UNINSTALL_TARGET=OFF
   # Any Eigen header that is not MPL-2.0 stops the build.
@@ -172,7 +176,7 @@ build_wheel() {
       "-Ccmake.define.Ceres_DIR=$CERES_PREFIX/lib/cmake/Ceres"
   raw="$(ls "$work"/raw/gsvloc-*.whl)"
   say "auditwheel: bundling the remaining shared libraries and choosing the manylinux tag"
-  "$PY" -m auditwheel repair --only-plat -w "$work/repaired" "$raw" > "$work/auditwheel.log" 2>&1 \
+  PATH="$(dirname "$PY"):$PATH" "$PY" -m auditwheel repair --only-plat -w "$work/repaired" "$raw" > "$work/auditwheel.log" 2>&1 \
     || { cat "$work/auditwheel.log" >&2; die "auditwheel repair failed"; }
   wheel="$(ls "$work"/repaired/gsvloc-*.whl)"
   # The licence texts go into the wheel's .dist-info/licenses.
@@ -181,7 +185,7 @@ build_wheel() {
   tree="$(ls -d "$work"/unpacked/gsvloc-*)"
   collect_licenses "$(ls -d "$tree"/gsvloc-*.dist-info)/licenses/third_party"
   mkdir -p "$DIST"
-  rm -f "$DIST/$(basename "$wheel")"
+  rm -f "$DIST"/gsvloc-*-manylinux_*.whl
   "$PY" -m wheel pack -d "$DIST" "$tree" > /dev/null
   wheel="$DIST/$(basename "$wheel")"
   check_wheel "$wheel"

@@ -22,7 +22,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PY="${GSVLOC_WHEEL_PYTHON:-$ROOT/.venv/bin/python}"
 CACHE="${GSVLOC_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/gsvloc-wheel}"
-SYSTEM_PYTHON="$(command -v python3)"
+SYSTEM_PYTHON="${GSVLOC_CLEANROOM_PYTHON:-/usr/bin/python3}"  # Debian's, not one on a private path
 LIBDIR=/usr/lib/x86_64-linux-gnu
 
 say() { printf '[wheel-test] %s\n' "$*" >&2; }
@@ -73,10 +73,10 @@ in_room() {
   [ "$(id -u)" -eq 0 ] || unshare_cmd+=(--map-root-user)
   "${unshare_cmd[@]}" -- bash -euo pipefail -c '
     libs="$1"; empty="$2"; shared="$3"; shift 3
-    mount --bind "$libs" /usr/lib/x86_64-linux-gnu
     for d in /usr/local/lib /usr/lib/gcc /usr/lib/python3/dist-packages /opt "$shared"; do
-      [ -d "$d" ] && mount --bind "$empty" "$d"
+      if [ -d "$d" ]; then mount --bind "$empty" "$d"; fi
     done
+    mount --bind "$libs" /usr/lib/x86_64-linux-gnu  # last: mount itself needs libmount
     exec env -i PATH=/usr/bin:/bin HOME="$empty" LANG=C.UTF-8 MPLBACKEND=Agg "$@"
   ' room "$libs" "$WORK/empty" "$(realpath -m "$ROOT/../shared")" "$@"
 }

@@ -25,7 +25,7 @@ PYBIND11_MODULE(_core, m) {
   // Ceres reports recoverable solver events (a rejected LM step, a rank-
   // deficient covariance) as glog warnings; the results carry their own
   // statuses, so only errors reach stderr unless GLOG_minloglevel says else.
-  // (The portable wheel's Ceres uses miniglog, built to log errors only.)
+  // (The portable wheel's Ceres uses miniglog, built to log fatal errors only.)
 #ifndef GSVLOC_CERES_MINIGLOG
   if (std::getenv("GLOG_minloglevel") == nullptr) FLAGS_minloglevel = google::GLOG_ERROR;
 #endif
