@@ -11,10 +11,12 @@
 
 macro(gsvloc_find_opencv)
   find_package(OpenCV 4 QUIET COMPONENTS ${ARGN})
-  if(NOT OpenCV_FOUND)
+  if(OpenCV_FOUND)
+    message(STATUS "OpenCV ${OpenCV_VERSION} (${OpenCV_DIR}): ${OpenCV_LIBS}")
+  else()
     _gsvloc_find_opencv_modules(${ARGN})
+    message(STATUS "OpenCV ${OpenCV_VERSION} (module headers and libraries, no OpenCVConfig.cmake): ${OpenCV_LIBS}")
   endif()
-  message(STATUS "OpenCV ${OpenCV_VERSION}: ${OpenCV_LIBS}")
 endmacro()
 
 function(_gsvloc_find_opencv_modules)

@@ -40,3 +40,12 @@ add_test(NAME FlannVersion.CompileRejectsAnotherVersion
           -x c++ ${PROJECT_SOURCE_DIR}/cpp/src/flann_version.h)
 set_tests_properties(FlannVersion.CompileRejectsAnotherVersion PROPERTIES
   PASS_REGULAR_EXPRESSION "gsvloc needs FLANN 1\\.9\\.x .*found FLANN 1\\.10\\.0")
+
+# The set-up installs only the OpenCV module -dev packages, which have no
+# OpenCVConfig.cmake: cmake/OpenCVModules.cmake then finds headers and libraries.
+add_test(NAME OpenCVModules.FindsTheModulesWithoutOpenCVConfig
+  COMMAND ${CMAKE_COMMAND} -S ${CMAKE_CURRENT_SOURCE_DIR}/opencv_fallback
+          -B ${CMAKE_CURRENT_BINARY_DIR}/opencv_fallback -G ${CMAKE_GENERATOR}
+          -DCMAKE_DISABLE_FIND_PACKAGE_OpenCV=ON -DGSVLOC_SOURCE_DIR=${PROJECT_SOURCE_DIR})
+set_tests_properties(OpenCVModules.FindsTheModulesWithoutOpenCVConfig PROPERTIES
+  PASS_REGULAR_EXPRESSION "OpenCV 4\\.[0-9]+\\.[0-9]+ \\(module headers and libraries, no OpenCVConfig\\.cmake\\): opencv_core;opencv_imgproc;opencv_features2d;opencv_calib3d;opencv_flann")
