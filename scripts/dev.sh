@@ -102,10 +102,35 @@ ensure_venv() {
   )
   if [ "$(cat "$stamp_file" 2>/dev/null)" != "$stamp" ]; then
     say "installing Python build and test dependencies into $VENV"
-    "${pip[@]}" --upgrade "pip>=23"
+    # setuptools 70.1+ builds the dependencies that come only as source (bdist_wheel
+    # without the wheel package) when build isolation is off, as it is here.
+    "${pip[@]}" --upgrade "pip>=23" "setuptools>=70.1"
     "${pip[@]}" "scikit-build-core>=0.10" "pybind11>=2.12"
     say "building gsvloc (C++ core, bindings, tests, benchmarks) in $BUILD"
-    "${pip[@]}" "${build_flags[@]}" -e ".[test,bench,fetch]"
+    "${pip[@]}" "${build_flags[@]}" -e ".[test,bench]"
+    # The fetch extra is streetlevel, which also requires pyequilib and so torch and
+    # the CUDA wheels (about 5 GB) for its Look Around reprojection; gsvloc never
+    # imports that part. The venv takes streetlevel and its other requirements only.
+    local -a fetch
+    mapfile -t fetch < <("$PY" - <<'PYEOF'
+from importlib.metadata import requires
+from packaging.requirements import Requirement
+extra = [r for r in map(Requirement, requires("gsvloc")) if r.marker and r.marker.evaluate({"extra": "fetch"})]
+print(*(f"{r.name}{r.specifier}" for r in extra), sep="\n")
+PYEOF
+)
+    "${pip[@]}" --no-deps "${fetch[@]}"
+    mapfile -t fetch < <("$PY" - "${fetch[@]}" <<'PYEOF'
+import sys
+from importlib.metadata import requires
+from packaging.requirements import Requirement
+for spec in sys.argv[1:]:
+    for r in map(Requirement, requires(Requirement(spec).name) or []):
+        if r.name.lower() != "pyequilib" and (r.marker is None or r.marker.evaluate({"extra": ""})):
+            print(f"{r.name}{r.specifier}")
+PYEOF
+)
+    "${pip[@]}" "${fetch[@]}"
     echo "$stamp" > "$stamp_file"
   else
     say "rebuilding gsvloc in $BUILD"
