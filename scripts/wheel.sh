@@ -124,6 +124,8 @@ build_dep() {
   done
   touch "$prefix/.complete"
   rm -rf "$work"
+  # Builds of this library with other flags or sources are stale now.
+  find "$CACHE" -mindepth 1 -maxdepth 1 -name "$name-*" ! -name "$(basename "$prefix")" -exec rm -rf {} +
   say "$name: built in $((SECONDS - start)) s"
   printf '%s' "$prefix"
 }
