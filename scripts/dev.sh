@@ -119,18 +119,28 @@ extra = [r for r in map(Requirement, requires("gsvloc")) if r.marker and r.marke
 print(*(f"{r.name}{r.specifier}" for r in extra), sep="\n")
 PYEOF
 )
-    "${pip[@]}" --no-deps "${fetch[@]}"
-    mapfile -t fetch < <("$PY" - "${fetch[@]}" <<'PYEOF'
-import sys
-from importlib.metadata import requires
+    # Its wheel is read before anything is installed, so that pip never sees an
+    # installed streetlevel without pyequilib (and says so as an error).
+    local wheels
+    wheels="$(mktemp -d)"
+    "$PY" -m pip download -q --disable-pip-version-check --no-deps --only-binary :all: -d "$wheels" "${fetch[@]}"
+    mapfile -t fetch < <("$PY" - "$wheels"/*.whl <<'PYEOF'
+import sys, zipfile
+from email.parser import Parser
 from packaging.requirements import Requirement
-for spec in sys.argv[1:]:
-    for r in map(Requirement, requires(Requirement(spec).name) or []):
+for wheel in sys.argv[1:]:
+    with zipfile.ZipFile(wheel) as archive:
+        name = next(n for n in archive.namelist() if n.endswith(".dist-info/METADATA"))
+        metadata = Parser().parsestr(archive.read(name).decode())
+    for text in metadata.get_all("Requires-Dist") or []:
+        r = Requirement(text)
         if r.name.lower() != "pyequilib" and (r.marker is None or r.marker.evaluate({"extra": ""})):
             print(f"{r.name}{r.specifier}")
 PYEOF
 )
     "${pip[@]}" "${fetch[@]}"
+    "${pip[@]}" --no-deps "$wheels"/*.whl
+    rm -rf "$wheels"
     echo "$stamp" > "$stamp_file"
   else
     say "rebuilding gsvloc in $BUILD"
