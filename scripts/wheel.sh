@@ -139,7 +139,7 @@ build_deps() {
 
 # The licence texts of everything compiled into the wheel, into DIR.
 collect_licenses() {
-  local dir="$1" pybind11_dir
+  local dir="$1" pybind11_license
   mkdir -p "$dir"
   cp "$OPENCV_PREFIX/share/licenses/LICENSE" "$dir/OpenCV-Apache-2.0.txt"
   local f
@@ -152,10 +152,12 @@ collect_licenses() {
   cp "$GSVLOC_FLANN_INCLUDE_DIR/../share/doc/libflann-dev/copyright" "$dir/FLANN-BSD-3-Clause.txt"
   cp /usr/share/doc/liblz4-1/copyright "$dir/LZ4-BSD-2-Clause.txt"
   cp /usr/share/doc/zlib1g/copyright "$dir/zlib-Zlib.txt"
-  pybind11_dir="$("$PY" -c 'import pybind11, pathlib; print(pathlib.Path(pybind11.__file__).parent)')"
-  find "$pybind11_dir/.." -maxdepth 3 -path '*pybind11*' -name 'LICENSE*' -print -quit \
-    | xargs -I{} cp {} "$dir/pybind11-BSD-3-Clause.txt"
-  [ -s "$dir/pybind11-BSD-3-Clause.txt" ] || die "pybind11's LICENSE not found"
+  pybind11_license="$("$PY" -c '
+from importlib.metadata import distribution
+files = [f for f in distribution("pybind11").files or [] if f.name == "LICENSE"]
+print(files[0].locate() if files else "")')"
+  [ -f "$pybind11_license" ] || die "pybind11's LICENSE not found in its distribution"
+  cp "$pybind11_license" "$dir/pybind11-BSD-3-Clause.txt"
   # libstdc++ and libgcc (linked in) and libgomp (bundled): GPL-3.0 with the
   # GCC Runtime Library Exception, which allows shipping them in any program.
   cp /usr/share/doc/gcc-12-base/copyright "$dir/GCC-runtime-GPL-3.0-with-GCC-exception-3.1.txt"
