@@ -1,5 +1,10 @@
 """Monocular visual odometry: FAST, KLT with a forward-backward check, Nister's 5-point RANSAC, recoverPose.
 
+The RANSAC model, the essential matrix of one minimal sample, is then refined on
+all its inliers: Levenberg-Marquardt on the Sampson distances in pixels, over the
+rotation and the unit translation, re-selecting the inliers until they settle
+(:func:`refine_relative_motion`).
+
 The scale of each step, which one camera cannot observe, comes from another
 source: the norm of the AR (ARKit) translation between the two frames'
 timestamps, interpolated (:func:`translation_norm_between`), as in the paper.
@@ -21,7 +26,7 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc._options import Options, check_number
-from gsvloc.geometry import quat_wxyz_from_rotation, rotation_from_quat_wxyz
+from gsvloc.geometry import exp_so3, quat_wxyz_from_rotation, rotation_from_quat_wxyz, skew
 from gsvloc.io import grey_image
 from gsvloc.types import PoseSeries
 
@@ -44,8 +49,10 @@ class VoOptions(Options):
     klt_window_px: int = 21  # KLT window side
     klt_levels: int = 3  # KLT pyramid levels
     max_fb_error_px: float = 1.0  # forward-backward disagreement of a kept track
-    ransac_threshold_px: float = 1.0  # Sampson distance of a 5-point RANSAC inlier
+    ransac_threshold_px: float = 1.0  # Sampson distance of an inlier, in RANSAC and in the refinement
     confidence: float = 0.999  # RANSAC confidence
+    # rounds of least squares on all inliers, each re-selecting them (0: the RANSAC model as it is)
+    max_refine_rounds: int = 10
     min_inliers: int = 20  # fewer essential-matrix inliers is a failed step
     min_flow_px: float = 0.5  # median track motion below this is "no_motion" (no baseline)
 
@@ -59,6 +66,7 @@ class VoOptions(Options):
         check_number(self, "max_fb_error_px", low=0.0, low_open=True)
         check_number(self, "ransac_threshold_px", low=0.0, low_open=True)
         check_number(self, "confidence", low=0.0, high=1.0, low_open=True, high_open=True)
+        check_number(self, "max_refine_rounds", low=0, integer=True)
         check_number(self, "min_inliers", low=5, integer=True)
         check_number(self, "min_flow_px", low=0.0)
 
@@ -72,7 +80,7 @@ class RelativeMotion:
         rotation: (3, 3) ``cam_b_from_cam_a`` rotation.
         translation_dir: (3,) unit translation of ``cam_b_from_cam_a`` (scale unknown).
         num_tracks: tracks that passed the forward-backward check.
-        num_inliers: essential-matrix inliers that also passed recoverPose's cheirality test.
+        num_inliers: inliers of the (refined) motion that also passed recoverPose's cheirality test.
         median_flow_px: median track motion.
     """
 
@@ -138,9 +146,185 @@ def track(grey_a: np.ndarray, grey_b: np.ndarray, xy_a: np.ndarray, options: VoO
     return kept, xy_b
 
 
+_LM_MAX_ITERATIONS = 30
+
+
+def _rays(xy: np.ndarray, camera: _core.Camera) -> np.ndarray:
+    """(N, 3) normalised homogeneous rays ``((x - cx) / fx, (y - cy) / fy, 1)`` of pixels."""
+    return np.column_stack([(xy[:, 0] - camera.cx) / camera.fx, (xy[:, 1] - camera.cy) / camera.fy,
+                            np.ones(len(xy))])
+
+
+def _sampson(essential: np.ndarray, rays_a: np.ndarray, rays_b: np.ndarray, inv_focal: np.ndarray):
+    """The epipolar residual ``rb^T E ra``, its Sampson denominator in pixels^-2, ``E ra`` and ``E^T rb``."""
+    ea = rays_a @ essential.T
+    eb = rays_b @ essential
+    numerator = np.einsum("ij,ij->i", rays_b, ea)
+    denominator = np.maximum(np.sum((ea[:, :2] * inv_focal) ** 2 + (eb[:, :2] * inv_focal) ** 2, axis=1), 1e-300)
+    return numerator, denominator, ea, eb
+
+
+def sampson_distance_px(rotation: np.ndarray, translation_dir: np.ndarray, xy_a: np.ndarray, xy_b: np.ndarray,
+                        camera: _core.Camera) -> np.ndarray:
+    """Signed Sampson distances, in pixels, of tracks to the epipolar geometry of a motion.
+
+    Convention:
+        ``rotation`` and ``translation_dir`` of ``cam_b_from_cam_a``; ``xy_a``, ``xy_b``
+        (N, 2) pixels; the distance is the first-order distance of ``(xy_a, xy_b)``
+        to the nearest pair that satisfies ``rb^T [t]x R ra = 0`` (as OpenCV's RANSAC
+        scores essential matrices), with each axis scaled by its own focal length.
+    """
+    inv_focal = np.array([1.0 / camera.fx, 1.0 / camera.fy])
+    numerator, denominator, _, _ = _sampson(skew(translation_dir) @ rotation, _rays(xy_a, camera),
+                                            _rays(xy_b, camera), inv_focal)
+    return numerator / np.sqrt(denominator)
+
+
+def _tangent_basis(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors orthogonal to the unit vector ``t`` and to each other."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    b1 = np.cross(t, helper)
+    b1 /= np.linalg.norm(b1)
+    return b1, np.cross(t, b1)
+
+
+def _least_squares(rotation: np.ndarray, t: np.ndarray, rays_a: np.ndarray, rays_b: np.ndarray,
+                   inv_focal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt on the Sampson distances over ``R <- exp(w) R`` and ``t <- normalise(t + B d)``."""
+
+    def residuals(r: np.ndarray, t: np.ndarray) -> np.ndarray:
+        numerator, denominator, _, _ = _sampson(skew(t) @ r, rays_a, rays_b, inv_focal)
+        return numerator / np.sqrt(denominator)
+
+    outer = (rays_b[:, :, None] * rays_a[:, None, :]).reshape(-1, 9)  # rb ra^T, so that rb^T G ra = outer . G
+
+    def linearise(r: np.ndarray, t: np.ndarray):
+        numerator, denominator, ea, eb = _sampson(skew(t) @ r, rays_a, rays_b, inv_focal)
+        root = np.sqrt(denominator)
+        basis = _tangent_basis(t)
+        # dE of each parameter: [t]x [e_k]x R for the rotation, [b_j]x R for the translation.
+        generators = np.stack([skew(t) @ skew(axis) @ r for axis in np.eye(3)] + [skew(b) @ r for b in basis])
+        d_numerator = outer @ generators.reshape(5, 9).T  # (N, 5)
+        n = len(rays_a)
+        ga = (rays_a @ generators[:, :2, :].reshape(10, 3).T).reshape(n, 5, 2)  # the first two of G ra
+        gb = (rays_b @ generators[:, :, :2].transpose(1, 0, 2).reshape(3, 10)).reshape(n, 5, 2)  # of G^T rb
+        w2 = inv_focal ** 2
+        d_denominator = 2.0 * (np.sum(ga * (ea[:, None, :2] * w2), axis=2)
+                               + np.sum(gb * (eb[:, None, :2] * w2), axis=2))
+        jacobian = d_numerator / root[:, None] - 0.5 * (numerator / (denominator * root))[:, None] * d_denominator
+        return numerator / root, jacobian, basis
+
+    residual, jacobian, basis = linearise(rotation, t)
+    cost = float(residual @ residual)
+    damping = 1e-3
+    for _ in range(_LM_MAX_ITERATIONS):
+        normal = jacobian.T @ jacobian
+        gradient = jacobian.T @ residual
+        try:
+            step = -np.linalg.solve(normal + damping * np.diag(np.diag(normal) + 1e-12), gradient)
+        except np.linalg.LinAlgError:
+            break
+        r_new = exp_so3(step[:3]) @ rotation
+        t_new = t + basis[0] * step[3] + basis[1] * step[4]
+        t_new /= np.linalg.norm(t_new)
+        residual_new = residuals(r_new, t_new)
+        cost_new = float(residual_new @ residual_new)
+        if cost_new < cost:
+            converged = cost - cost_new <= 1e-10 * cost
+            rotation, t, cost = r_new, t_new, cost_new
+            damping = max(damping / 10.0, 1e-12)
+            if converged:
+                break
+            residual, jacobian, basis = linearise(rotation, t)
+        else:
+            damping *= 10.0
+            if damping > 1e12:
+                break
+    return rotation, t
+
+
+def refine_relative_motion(rotation: np.ndarray, translation_dir: np.ndarray, xy_a: np.ndarray, xy_b: np.ndarray,
+                           camera: _core.Camera, max_error_px: float = 1.0, max_rounds: int = 10
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Refine a relative motion on all its inliers: least squares on the Sampson distances.
+
+    Each round selects the tracks within ``max_error_px`` of the current motion and
+    minimises the sum of their squared Sampson distances (Levenberg-Marquardt over the
+    rotation and the unit translation, 5 degrees of freedom); rounds stop when the
+    inliers no longer change. RANSAC's model comes from one minimal sample of 5 tracks:
+    this is the step that makes every inlier count.
+
+    Args:
+        rotation, translation_dir: the starting ``cam_b_from_cam_a`` (e.g. RANSAC's).
+        xy_a, xy_b: (N, 2) pixels of the tracks in images a and b.
+        camera: the pinhole intrinsics.
+        max_error_px: Sampson distance of an inlier, pixels.
+        max_rounds: at most this many rounds (0: none).
+
+    Returns:
+        ``(rotation, translation_dir, inliers)``: the refined motion (a unit translation)
+        and the (N,) bool mask of its inliers. The start comes back unchanged when it
+        scores better than the refined motion (the truncated squared Sampson distances
+        of all tracks, RANSAC's MSAC score), or has fewer than 5 inliers.
+
+    Raises:
+        ValueError: a rotation that is not 3x3, a translation that is not a non-zero
+            3-vector, tracks that are not two (N, 2) arrays of the same N (all finite),
+            a threshold that is not positive or a negative number of rounds.
+
+    Convention:
+        ``cam_b_from_cam_a``: ``p_b = R p_a + t``, OpenCV camera axes; pixels as
+        :func:`sampson_distance_px` measures them; float64 results.
+    """
+    r = np.asarray(rotation, np.float64)
+    t = np.asarray(translation_dir, np.float64)
+    xy_a, xy_b = np.asarray(xy_a, np.float64), np.asarray(xy_b, np.float64)
+    if r.shape != (3, 3) or not np.all(np.isfinite(r)):
+        raise ValueError(f"refine_relative_motion: rotation must be a finite 3x3 matrix (got shape {r.shape})")
+    if t.shape != (3,) or not np.all(np.isfinite(t)) or not np.linalg.norm(t) > 0:
+        raise ValueError(f"refine_relative_motion: translation_dir must be a finite non-zero 3-vector (got {t!r})")
+    if xy_a.ndim != 2 or xy_a.shape[1:] != (2,) or xy_b.shape != xy_a.shape or not (
+            np.all(np.isfinite(xy_a)) and np.all(np.isfinite(xy_b))):
+        raise ValueError(f"refine_relative_motion: xy_a and xy_b must be finite (N, 2) arrays of the same N "
+                         f"(got {xy_a.shape} and {xy_b.shape})")
+    if not max_error_px > 0 or int(max_rounds) != max_rounds or max_rounds < 0:
+        raise ValueError(f"refine_relative_motion: max_error_px must be > 0 and max_rounds an integer >= 0 "
+                         f"(got {max_error_px!r} and {max_rounds!r})")
+    inv_focal = np.array([1.0 / camera.fx, 1.0 / camera.fy])
+    rays_a, rays_b = _rays(xy_a, camera), _rays(xy_b, camera)
+    threshold2 = max_error_px ** 2
+
+    def squared_px(r: np.ndarray, t: np.ndarray) -> np.ndarray:
+        numerator, denominator, _, _ = _sampson(skew(t) @ r, rays_a, rays_b, inv_focal)
+        return numerator ** 2 / denominator
+
+    t = t / np.linalg.norm(t)
+    start = (r, t)
+    d2 = squared_px(r, t)
+    start_score = float(np.sum(np.minimum(d2, threshold2)))
+    inliers = d2 <= threshold2
+    start_inliers = inliers
+    for _ in range(max_rounds):
+        if np.count_nonzero(inliers) < 5:
+            break
+        r, t = _least_squares(r, t, rays_a[inliers], rays_b[inliers], inv_focal)
+        d2 = squared_px(r, t)
+        selected = d2 <= threshold2
+        if np.array_equal(selected, inliers):
+            break
+        inliers = selected
+    if not float(np.sum(np.minimum(d2, threshold2))) <= start_score:
+        return start[0], start[1], start_inliers
+    return r, t, inliers
+
+
 def motion_from_tracks(xy_a: np.ndarray, xy_b: np.ndarray, camera: _core.Camera, options: VoOptions
                        ) -> tuple[RelativeMotion, np.ndarray]:
-    """Nister 5-point RANSAC (OpenCV) and recoverPose on tracked points: (motion, inlier mask)."""
+    """Nister 5-point RANSAC (OpenCV), its refinement on all inliers and recoverPose: (motion, inlier mask).
+
+    The inliers are those of the refined motion that recoverPose's cheirality test
+    puts in front of both cameras, within 50 baselines.
+    """
     eye, zero = np.eye(3), np.zeros(3)
     n = len(xy_a)
     flow = float(np.median(np.linalg.norm(xy_b - xy_a, axis=1))) if n else 0.0
@@ -153,12 +337,18 @@ def motion_from_tracks(xy_a: np.ndarray, xy_b: np.ndarray, camera: _core.Camera,
     if flow < options.min_flow_px:
         return result("no_motion")
     k = camera.K
-    e, mask = cv2.findEssentialMat(xy_a.astype(np.float64), xy_b.astype(np.float64), k, cv2.RANSAC,
-                                   options.confidence, options.ransac_threshold_px)
+    pa, pb = xy_a.astype(np.float64), xy_b.astype(np.float64)
+    e, mask = cv2.findEssentialMat(pa, pb, k, cv2.RANSAC, options.confidence, options.ransac_threshold_px)
     if e is None or e.shape != (3, 3) or mask is None:
         return result("degenerate_geometry")
-    count, r, t, pose_mask = cv2.recoverPose(e, xy_a.astype(np.float64), xy_b.astype(np.float64), k,
-                                             mask=mask.copy())
+    count, r, t, pose_mask = cv2.recoverPose(e, pa, pb, k, mask=mask.copy())
+    finite = np.all(np.isfinite(r)) and np.all(np.isfinite(t)) and np.linalg.norm(t) > 0
+    if options.max_refine_rounds > 0 and count >= options.min_inliers and finite:
+        r, t, refined = refine_relative_motion(r, t.reshape(3), pa, pb, camera, options.ransac_threshold_px,
+                                               options.max_refine_rounds)
+        # The refined essential matrix's pose in front of the cameras (recoverPose picks it among the four).
+        count, r, t, pose_mask = cv2.recoverPose(skew(t) @ r, pa, pb, k,
+                                                 mask=refined.astype(np.uint8).reshape(-1, 1))
     inlier = pose_mask.reshape(-1) > 0
     if count < options.min_inliers:
         return result("too_few_inliers", inliers=int(count), mask=inlier)
@@ -173,7 +363,8 @@ def relative_motion(image_a: np.ndarray, image_b: np.ndarray, camera: _core.Came
     """The camera motion from image a to image b.
 
     FAST corners in a, KLT tracks into b with a forward-backward check, Nister's
-    5-point RANSAC essential matrix (OpenCV) and recoverPose.
+    5-point RANSAC essential matrix (OpenCV), its refinement on all inliers
+    (:func:`refine_relative_motion`) and recoverPose's cheirality test.
 
     Args:
         image_a, image_b: uint8 images (grey, BGR or BGRA) of the camera's size.
@@ -356,5 +547,6 @@ def poses_from_steps(steps: list[VoStep], frame: str = "vo") -> PoseSeries:
 
 
 __all__ = ["RelativeMotion", "VO_STATUSES", "VisualOdometry", "VoOptions", "VoStep", "detect_corners",
-           "interpolate_poses", "motion_from_tracks", "poses_from_steps", "relative_motion",
-           "rotation_from_quat_wxyz", "track", "translation_norm_between"]
+           "interpolate_poses", "motion_from_tracks", "poses_from_steps", "refine_relative_motion",
+           "relative_motion", "rotation_from_quat_wxyz", "sampson_distance_px", "track",
+           "translation_norm_between"]
