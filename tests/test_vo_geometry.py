@@ -1,7 +1,8 @@
-"""VO geometry on synthetic tracks: the Sampson distance and the refinement on all inliers."""
+"""VO geometry on synthetic tracks: the Sampson distance, the refinement on all inliers, corners in low contrast."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -125,3 +126,16 @@ def test_refined_motion_is_more_accurate_than_ransacs_minimal_sample():
     assert np.median(direction_err[10]) < 0.7 * np.median(direction_err[0])
     assert np.median(rotation_err[10]) < np.median(rotation_err[0])
     assert max(direction_err[10]) < 1.5
+
+
+def test_corners_reach_low_contrast_cells():
+    # Left half: a texture at a tenth of the contrast of the right half (asphalt in shade beside a lit facade).
+    rng = np.random.default_rng(2)
+    texture = cv2.GaussianBlur(rng.normal(0.0, 1.0, (480, 640)), (0, 0), 1.5)
+    contrast = np.where(np.arange(640) < 320, 4.0, 40.0)  # grey levels (standard deviation)
+    image = np.clip(128.0 + texture / texture.std() * contrast, 0, 255).astype(np.uint8)
+    options = vo.VoOptions()
+    corners = vo.detect_corners(image, options)
+    assert 0.9 * options.max_corners <= len(corners) <= options.max_corners
+    # Each grid cell keeps its strongest corners: the dim half holds its share (a FAST threshold of 20 finds none).
+    assert np.count_nonzero(corners[:, 0] < 320) >= 0.4 * len(corners)

@@ -3,7 +3,9 @@
 The RANSAC model, the essential matrix of one minimal sample, is then refined on
 all its inliers: Levenberg-Marquardt on the Sampson distances in pixels, over the
 rotation and the unit translation, re-selecting the inliers until they settle
-(:func:`refine_relative_motion`).
+(:func:`refine_relative_motion`). Corners are FAST corners above a low intensity
+threshold, the strongest of each cell of a grid, so that low-contrast parts of the
+image (asphalt, shaded walls) hold tracks too.
 
 The scale of each step, which one camera cannot observe, comes from another
 source: the norm of the AR (ARKit) translation between the two frames'
@@ -43,7 +45,9 @@ class VoOptions(Options):
     """
 
     max_corners: int = 2000  # FAST corners kept per detection (strongest, spread over a grid)
-    fast_threshold: int = 20  # FAST intensity threshold
+    # FAST intensity threshold: only a floor, since each grid cell keeps its strongest corners; low, so that
+    # low-contrast cells hold corners too (the forward-backward check drops those that do not track)
+    fast_threshold: int = 3
     grid: int = 8  # detection grid cells per side; each keeps max_corners / grid^2 corners
     min_tracks: int = 300  # re-detect when fewer tracks survive
     klt_window_px: int = 21  # KLT window side
