@@ -39,16 +39,50 @@ def angle_deg(r: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
 
 
-@pytest.mark.parametrize("camera,a,b", [("image_0", 12, 13), ("image_2", 12, 13), ("image_2", 12, 14)])
-def test_relative_motion_matches_kitti_ground_truth(truth, camera, a, b):
-    motion = vo.relative_motion(image(camera, a), image(camera, b), CAMERA)
+def direction_error_deg(t: np.ndarray, t_truth: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(t @ t_truth / (np.linalg.norm(t) * np.linalg.norm(t_truth)), -1, 1))))
+
+
+def plain_opencv_recipe(image_a: np.ndarray, image_b: np.ndarray):
+    """What a user writes first: FAST and KLT with OpenCV's defaults, 5-point RANSAC (0.999, 1 px), recoverPose."""
+    grey_a, grey_b = (cv2.cvtColor(i, cv2.COLOR_BGR2GRAY) if i.ndim == 3 else i for i in (image_a, image_b))
+    p0 = cv2.KeyPoint_convert(cv2.FastFeatureDetector.create().detect(grey_a)).reshape(-1, 1, 2).astype(np.float32)
+    p1, status, _ = cv2.calcOpticalFlowPyrLK(grey_a, grey_b, p0, None)
+    tracked = status.reshape(-1) == 1
+    a, b = p0.reshape(-1, 2)[tracked].astype(np.float64), p1.reshape(-1, 2)[tracked].astype(np.float64)
+    e, mask = cv2.findEssentialMat(a, b, CAMERA.K, method=cv2.RANSAC, prob=0.999, threshold=1.0)
+    _, r, t, _ = cv2.recoverPose(e, a, b, CAMERA.K, mask=mask)
+    return r, t.reshape(3)
+
+
+# Every pair of the shared KITTI frames: consecutive frames of both cameras and the 2-frame gap.
+KITTI_PAIRS = [("image_0", 12, 13), ("image_2", 12, 13), ("image_2", 13, 14), ("image_2", 12, 14)]
+
+
+@pytest.mark.parametrize("camera,a,b", KITTI_PAIRS)
+def test_relative_motion_meets_the_vo_limits_on_every_kitti_pair(truth, camera, a, b):
+    image_a, image_b = image(camera, a), image(camera, b)
+    motion = vo.relative_motion(image_a, image_b, CAMERA)
     assert motion.status == "ok"
     r, t = cam_b_from_cam_a(truth, a, b)
-    assert angle_deg(motion.rotation.T @ r) < 0.2
-    direction_err = np.degrees(np.arccos(np.clip(motion.translation_dir @ t / np.linalg.norm(t), -1, 1)))
-    assert direction_err < 2.0
+    rotation_err, direction_err = angle_deg(motion.rotation.T @ r), direction_error_deg(motion.translation_dir, t)
+    assert rotation_err < 0.1
+    assert direction_err < 0.8
+    # At least as good as the plain recipe on the translation direction, the error that VO gets wrong.
+    r_plain, t_plain = plain_opencv_recipe(image_a, image_b)
+    plain_direction_err = direction_error_deg(t_plain, t)
+    assert direction_err <= plain_direction_err, (direction_err, plain_direction_err)
     assert np.linalg.norm(motion.translation_dir) == pytest.approx(1.0)
     assert motion.num_inliers >= 100 and motion.num_inliers <= motion.num_tracks
+
+
+def test_the_two_kitti_cameras_agree_with_each_other(truth):
+    # The grey and the colour camera see the same motion 12 -> 13 through different sensors: their estimates agree
+    # far better than either agrees with the ground truth (GNSS/INS, about 1 cm over the 1.19 m step).
+    grey = vo.relative_motion(image("image_0", 12), image("image_0", 13), CAMERA)
+    colour = vo.relative_motion(image("image_2", 12), image("image_2", 13), CAMERA)
+    assert angle_deg(grey.rotation.T @ colour.rotation) < 0.02
+    assert direction_error_deg(grey.translation_dir, colour.translation_dir) < 0.2
 
 
 def test_sequence_with_ar_scale_follows_the_ground_truth(truth):
