@@ -1,7 +1,9 @@
-"""Procedural facades, the simulator's textures without photographs: determinism, shape, features, the fallback."""
+"""Procedural facades, the simulator's textures without photographs: determinism, shape, features, the fallback;
+the street scene they stand in, which goes on past both ends of the route."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from pathlib import Path
@@ -17,8 +19,9 @@ from gsvloc.dataset import Dataset
 from gsvloc.demo import _reusable_drive
 from gsvloc.sim.facades import MAX_SIDE_PX, PX_PER_M, facade_px_per_m, procedural_facade
 from gsvloc.sim.simulate import SimulationOptions, simulate
-from gsvloc.sim.trajectory import RouteOptions
-from gsvloc.sim.world import PHOTO_DIR_ENV, PROCEDURAL, WorldOptions, build_world, texture_source, window_bay
+from gsvloc.sim.trajectory import RouteOptions, drive, make_route
+from gsvloc.sim.world import (MARKING_LIFT_M, PHOTO_DIR_ENV, PROCEDURAL, WorldOptions, build_world, street_extensions,
+                              texture_source, window_bay)
 
 pytestmark = [pytest.mark.unit]
 
@@ -115,6 +118,88 @@ def test_a_world_without_photographs_has_procedural_facades():
     assert again.facades == world.facades and again.scene.num_quads == world.scene.num_quads
     with pytest.raises(ValueError, match="build_world: photos must hold at least one photograph"):
         build_world(STREET, np.random.default_rng(3), [], options)
+
+
+def ground_under(scene, points_xy: np.ndarray) -> np.ndarray:
+    """Height of the first surface under each (N, 2) point, seen from 1 m up (m)."""
+    origins = np.column_stack([points_xy, np.ones(len(points_xy))])
+    distance, _ = scene.intersect(origins, np.tile([0.0, 0.0, -1.0], (len(points_xy), 1)))
+    return 1.0 - distance
+
+
+@pytest.mark.parametrize("extension_m", [80.0, 25.0])
+def test_the_street_goes_on_past_both_ends_of_the_route(extension_m):
+    options = WorldOptions(photo_facade_fraction=0.0, street_extension_m=extension_m)  # window grids: quick to draw
+    world = build_world(STREET, np.random.default_rng(3), None, options)
+    before, after = world.extensions
+    np.testing.assert_allclose(before[[0, -1]], [[0.0, 0.0], [-extension_m, 0.0]], atol=1e-9)
+    np.testing.assert_allclose(after[[0, -1]], [[120.0, 0.0], [120.0 + extension_m, 0.0]], atol=1e-9)
+    # Road and sidewalks (above the ground) reach extension_m past each end, and no further.
+    half_width_m = options.road_width_m / 2 + options.sidewalk_width_m - 0.5
+    for y in (0.0, half_width_m, -half_width_m):
+        x = np.concatenate([np.linspace(-extension_m + 0.5, -0.5, 20), np.linspace(120.5, 119.5 + extension_m, 20)])
+        paved = ground_under(world.scene, np.column_stack([x, np.full_like(x, y)]))
+        assert np.all((paved > 0.004) & (paved <= MARKING_LIFT_M + 1e-6)), y
+        beyond = ground_under(world.scene, np.array([[-extension_m - 1.0, y], [121.0 + extension_m, y]]))
+        np.testing.assert_allclose(beyond, 0.0, atol=1e-9)
+    # The centre line goes on, dash after dash.
+    x = np.arange(120.0, 120.0 + extension_m - 8.0, 0.25)
+    marked = ground_under(world.scene, np.column_stack([x, np.zeros_like(x)])) > MARKING_LIFT_M - 1e-6
+    assert 0.2 < marked.mean() < 0.6
+    # Buildings line both continuations on both sides, up to about their ends; the route's are kept.
+    for part, lo, hi in (("before_start", -extension_m - 24.0, 0.0), ("after_end", 120.0, 120.0 + extension_m + 24.0)):
+        fronts = [f for f in world.facades if f["part"] == part]
+        for y_sign in (-1.0, 1.0):
+            xs = [x for f in fronts if np.sign(f["left"][1]) == y_sign for x in (f["left"][0], f["right"][0])]
+            assert xs and lo <= min(xs) and max(xs) <= hi, (part, y_sign)
+            assert max(xs) - min(xs) > extension_m - 30.0, (part, y_sign)
+        assert all(options.road_width_m / 2 + options.sidewalk_width_m <= abs(f["left"][1]) for f in fronts)
+    alone = build_world(STREET, np.random.default_rng(3), None, dataclasses.replace(options, street_extension_m=0.0))
+    assert alone.extensions == [] and {f["part"] for f in alone.facades} == {"route"}
+    assert [f for f in world.facades if f["part"] == "route"] == alone.facades
+    np.testing.assert_allclose(ground_under(alone.scene, np.array([[121.0, 0.0], [-1.0, 0.0]])), 0.0, atol=1e-9)
+    with pytest.raises(ValueError, match="WorldOptions: street_extension_m must be >= 0"):
+        WorldOptions(street_extension_m=-1.0).check()
+
+
+def test_street_extensions_follow_the_end_tangents():
+    bend = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 1.0], [2.0, 3.0]])
+    before, after = street_extensions(bend, 10.0, spacing_m=2.0)
+    assert len(before) == len(after) == 6
+    np.testing.assert_allclose(before[-1], [-10.0 / np.sqrt(2), -10.0 / np.sqrt(2)])
+    np.testing.assert_allclose(after[-1], [2.0, 13.0])
+    with pytest.raises(ValueError, match="street_extensions: polyline_enu must be"):
+        street_extensions(bend[:1], 10.0)
+
+
+def feature_counts(options: WorldOptions) -> dict[str, int]:
+    """SIFT features of 160 x 120 frames of a short simulated drive: at its start looking back, in its middle and
+    at its end looking ahead."""
+    rng = np.random.default_rng(11)
+    route_options = RouteOptions(length_m=84.0)
+    route = make_route(route_options, rng)
+    trajectory = drive(route, route_options, rng)
+    world = build_world(route.polyline_enu, np.random.default_rng(12), None, options, stop_s=list(route.stop_s))
+    state = trajectory.state_at(np.array([0.0, trajectory.duration_s / 2, trajectory.duration_s]))
+    camera_enu = state.position_enu + state.enu_from_body() @ np.array([1.0, 0.0, -1.3])  # as simulate()
+    camera = gsvloc.Camera.from_fov(60.0, 160, 120)
+    counts = {}
+    for i, (name, turn_deg) in enumerate((("start, looking back", 180.0), ("middle", 0.0), ("end", 0.0))):
+        enu_from_cam = gsvloc.enu_from_virtual_cam((state.heading_deg[i] + turn_deg) % 360.0, -2.0, 0.0)
+        image = world.scene.render_pinhole(camera, enu_from_cam, camera_enu[i])
+        counts[name] = len(gsvloc.extract_features(image))
+    return counts
+
+
+def test_the_first_and_last_frames_look_down_a_street():
+    """At either end of the drive the camera sees a street as in its middle, not the void past the route."""
+    counts = feature_counts(WorldOptions())
+    for name in ("start, looking back", "end"):
+        assert counts[name] >= max(20, 0.3 * counts["middle"]), counts
+    # Without the street's continuations the ends are empty: the measure tells the two apart.
+    bare = feature_counts(WorldOptions(street_extension_m=0.0))
+    for name in ("start, looking back", "end"):
+        assert bare[name] < 0.1 * bare["middle"], bare
 
 
 @pytest.fixture

@@ -17,6 +17,7 @@ from gsvloc import cli
 from gsvloc.dataset import Dataset
 from gsvloc.sim.simulate import SimulationOptions, simulate
 from gsvloc.sim.trajectory import RouteOptions
+from gsvloc.sim.world import distance_to_polyline
 
 from conftest import SHARED_DATA
 
@@ -132,6 +133,30 @@ def test_frames_and_panoramas_agree_geometrically(small_drive):
         # heading error of 2 deg must be clearly worse.
         assert good > 0.9, (frame, good)
         assert wrong < good - 0.1, (frame, good, wrong)
+
+
+def test_the_street_goes_on_past_the_route_but_the_route_does_not(small_drive):
+    """The scene continues past both ends (the last frame sees a street); the route's polyline, the ground truth
+    and the panoramas stay on the route."""
+    report, ds = small_drive
+    lead_m = SMALL.camera_forward_m
+    enu = ds.enu_origin.to_enu(ds.polyline[:, 0], ds.polyline[:, 1])[:, :2]
+    length_m = np.sum(np.linalg.norm(np.diff(enu, axis=0), axis=1))
+    assert report.length_m - 0.05 <= length_m <= report.length_m + lead_m + 0.05  # the camera may lead the car
+    gt = ds.ground_truth
+    cam = ds.enu_origin.to_enu(gt.lat_deg, gt.lon_deg, gt.alt_m)[:, :2]
+    assert distance_to_polyline(cam, enu).max() < lead_m + 0.01
+    truth = ds.panoramas_truth.records
+    p_enu = ds.enu_origin.to_enu([r.lat_deg for r in truth], [r.lon_deg for r in truth])[:, :2]
+    assert distance_to_polyline(p_enu, enu).max() <= SMALL.pano_lateral_offset_m + 0.01
+    # The street's continuations start at the route's ends and reach street_extension_m past them.
+    extension_m = SMALL.world.street_extension_m
+    for street in report.world.extensions:
+        assert distance_to_polyline(street[:1], enu)[0] < 0.01
+        assert np.linalg.norm(street[-1] - street[0]) == pytest.approx(extension_m)
+        assert distance_to_polyline(street[-1:], enu)[0] > extension_m - lead_m - 0.05
+    features = [len(gsvloc.extract_features(ds.frame_image(i))) for i in range(ds.num_frames)]
+    assert features[-1] >= max(20, 0.3 * np.median(features)), features
 
 
 def test_bad_options():

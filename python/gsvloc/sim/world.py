@@ -16,6 +16,10 @@ Facade textures come in two kinds, and both are always present:
 
 :func:`texture_source` says which kind of unique facade a simulation uses.
 
+The street goes on straight past both ends of the route
+(``WorldOptions.street_extension_m``), so that the first and last frames of a
+drive look down a street as anywhere else in a city.
+
 Convention:
     Local ENU metres (x east, y north, z up), ground at z = 0. The route is a
     dense (M, 2) polyline of the road's centreline. Textures are BGR uint8.
@@ -66,7 +70,10 @@ class WorldOptions:
     road_piece_m: float = 2.0  # length of the rectangles that pave the road
     dash_length_m: float = 3.0  # centre-line dashes
     dash_gap_m: float = 5.0
-    ground_margin_m: float = 150.0  # ground extends this far past the route
+    ground_margin_m: float = 150.0  # ground extends this far past the route (and past the street's continuations)
+    # the street (road, markings, sidewalks, buildings) goes on straight past each end of the route this far, so
+    # that a camera at an end looks down a street, not into the void; scenery only (no route, no panoramas); 0: none
+    street_extension_m: float = 80.0
 
     def check(self) -> None:
         for name in ("road_width_m", "sidewalk_width_m", "road_piece_m", "dash_length_m", "dash_gap_m",
@@ -80,8 +87,9 @@ class WorldOptions:
         for name in ("gap_probability", "photo_facade_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"WorldOptions: {name} must be in [0, 1] (got {getattr(self, name)})")
-        if self.setback_max_m < 0:
-            raise ValueError(f"WorldOptions: setback_max_m must be >= 0 (got {self.setback_max_m})")
+        for name in ("setback_max_m", "street_extension_m"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"WorldOptions: {name} must be >= 0 (got {getattr(self, name)})")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -92,7 +100,10 @@ class World:
     """A built scene and what the simulator needs to know about it."""
 
     scene: _core.Scene
-    facades: list[dict] = field(default_factory=list)  # per front facade: corners, texture kind
+    # per front facade: corners, texture kind, part of the street ("route", "before_start", "after_end")
+    facades: list[dict] = field(default_factory=list)
+    # the street's straight continuations past the route's ends (street_extensions: before, after), or none
+    extensions: list[np.ndarray] = field(default_factory=list)
     texture_source: str = "photos"  # of the unique facades: "photos" or "procedural" (TEXTURE_SOURCES)
     num_photo_textures: int = 0
     num_procedural_textures: int = 0
@@ -293,53 +304,50 @@ def _road_pieces(s: np.ndarray, tangent: np.ndarray, piece_m: float, max_turn_de
     return pieces
 
 
-def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list[np.ndarray] | None,
-                options: WorldOptions = WorldOptions(), stop_s: Iterable[float] = ()) -> World:
-    """Builds the street scene along the (M, 2) ENU polyline of the road centreline.
+def street_extensions(polyline_enu: np.ndarray, length_m: float,
+                      spacing_m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The street's straight continuations past both ends of a route.
 
     Args:
-        polyline_enu: dense road centreline (at most a few metres between vertices).
-        rng: random generator; the scene is a function of its state.
-        photos: real photographs (BGR) to crop the unique facades' textures from (at
-            least one), or None to draw them (:func:`gsvloc.sim.facades.procedural_facade`).
-        options: street layout.
-        stop_s: arc lengths of stops: each gets a crosswalk and a stop line.
+        polyline_enu: (M, 2) road centreline of the route, M >= 2.
+        length_m: how far each continuation reaches (>= 0).
+        spacing_m: at most this far between the vertices of each continuation.
+
+    Returns:
+        (before, after): (N, 2) polylines, each from the route's end vertex outwards:
+        ``before`` back along the start's tangent, from the first vertex; ``after`` straight
+        on along the end's tangent, from the last vertex.
+
+    Convention:
+        ENU metres (east, north), as the route.
     """
-    options.check()
-    if photos is not None and not photos:
-        raise ValueError("build_world: photos must hold at least one photograph (or be None for procedural facades)")
     poly = np.asarray(polyline_enu, dtype=np.float64)
-    scene = _core.Scene()
-    world = World(scene=scene, texture_source="photos" if photos is not None else PROCEDURAL)
-    sun = np.array([0.5, -0.6, 0.62])
-    sun /= np.linalg.norm(sun)
+    if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 2:
+        raise ValueError(f"street_extensions: polyline_enu must be (M, 2) with M >= 2 (got shape {poly.shape})")
+    if not length_m >= 0:
+        raise ValueError(f"street_extensions: length_m must be >= 0 (got {length_m})")
+    u = np.linspace(0.0, length_m, max(2, int(np.ceil(length_m / spacing_m)) + 1))[:, None]
+    out = []
+    for end, inner in ((poly[0], poly[1]), (poly[-1], poly[-2])):
+        direction = end - inner
+        out.append(end + u * direction / np.linalg.norm(direction))
+    return out[0], out[1]
 
-    def shade(normal_xy) -> float:
-        n = np.array([normal_xy[0], normal_xy[1], 0.0])
-        return float(0.65 + 0.45 * max(0.0, n @ sun))
 
-    tex_asphalt = scene.add_texture(asphalt(rng))
-    tex_paving = scene.add_texture(paving(rng))
-    tex_grass = scene.add_texture(grass(rng))
-    tex_white = scene.add_texture(plain((235, 235, 235)))
-    tex_side = [scene.add_texture(plain(rng.uniform(80, 200, 3))) for _ in range(4)]
+def _pave(scene: _core.Scene, poly: np.ndarray, options: WorldOptions, tex_asphalt: int, tex_paving: int,
+          first_parity: int = 0) -> int:
+    """Road and sidewalks along the (M, 2) polyline; returns the number of pieces.
 
-    # Ground under everything.
-    lo = poly.min(axis=0) - options.ground_margin_m
-    hi = poly.max(axis=0) + options.ground_margin_m
-    size = hi - lo
-    scene.add_quad([lo[0], lo[1], 0.0], [size[0], 0, 0], [0, size[1], 0], tex_grass,
-                   repeat_u=size[0] / 4.0, repeat_v=size[1] / 4.0)
-
-    s, tangent, normal = polyline_frames(poly)
-    length = s[-1]
+    In a turn each piece is lengthened so that its outer corners overlap the next piece's;
+    alternate pieces sit a millimetre apart so the overlaps do not fight (the first piece's
+    height is that of parity ``first_parity``, so that a street joined to another end to end
+    alternates across the joint too).
+    """
+    s, tangent, _ = polyline_frames(poly)
     half_road = options.road_width_m / 2
-
-    # Road and sidewalks in short pieces along the curve. In a turn each piece is
-    # lengthened so that its outer corners overlap the next piece's; alternate
-    # pieces sit a millimetre apart so the overlaps do not fight.
     outer = half_road + options.sidewalk_width_m
-    for k, (s0, s1) in enumerate(_road_pieces(s, tangent, options.road_piece_m)):
+    pieces = _road_pieces(s, tangent, options.road_piece_m)
+    for k, (s0, s1) in enumerate(pieces):
         mid = 0.5 * (s0 + s1)
         t0, t1 = _interp([s0, s1], s, tangent)
         turn = np.arccos(np.clip(t0 @ t1 / (np.linalg.norm(t0) * np.linalg.norm(t1)), -1.0, 1.0))
@@ -348,7 +356,7 @@ def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list
         t /= np.linalg.norm(t)
         n = np.array([-t[1], t[0]])
         start = _interp([mid], s, poly)[0] - t * piece / 2
-        lift = ROAD_LIFT_M + 0.001 * (k % 2)
+        lift = ROAD_LIFT_M + 0.001 * ((k + first_parity) % 2)
         eu = np.array([t[0], t[1], 0.0]) * piece
         scene.add_quad(np.append(start - n * half_road, lift), eu, np.append(n * options.road_width_m, 0.0),
                        tex_asphalt, repeat_u=piece / 4.0, repeat_v=options.road_width_m / 4.0)
@@ -357,37 +365,63 @@ def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list
             origin = near_edge if side > 0 else near_edge - n * options.sidewalk_width_m
             scene.add_quad(np.append(origin, lift + 0.002), eu, np.append(n * options.sidewalk_width_m, 0.0),
                            tex_paving, repeat_u=piece / 1.0, repeat_v=options.sidewalk_width_m / 1.0)
+    return len(pieces)
 
-    # Centre-line dashes and the edge lines.
-    period = options.dash_length_m + options.dash_gap_m
-    for s0 in np.arange(2.0, length - options.dash_length_m, period):
-        c = _interp([s0], s, poly)[0]
-        t = _interp([s0], s, tangent)[0]
-        t /= np.linalg.norm(t)
-        n = np.array([-t[1], t[0]])
-        origin = np.append(c - n * 0.075, MARKING_LIFT_M)
-        scene.add_quad(origin, np.append(t * options.dash_length_m, 0.0), np.append(n * 0.15, 0.0), tex_white)
-    # Crosswalk and stop line at each stop.
-    for stop in stop_s:
-        c = _interp([stop], s, poly)[0]
-        t = _interp([stop], s, tangent)[0]
-        t /= np.linalg.norm(t)
-        n = np.array([-t[1], t[0]])
-        line = c - n * half_road
-        scene.add_quad(np.append(line, MARKING_LIFT_M), np.append(t * 0.4, 0.0), np.append(n * half_road, 0.0),
-                       tex_white)
-        for k in range(int(options.road_width_m / 1.0)):
-            stripe = c + t * 1.5 + n * (-half_road + 0.1 + k * 1.0)
-            scene.add_quad(np.append(stripe, MARKING_LIFT_M), np.append(t * 3.0, 0.0), np.append(n * 0.5, 0.0),
-                           tex_white)
 
-    # Buildings on both sides.
-    clearance = half_road + options.sidewalk_width_m
-    for side in (-1.0, 1.0):
-        s_cursor = rng.uniform(0.0, 5.0)
+def _add_dash(scene: _core.Scene, centre: np.ndarray, t: np.ndarray, options: WorldOptions, tex_white: int) -> None:
+    """One centre-line dash from ``centre`` along the unit tangent ``t``."""
+    n = np.array([-t[1], t[0]])
+    origin = np.append(centre - n * 0.075, MARKING_LIFT_M)
+    scene.add_quad(origin, np.append(t * options.dash_length_m, 0.0), np.append(n * 0.15, 0.0), tex_white)
+
+
+def _add_buildings(scene: _core.Scene, world: World, poly: np.ndarray, rng: np.random.Generator,
+                   photos: list[np.ndarray] | None, options: WorldOptions, tex_side: list[int], sun: np.ndarray,
+                   part: str, start_s: tuple[float, float] | None = None,
+                   also_clear_of: Iterable[np.ndarray] = ()) -> tuple[float, float]:
+    """Buildings on both sides of the (M, 2) polyline, one after another along it.
+
+    Args:
+        scene, world: what the buildings are added to (``world.facades`` gets each front facade).
+        poly: the road centreline the buildings front onto.
+        rng: draws the layout and the textures.
+        photos: as :func:`build_world`.
+        options: street layout.
+        tex_side: textures for the side walls.
+        sun: unit ENU vector towards the sun (shading).
+        part: recorded with each facade ("route", "before_start", "after_end").
+        start_s: per side (right, left of travel) the arc length after which the first
+            frontage may begin (then after a gap uniform in [0, 2] m); None: uniform in [0, 5] m.
+        also_clear_of: other road centrelines a building must keep clear of. A building too
+            close to one is left out after its textures are drawn, so that it does not change
+            the random numbers the buildings after it draw.
+
+    Returns:
+        Per side (right, left of travel), the arc length where the frontage of the last
+        building whose middle lies on the polyline ends (its lot, built or empty), or the
+        start when there is none.
+    """
+
+    def shade(normal_xy) -> float:
+        normal = np.array([normal_xy[0], normal_xy[1], 0.0])
+        return float(0.65 + 0.45 * max(0.0, normal @ sun))
+
+    s, tangent, _ = polyline_frames(poly)
+    length = s[-1]
+    others = list(also_clear_of)
+    clearance = options.road_width_m / 2 + options.sidewalk_width_m
+    reach = []
+    for index, side in enumerate((-1.0, 1.0)):
+        if start_s is None:
+            s_cursor = rng.uniform(0.0, 5.0)
+        else:
+            s_cursor = start_s[index] + rng.uniform(0.0, 2.0)
+        side_reach = s_cursor
         while s_cursor < length:
             frontage = rng.uniform(*options.building_width_m)
             s_mid = s_cursor + frontage / 2
+            if s_mid < length:
+                side_reach = s_cursor + frontage
             s_cursor += frontage + rng.uniform(0.0, 2.0)
             if s_mid >= length or rng.random() < options.gap_probability:
                 continue
@@ -406,37 +440,151 @@ def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list
                                            for i in range(4)])
             if distance_to_polyline(edge_samples, poly).min() < clearance - 0.01:
                 continue  # would stand on the road elsewhere (inside of a turn)
+            keep = all(distance_to_polyline(edge_samples, other).min() >= clearance - 0.01 for other in others)
             # Front facade, facing the road; edge_u runs left to right seen from the road.
             left, right = (b, a) if side > 0 else (a, b)
             eu = np.append(right - left, 0.0)
             ev = np.array([0.0, 0.0, height])
             facing = -n
+            image: np.ndarray | None = None  # a procedural facade is drawn once the building is kept
             if rng.random() < options.photo_facade_fraction:  # a unique facade
                 if photos is None:
                     # Its own generator: the layout of the street does not depend on how a facade is drawn.
                     facade_rng = np.random.default_rng(int(rng.integers(2**63)))
-                    image = procedural_facade(facade_rng, frontage, height, facade_px_per_m(frontage, height))
-                    world.num_procedural_textures += 1
                     kind = PROCEDURAL
                 else:
                     image = photo_crop(photos, rng, frontage / height)
-                    world.num_photo_textures += 1
                     kind = "photo"
-                tex = scene.add_texture(image)
                 repeat_u = repeat_v = 1.0
             else:
-                bay, bay_w, floor_h = window_bay(rng)
-                tex = scene.add_texture(bay)
-                world.num_window_textures += 1
+                image, bay_w, floor_h = window_bay(rng)
                 repeat_u = max(1.0, round(frontage / bay_w))
                 repeat_v = max(1.0, round(height / floor_h))
                 kind = "windows"
+            side_tex = tex_side[rng.integers(len(tex_side))]
+            if not keep:
+                continue  # would stand on another street
+            if image is None:
+                image = procedural_facade(facade_rng, frontage, height, facade_px_per_m(frontage, height))
+            if kind == PROCEDURAL:
+                world.num_procedural_textures += 1
+            elif kind == "photo":
+                world.num_photo_textures += 1
+            else:
+                world.num_window_textures += 1
+            tex = scene.add_texture(image)
             scene.add_quad(np.append(left, 0.0), eu, ev, tex, repeat_u=repeat_u, repeat_v=repeat_v,
                            shade=shade(facing))
             # Side walls (plain, shaded), seen at the building's ends.
-            side_tex = tex_side[rng.integers(len(tex_side))]
             for corner, normal_dir in ((a, -t), (b, t)):
                 scene.add_quad(np.append(corner, 0.0), np.append(n * depth, 0.0), ev, side_tex,
                                repeat_u=depth / 4.0, repeat_v=height / 4.0, shade=shade(normal_dir))
-            world.facades.append({"kind": kind, "left": left.tolist(), "right": right.tolist(), "height_m": height})
+            world.facades.append({"kind": kind, "left": left.tolist(), "right": right.tolist(), "height_m": height,
+                                  "part": part})
+        reach.append(side_reach)
+    return reach[0], reach[1]
+
+
+def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list[np.ndarray] | None,
+                options: WorldOptions = WorldOptions(), stop_s: Iterable[float] = ()) -> World:
+    """Builds the street scene along the (M, 2) ENU polyline of the road centreline.
+
+    The street goes on straight past both ends of the route for
+    ``options.street_extension_m`` (:func:`street_extensions`), with road, markings,
+    sidewalks and buildings as along the route, so that a camera at either end still
+    looks down a street. That scenery comes from a generator of its own, drawn from
+    ``rng`` after the route's, so the scene along the route does not depend on it.
+
+    Args:
+        polyline_enu: dense road centreline (at most a few metres between vertices).
+        rng: random generator; the scene is a function of its state.
+        photos: real photographs (BGR) to crop the unique facades' textures from (at
+            least one), or None to draw them (:func:`gsvloc.sim.facades.procedural_facade`).
+        options: street layout.
+        stop_s: arc lengths of stops: each gets a crosswalk and a stop line.
+
+    Returns:
+        The scene; ``World.extensions`` holds the continuations' centrelines.
+    """
+    options.check()
+    if photos is not None and not photos:
+        raise ValueError("build_world: photos must hold at least one photograph (or be None for procedural facades)")
+    poly = np.asarray(polyline_enu, dtype=np.float64)
+    scene = _core.Scene()
+    world = World(scene=scene, texture_source="photos" if photos is not None else PROCEDURAL)
+    sun = np.array([0.5, -0.6, 0.62])
+    sun /= np.linalg.norm(sun)
+    before, after = street_extensions(poly, options.street_extension_m)
+    if options.street_extension_m > 0:
+        world.extensions = [before, after]
+
+    tex_asphalt = scene.add_texture(asphalt(rng))
+    tex_paving = scene.add_texture(paving(rng))
+    tex_grass = scene.add_texture(grass(rng))
+    tex_white = scene.add_texture(plain((235, 235, 235)))
+    tex_side = [scene.add_texture(plain(rng.uniform(80, 200, 3))) for _ in range(4)]
+
+    # Ground under everything: ground_margin_m past the route, grown in whole texture
+    # tiles (4 m) where the street's continuations reach further.
+    lo = poly.min(axis=0) - options.ground_margin_m
+    hi = poly.max(axis=0) + options.ground_margin_m
+    streets = np.concatenate([poly, before, after])
+    lo -= 4.0 * np.ceil(np.maximum(lo - (streets.min(axis=0) - options.ground_margin_m), 0.0) / 4.0)
+    hi = np.maximum(hi, streets.max(axis=0) + options.ground_margin_m)
+    size = hi - lo
+    scene.add_quad([lo[0], lo[1], 0.0], [size[0], 0, 0], [0, size[1], 0], tex_grass,
+                   repeat_u=size[0] / 4.0, repeat_v=size[1] / 4.0)
+
+    s, tangent, _ = polyline_frames(poly)
+    length = s[-1]
+    half_road = options.road_width_m / 2
+
+    num_pieces = _pave(scene, poly, options, tex_asphalt, tex_paving)
+
+    # Centre-line dashes.
+    period = options.dash_length_m + options.dash_gap_m
+    dash_s = np.arange(2.0, length - options.dash_length_m, period)
+    for s0 in dash_s:
+        t = _interp([s0], s, tangent)[0]
+        _add_dash(scene, _interp([s0], s, poly)[0], t / np.linalg.norm(t), options, tex_white)
+    # Crosswalk and stop line at each stop.
+    for stop in stop_s:
+        c = _interp([stop], s, poly)[0]
+        t = _interp([stop], s, tangent)[0]
+        t /= np.linalg.norm(t)
+        n = np.array([-t[1], t[0]])
+        line = c - n * half_road
+        scene.add_quad(np.append(line, MARKING_LIFT_M), np.append(t * 0.4, 0.0), np.append(n * half_road, 0.0),
+                       tex_white)
+        for k in range(int(options.road_width_m / 1.0)):
+            stripe = c + t * 1.5 + n * (-half_road + 0.1 + k * 1.0)
+            scene.add_quad(np.append(stripe, MARKING_LIFT_M), np.append(t * 3.0, 0.0), np.append(n * 0.5, 0.0),
+                           tex_white)
+
+    # Buildings on both sides (none where a continuation of the street would run through them).
+    reach_s = _add_buildings(scene, world, poly, rng, photos, options, tex_side, sun, "route",
+                             also_clear_of=world.extensions)
+
+    # The street's continuations, from generators of their own.
+    streams = np.random.SeedSequence(int(rng.integers(2**63))).spawn(2)
+    if options.street_extension_m <= 0:
+        return world
+    # Alternate the road pieces' heights across each joint with the route's end piece.
+    _pave(scene, before, options, tex_asphalt, tex_paving, first_parity=1)
+    _pave(scene, after, options, tex_asphalt, tex_paving, first_parity=num_pieces % 2)
+    # Dashes carry on the route's rhythm: backwards from its first, on from its last. Each
+    # continuation is straight; a dash at u covers [u, u + dash_length_m] outwards from the joint.
+    extension_m = options.street_extension_m
+    first_dash_m = (period - 2.0 - options.dash_length_m, (dash_s[-1] + period if len(dash_s) else 2.0) - length)
+    for street, u0 in zip((before, after), first_dash_m):
+        t = (street[-1] - street[0]) / extension_m
+        for u in np.arange(u0, extension_m - options.dash_length_m, period):
+            _add_dash(scene, street[0] + t * u, t, options, tex_white)
+    # Buildings: before the start from the first vertex on; after the end from where the
+    # route's last lots end on each side.
+    after_start = tuple(max(0.0, r - length) for r in reach_s)
+    for street, others, stream, part, start in ((before, (poly, after), streams[0], "before_start", (0.0, 0.0)),
+                                                (after, (poly, before), streams[1], "after_end", after_start)):
+        _add_buildings(scene, world, street, np.random.default_rng(stream), photos, options, tex_side, sun, part,
+                       start_s=start, also_clear_of=others)
     return world
