@@ -149,6 +149,10 @@ def test_the_street_goes_on_past_the_route_but_the_route_does_not(small_drive):
     truth = ds.panoramas_truth.records
     p_enu = ds.enu_origin.to_enu([r.lat_deg for r in truth], [r.lon_deg for r in truth])[:, :2]
     assert distance_to_polyline(p_enu, enu).max() <= SMALL.pano_lateral_offset_m + 0.01
+    # The polyline is the camera's path: it carries on by the camera's lead past the route's end, so the truth
+    # lies on it to the last frame (a turn's chord aside), and a perfect estimate has no error by its metric.
+    assert distance_to_polyline(cam, enu).max() < 0.1
+    assert distance_to_polyline(cam[-1:], enu)[0] < 0.01
     # The street's continuations start at the route's ends and reach street_extension_m past them.
     extension_m = SMALL.world.street_extension_m
     for street in report.world.extensions:

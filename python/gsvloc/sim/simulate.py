@@ -146,6 +146,31 @@ def _progress(total: int, desc: str, enabled: bool) -> Progress:
     return Progress(total, desc, "img", enabled=enabled)
 
 
+def camera_polyline(route_enu: np.ndarray, camera_forward_m: float) -> np.ndarray:
+    """The ground-truth polyline of the camera: the route, carried on past its end by the camera's lead.
+
+    The vehicle's reference point drives the route from end to end; a camera
+    ``camera_forward_m`` ahead of it starts on the route and ends that far beyond its
+    last vertex (a camera behind it starts before the first). The polyline covers
+    both, so the truth itself is on it.
+
+    Args:
+        route_enu: (M, 2) or (M, 3) route vertices, ENU metres, M >= 2.
+        camera_forward_m: the camera's lead along the vehicle's forward axis, metres.
+
+    Returns:
+        (M or M + 1, 2) vertices, east/north.
+    """
+    route = np.asarray(route_enu, float)[:, :2]
+    if camera_forward_m == 0 or len(route) < 2:
+        return route.copy()
+    if camera_forward_m > 0:
+        tangent = route[-1] - route[-2]
+        return np.vstack([route, route[-1] + camera_forward_m * tangent / np.linalg.norm(tangent)])
+    tangent = route[1] - route[0]
+    return np.vstack([route[0] + camera_forward_m * tangent / np.linalg.norm(tangent), route])
+
+
 def simulate(out_dir: str | os.PathLike[str], options: SimulationOptions = SimulationOptions(), *,
              progress: bool = True, photo_dir: str | os.PathLike[str] | None = None,
              log: Callable[[str], None] | None = None) -> SimulationReport:
@@ -292,7 +317,7 @@ def simulate(out_dir: str | os.PathLike[str], options: SimulationOptions = Simul
     clat, clon, calt = frame.to_geodetic(cam_enu)
     writer.write_ground_truth(GeoPoses(np.arange(len(t_frames)), t_frames, clat, clon, calt, cam_heading, cam_pitch,
                                        cam_roll))
-    plat, plon, _ = frame.to_geodetic(route.polyline_enu)
+    plat, plon, _ = frame.to_geodetic(camera_polyline(route.polyline_enu, options.camera_forward_m))
     writer.write_polyline(np.column_stack([plat, plon]))
 
     t0 = time.perf_counter()
