@@ -24,7 +24,7 @@ from gsvloc.fusion.health import divergence
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2, propagate
 from gsvloc.fusion.state import DIM, initial_covariance
-from gsvloc.fusion.update import UpdateReport, gated_update, update_position_fix
+from gsvloc.fusion.update import Measurement, UpdateReport, gated_update, update_position_fix
 from gsvloc.geometry import ENU_FROM_NED, enu_from_body, quat_wxyz_from_rotation
 
 
@@ -117,41 +117,57 @@ class InsEkf:
 
     # ------------------------------------------------------------------ updates
 
+    def update(self, measurement: Measurement, *, position_fix: bool = False) -> UpdateReport:
+        """Gate and apply one linearised measurement; every ``update_*`` method goes through here.
+
+        Args:
+            measurement: a model of :mod:`gsvloc.fusion.measurements`, linearised at this state.
+            position_fix: a position fix, with the reset after repeated rejections
+                (:func:`gsvloc.fusion.update.update_position_fix`); else
+                :func:`gsvloc.fusion.update.gated_update`.
+
+        Returns:
+            The update's report (also appended to :attr:`reports`).
+        """
+        if position_fix:
+            return update_position_fix(self, measurement)
+        return gated_update(self, measurement)
+
     def update_position(self, position_m, covariance_m2, kind: str = "gps") -> UpdateReport:
         """A position fix (GNSS, or a street-view fix's centre) with its (3, 3) or (2, 2) ENU covariance."""
-        return update_position_fix(self, measurements.position(self, position_m, covariance_m2, kind))
+        return self.update(measurements.position(self, position_m, covariance_m2, kind), position_fix=True)
 
     def update_gps(self, position_m, horizontal_accuracy_m: float, latency_s: float = 0.0) -> UpdateReport:
         """A GNSS fix: ENU position with its 1-sigma horizontal accuracy (vertical: a multiple of it).
 
         ``latency_s``: the fix was logged this long after the time it is the position of.
         """
-        return update_position_fix(self, measurements.gnss_position(self, position_m, horizontal_accuracy_m,
-                                                                    latency_s))
+        return self.update(measurements.gnss_position(self, position_m, horizontal_accuracy_m, latency_s),
+                           position_fix=True)
 
     def update_heading(self, heading_deg: float, sigma_deg: float, kind: str = "heading") -> UpdateReport:
         """The heading of the body x axis (e.g. from a street-view fix and the camera mount)."""
-        return gated_update(self, measurements.heading(self, heading_deg, sigma_deg, kind))
+        return self.update(measurements.heading(self, heading_deg, sigma_deg, kind))
 
     def update_body_velocity(self, velocity_body_m_s, sigma_m_s, kind: str) -> UpdateReport:
         """Velocity in body axes (e.g. speed along x; zero lateral and vertical): ``z = R^T v``."""
-        return gated_update(self, measurements.body_velocity(self, velocity_body_m_s, sigma_m_s, kind))
+        return self.update(measurements.body_velocity(self, velocity_body_m_s, sigma_m_s, kind))
 
     def update_speed(self, speed_m_s: float) -> UpdateReport:
         """Vehicle speed (CAN) along the body x axis, with zero lateral/vertical velocity when enabled."""
-        return gated_update(self, measurements.speed(self, speed_m_s))
+        return self.update(measurements.speed(self, speed_m_s))
 
     def update_nonholonomic(self) -> UpdateReport:
         """A car does not slide sideways or jump: zero lateral and vertical body velocity."""
-        return gated_update(self, measurements.nonholonomic(self))
+        return self.update(measurements.nonholonomic(self))
 
     def update_zero_velocity(self, sigma_m_s: float) -> UpdateReport:
         """A standstill: zero velocity on every body axis."""
-        return gated_update(self, measurements.zero_velocity(self, sigma_m_s))
+        return self.update(measurements.zero_velocity(self, sigma_m_s))
 
     def update_vo_velocity(self, velocity_device_m_s, sigma_m_s: float, sigma_fraction: float) -> UpdateReport:
         """A VO velocity in device axes (:func:`gsvloc.fusion.measurements.vo_device_velocity`)."""
-        return gated_update(self, measurements.vo_velocity(self, velocity_device_m_s, sigma_m_s, sigma_fraction))
+        return self.update(measurements.vo_velocity(self, velocity_device_m_s, sigma_m_s, sigma_fraction))
 
     def update_streetview(self, camera_enu, enu_from_cam, covariance_m2, cam_from_device, cam_in_device, *,
                           use_altitude: bool = True, heading_sigma_deg: float = 0.0) -> UpdateReport:
@@ -171,10 +187,10 @@ class InsEkf:
         """
         device, enu_from_device = measurements.device_pose_of_camera(camera_enu, enu_from_cam, cam_from_device,
                                                                     cam_in_device)
-        report = update_position_fix(self, measurements.streetview_position(self, device, covariance_m2,
-                                                                            use_altitude))
+        report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude),
+                             position_fix=True)
         if report.accepted and heading_sigma_deg > 0:
-            gated_update(self, measurements.streetview_heading(self, enu_from_device, heading_sigma_deg))
+            self.update(measurements.streetview_heading(self, enu_from_device, heading_sigma_deg))
         return report
 
 
