@@ -9,7 +9,8 @@ import pytest
 
 import gsvloc
 from gsvloc import fusion
-from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY
+from gsvloc.fusion import heading_search
+from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, ATTITUDE_UP, DIM, GYRO_BIAS, POSITION, VELOCITY, heading_sigma_deg
 from gsvloc.geometry import exp_so3, heading_deg_of
 
 from conftest import SHARED_DATA, shared_file
@@ -216,10 +217,13 @@ def _log_so3(r: np.ndarray) -> np.ndarray:
     return angle / (2.0 * math.sin(angle)) * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
 
 
-def test_filter_is_consistent_on_simulated_drives():
-    """NEES over Monte Carlo runs of simulated drives, with the filter's noise model equal to the simulator's."""
-    from scipy.stats import chi2
+def _monte_carlo_nees(init_heading_sigma_deg: float, search: bool, runs: int = 10) -> np.ndarray:
+    """(epochs, 5) NEES of attitude, position, velocity, navigation and full state at each GNSS update, run mean.
 
+    Simulated drives with the filter's noise model equal to the simulator's; each run's start error
+    is drawn from the start covariance. ``search``: the filter is a :class:`fusion.HeadingSearch`
+    about the erroneous start.
+    """
     from gsvloc.sim import sensors, trajectory
 
     frame = gsvloc.LocalFrame(25.0, 121.5, 10.0)
@@ -234,10 +238,8 @@ def test_filter_is_consistent_on_simulated_drives():
         accel_bias_walk_m_s3_sqrt_hz=imu_options.accel_bias_walk_m_s3_sqrt_hz,
         init_gyro_bias_sigma_rad_s=imu_options.gyro_bias_sigma_rad_s,
         init_accel_bias_sigma_m_s2=imu_options.accel_bias_sigma_m_s2,
-        # A start within the linear range: from 10 deg the full-state NEES reaches about 19 for 15.
-        init_heading_sigma_deg=2.0,
+        init_heading_sigma_deg=init_heading_sigma_deg,
         vertical_sigma_factor=3.0, nonholonomic_sigma_m_s=0.0, gate_probability=1.0, max_rejections=0)
-    runs = 10
     nees = []  # per run: (epochs, [attitude, position, velocity, navigation, full]) at each GNSS update
     for seed in range(runs):
         rng = np.random.default_rng(seed)
@@ -253,6 +255,8 @@ def test_filter_is_consistent_on_simulated_drives():
                             truth.position_enu[0] - dx[POSITION], truth.velocity_enu[0] - dx[VELOCITY],
                             imu_truth.gyro_bias_rad_s[0] - dx[GYRO_BIAS], imu_truth.accel_bias_m_s2[0] - dx[ACCEL_BIAS],
                             covariance=p0.copy())
+        if search:
+            ekf = fusion.HeadingSearch.start(ekf)
         fixes = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m)
         g, run = 1, []
         for k in range(1, len(imu.t_s)):
@@ -268,12 +272,169 @@ def test_filter_is_consistent_on_simulated_drives():
                 run.append([e[b] @ np.linalg.solve(c[b, b], e[b]) for b in (ATTITUDE, POSITION, VELOCITY)]
                            + [e[NAVIGATION] @ np.linalg.solve(c[NAVIGATION, NAVIGATION], e[NAVIGATION]),
                               e @ np.linalg.solve(c, e)])
+        if search:
+            assert ekf.result is not None, "the heading search never collapsed"
         nees.append(np.array(run))
     epochs = min(len(r) for r in nees)
-    average = np.stack([r[:epochs] for r in nees]).mean(axis=0)  # (epochs, 5), averaged over the runs
+    return np.stack([r[:epochs] for r in nees]).mean(axis=0)  # (epochs, 5), averaged over the runs
+
+
+@pytest.mark.parametrize(("init_heading_sigma_deg", "search"), [
+    (2.0, False),  # a start within the linear range
+    (10.0, True),  # beyond it, with the heading searched
+    # Beyond it without the search: the full-state NEES averages about 19 for 15, outside the band for 40 % of
+    # the epochs. Kept to show that the checks tell a consistent filter from this one.
+    pytest.param(10.0, False, marks=pytest.mark.xfail(raises=AssertionError, strict=True,
+                                                      reason="a 10 deg heading start is beyond the linear range")),
+], ids=["2deg", "10deg_searched", "10deg_not_searched"])
+def test_filter_is_consistent_on_simulated_drives(init_heading_sigma_deg, search):
+    """NEES over Monte Carlo runs of simulated drives, with the filter's noise model equal to the simulator's."""
+    from scipy.stats import chi2
+
+    runs = 10
+    average = _monte_carlo_nees(init_heading_sigma_deg, search, runs)
     for column, dof in enumerate((3, 3, 3, 9, 15)):
         low, high = chi2.ppf([0.005, 0.995], runs * dof) / runs
         inside = np.mean((average[:, column] >= low) & (average[:, column] <= high))
         assert inside >= 0.9, (column, inside, average[:, column])
         # Over all epochs: not overconfident (that breaks the gates) by more than 15 %, nor conservative by 25 %.
         assert 0.75 < average[:, column].mean() / dof < 1.15, (column, average[:, column].mean())
+
+
+# ------------------------------------------------------------------ heading search at the start
+
+
+def test_heading_search_spans_three_sigmas_with_hypotheses_in_the_linear_range():
+    options = fusion.InsOptions()
+    offsets, sigma = heading_search.heading_offsets_deg(10.0, options)
+    np.testing.assert_allclose(offsets, np.arange(-30.0, 31.0, 6.0))
+    assert sigma == pytest.approx(6.0 / math.sqrt(12.0))  # within the linear range (a 2 deg start is consistent)
+    circle, _ = heading_search.heading_offsets_deg(90.0, options)  # +-270 deg: the whole circle, once
+    assert circle[0] == -180.0 and circle[-1] == 174.0 and np.allclose(np.diff(circle), 6.0)
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.array([0.0, 10.0, 0.0]), 350.0, options=options)
+    bank = fusion.HeadingSearch.start(ekf)
+    headings = [heading_deg_of(h.rotation) for h in bank.hypotheses]
+    np.testing.assert_allclose(headings, (350.0 + offsets) % 360.0, atol=1e-9)
+    assert bank.weights.sum() == pytest.approx(1.0) and np.argmax(bank.weights) == 5
+    # The bank as a whole is as uncertain as the start: the mixture of the hypotheses has its heading sigma.
+    assert heading_sigma_deg(bank.covariance) == pytest.approx(10.0, rel=0.02)
+    np.testing.assert_allclose(np.delete(np.diag(bank.covariance), ATTITUDE_UP),
+                               np.delete(np.diag(ekf.covariance), ATTITUDE_UP), rtol=1e-9)
+    with pytest.raises(ValueError, match="read-only"):
+        bank.covariance[0, 0] = 1.0
+    with pytest.raises(ValueError, match="must be above the hypotheses'"):
+        fusion.HeadingSearch.start(fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0,
+                                                       options=fusion.InsOptions(init_heading_sigma_deg=1.0,
+                                                                                 heading_search_span_sigmas=4.0)))
+
+
+def test_predicting_hypotheses_together_equals_predicting_each():
+    rng = np.random.default_rng(3)
+    filters = []
+    for heading in (0.0, 40.0, 200.0):
+        ekf = fusion.InsEkf.start(0.0, rng.normal(size=3), rng.normal(size=3), heading)
+        ekf.gyro_bias_rad_s, ekf.accel_bias_m_s2 = rng.normal(0.0, 1e-3, 3), rng.normal(0.0, 0.05, 3)
+        filters.append(ekf)
+    alone = [heading_search._copy_filter(f) for f in filters]
+    t, used = 0.0, []
+    for k in range(300):
+        gyro_a, gyro_b = rng.normal(0.0, 0.2, (2, 3))
+        accel_a, accel_b = np.array([0.5, 0.2, -9.8]) + rng.normal(0.0, 0.5, (2, 3))
+        if k == 100:
+            gyro_b = np.array([np.nan, 0.0, 0.0])  # refused: each filter coasts on its own
+        t += 0.35 if k % 60 == 59 else 0.01  # a gap bridged in sub-steps
+        used.append(heading_search.predict_together(filters, t, gyro_a, gyro_b, accel_a, accel_b))
+        for f in alone:
+            f.predict(t, gyro_a, gyro_b, accel_a, accel_b)
+    assert used.count(False) == 1
+    for together, f in zip(filters, alone):
+        assert together.t_s == f.t_s and together.num_imu_refused == f.num_imu_refused == 1
+        for name in ("rotation", "position_m", "velocity_m_s", "covariance"):
+            np.testing.assert_allclose(getattr(together, name), getattr(f, name), rtol=1e-10, atol=1e-10,
+                                       err_msg=name)
+
+
+def test_every_update_reaches_every_hypothesis_and_reports_once():
+    # Every update an InsEkf offers, the bank offers (a new measurement model must be added to both).
+    updates = {name for name in vars(fusion.InsEkf) if name.startswith("update_")}
+    assert updates <= set(vars(fusion.HeadingSearch)), updates - set(vars(fusion.HeadingSearch))
+    options = fusion.InsOptions(gate_probability=1.0)  # nothing gated out
+    mount = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])  # cam_from_device: camera z forward
+    calls = {
+        "update_position": (np.array([1.0, 2.0, 0.0]), np.eye(3)),
+        "update_gps": (np.array([1.0, 2.0, 0.0]), 3.0),
+        "update_heading": (3.0, 1.0),
+        "update_body_velocity": ([10.0, 0.0, 0.0], [0.5, 0.3, 0.3], "can"),
+        "update_speed": (10.0,),
+        "update_nonholonomic": (),
+        "update_zero_velocity": (0.5,),
+        "update_vo_velocity": (np.array([10.0, 0.1, 0.0]), 0.3, 0.05),
+        "update_streetview": (np.array([1.0, 2.0, 1.5]), fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3),
+                                                                           2.0).rotation @ mount.T,
+                              np.eye(3), mount, np.zeros(3)),
+    }
+    assert set(calls) == updates
+    for name, args in calls.items():
+        kwargs = {"heading_sigma_deg": 1.0} if name == "update_streetview" else {}
+        plain = fusion.InsEkf.start(0.0, np.zeros(3), np.array([0.0, 10.0, 0.0]), 0.0, options=options)
+        bank = fusion.HeadingSearch.start(heading_search._copy_filter(plain))  # the bank takes its start's reports
+        before = [h.covariance.copy() for h in bank.hypotheses]
+        report = getattr(bank, name)(*args, **kwargs)
+        getattr(plain, name)(*args, **kwargs)
+        assert report.accepted, name
+        changed = [not np.array_equal(b, h.covariance) for b, h in zip(before, bank.hypotheses)]
+        assert all(changed) or bank.result is not None, (name, changed)
+        assert bank.reports is not plain.reports
+        assert [r.kind for r in bank.reports] == [r.kind for r in plain.reports], name  # not once per hypothesis
+        assert bank.reports[0] is report
+
+
+def _drive_with_course(seed: int, course_offset_deg: float):
+    """A simulated 400 m drive: IMU, phone GNSS and a course whose bearing is ``course_offset_deg`` off the truth."""
+    from gsvloc.sim import sensors, trajectory
+
+    frame = gsvloc.LocalFrame(25.0, 121.5, 10.0)
+    rng = np.random.default_rng(seed)
+    route_options = trajectory.RouteOptions(length_m=400.0, num_stops=0)
+    drive = trajectory.drive(trajectory.make_route(route_options, rng), route_options, rng)
+    imu, _ = sensors.simulate_imu(drive, sensors.ImuOptions(), rng)
+    gps, _ = sensors.simulate_gps(drive, frame, sensors.GpsOptions(), rng, antenna_frd_m=(0.0, 0.0, 0.0))
+    truth = drive.state_at(gps.t_s)
+    course = gsvloc.types.GnssCourse(gps.t_s.copy(), np.hypot(truth.velocity_enu[:, 0], truth.velocity_enu[:, 1]),
+                                     (truth.heading_deg + course_offset_deg) % 360.0)
+    return drive, imu, gps, course, frame
+
+
+@pytest.mark.parametrize("course_offset_deg", [20.0, -20.0])
+def test_the_runner_finds_a_heading_20_deg_off_with_one_report_per_update(course_offset_deg):
+    drive, imu, gps, course, frame = _drive_with_course(0, course_offset_deg)
+    runner = fusion.InsRunner(imu, gps, frame, course=course)  # the default 10 deg start sigma is searched
+    plain = fusion.InsRunner(imu, gps, frame, course=course, options=fusion.InsOptions(heading_search_above_deg=0.0))
+    assert runner.searching_heading and not plain.searching_heading
+    for t in [*np.arange(runner.t_start, runner.t_end, 0.1)[1:], runner.t_end]:  # both stopped at the same times
+        runner.advance(t)
+        plain.advance(t)
+    (result,) = runner.heading_searches
+    assert isinstance(runner.ekf, fusion.InsEkf) and result.reason in ("weight", "agreement"), result
+    # The kept hypothesis is the one nearest the course's error (6 deg apart), its heading within a few degrees.
+    assert abs(result.offset_deg + course_offset_deg) <= 3.0, result
+    truth = float(drive.state_at(np.array([result.t_s])).heading_deg[0])
+    error = (result.heading_deg - truth + 180.0) % 360.0 - 180.0
+    assert abs(error) < 4.0 and abs(error) < 3.0 * result.heading_sigma_deg, (error, result)
+    reports = runner.ekf.reports
+    # One report per update, as without the search: every GNSS fix after the start once, no update repeated.
+    assert [r.kind for r in reports] == [r.kind for r in plain.ekf.reports]
+    assert sum(r.kind == "gps" for r in reports) == np.sum(gps.t_s > runner.t_start)
+    assert len({id(r) for r in reports}) == len(reports)
+    assert all(a.t_s <= b.t_s for a, b in zip(reports, reports[1:]))
+
+
+def test_heading_search_options_are_checked():
+    for name, value in (("heading_search_above_deg", -1.0), ("heading_search_spacing_deg", 0.0),
+                        ("heading_search_spacing_deg", 12.0), ("heading_search_span_sigmas", math.inf),
+                        ("heading_search_weight", 1.5), ("heading_search_spread_ratio", 0.9),
+                        ("heading_search_max_s", 0.0), ("heading_search_prune_weight", 0.995),
+                        ("heading_search_inflate", 1)):
+        with pytest.raises(ValueError, match=name):
+            fusion.InsOptions(**{name: value}).check()
+    fusion.InsOptions(heading_search_above_deg=0.0, heading_search_spacing_deg=12.0).check()  # never searched

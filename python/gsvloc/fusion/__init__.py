@@ -26,6 +26,8 @@ Modules, in the order of the filter:
 - :mod:`~gsvloc.fusion.health`: whether an IMU sample is plausible and the state still an estimate;
 - :mod:`~gsvloc.fusion.measurements`: every measurement model;
 - :mod:`~gsvloc.fusion.ekf`: :class:`InsEkf`, the state and its ``update_*`` methods;
+- :mod:`~gsvloc.fusion.heading_search`: :class:`HeadingSearch`, a bank of filters at heading
+  offsets for a start whose heading is beyond the EKF's linear range;
 - :mod:`~gsvloc.fusion.runner`: :class:`InsRunner` and :func:`fuse_imu_gnss` over whole logs;
 - :mod:`~gsvloc.fusion.cleaning`: :func:`clean_samples`.
 
@@ -40,12 +42,14 @@ Convention:
 from gsvloc.fusion import measurements, state
 from gsvloc.fusion.cleaning import CleaningReport, clean_samples, cleaned_gps, cleaned_imu
 from gsvloc.fusion.ekf import InsEkf
+from gsvloc.fusion.heading_search import HeadingSearch, HeadingSearchResult
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2
 from gsvloc.fusion.runner import (MIN_START_SPEED_M_S, FilterEvent, FusedTrack, InsRunner, course_from_fixes,
                                   fuse_imu_gnss)
 from gsvloc.fusion.update import Measurement, UpdateReport, gated_update, update_position_fix
 
-__all__ = ["CleaningReport", "FilterEvent", "FusedTrack", "GRAVITY_M_S2", "InsEkf", "InsOptions", "InsRunner",
+__all__ = ["CleaningReport", "FilterEvent", "FusedTrack", "GRAVITY_M_S2", "HeadingSearch", "HeadingSearchResult",
+           "InsEkf", "InsOptions", "InsRunner",
            "MIN_START_SPEED_M_S", "Measurement", "UpdateReport", "clean_samples", "cleaned_gps", "cleaned_imu", "course_from_fixes",
            "fuse_imu_gnss", "gated_update", "measurements", "state", "update_position_fix"]

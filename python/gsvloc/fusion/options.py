@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from gsvloc._options import Options, check_number
+from gsvloc._options import Options, check_number, fail
 from gsvloc.types import IMU_MAX_ACCEL_M_S2, IMU_MAX_GYRO_RAD_S
+
+# A heading hypothesis' heading 1-sigma as a fraction of the spacing of the search: that of a uniform
+# distribution over its share of the span, 1 / sqrt(12).
+HEADING_SEARCH_SIGMA_FRACTION = 1.0 / math.sqrt(12.0)
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,17 @@ class InsOptions(Options):
     max_position_sigma_m: float = 1000.0  # m, the horizontal position 1-sigma of the covariance
     divergence_innovation_m: float = 250.0  # m, GNSS fixes this far from the state, rejected max(1,
     # max_rejections) times in a row, mean the state diverged (instead of the reset above)
+    # Heading search (gsvloc.fusion.heading_search): a start from a course with a heading sigma beyond the EKF's
+    # linear range runs a bank of filters at heading offsets and keeps the one the measurements favour
+    heading_search_above_deg: float = 3.0  # deg, init_heading_sigma_deg above this searches the heading; 0: never
+    heading_search_spacing_deg: float = 6.0  # deg, at most this between neighbouring hypotheses
+    heading_search_span_sigmas: float = 3.0  # the hypotheses span +- this many init_heading_sigma_deg (360 at most)
+    heading_search_weight: float = 0.99  # the bank collapses once its best hypothesis holds this share of the weight,
+    heading_search_spread_ratio: float = 1.05  # or the hypotheses agree: the bank's heading sigma about the best
+    # state is within this factor of the best's own (1: only by weight)
+    heading_search_max_s: float = 30.0  # s, or once it has run this long
+    heading_search_prune_weight: float = 1e-6  # hypotheses with a smaller weight leave the bank
+    heading_search_inflate: bool = True  # collapse with the bank's covariance about the kept state (its spread)
 
     def check(self) -> None:
         for name in ("gyro_noise_rad_s_sqrt_hz", "accel_noise_m_s2_sqrt_hz", "gyro_bias_walk_rad_s2_sqrt_hz",
@@ -61,6 +77,19 @@ class InsOptions(Options):
             check_number(self, name, low=0.0)
         for name in ("max_speed_m_s", "max_position_sigma_m", "divergence_innovation_m"):
             check_number(self, name, low=0.0, low_open=True)
+        check_number(self, "heading_search_above_deg", low=0.0)
+        for name in ("heading_search_spacing_deg", "heading_search_span_sigmas", "heading_search_max_s"):
+            check_number(self, name, low=0.0, low_open=True)
+        check_number(self, "heading_search_weight", low=0.0, high=1.0, low_open=True)
+        check_number(self, "heading_search_spread_ratio", low=1.0)
+        check_number(self, "heading_search_prune_weight", low=0.0, high=self.heading_search_weight, high_open=True)
+        if not isinstance(self.heading_search_inflate, bool):
+            fail(self, "heading_search_inflate", "must be a bool")
+        if self.heading_search_above_deg > 0 and \
+                HEADING_SEARCH_SIGMA_FRACTION * self.heading_search_spacing_deg >= self.heading_search_above_deg:
+            fail(self, "heading_search_spacing_deg", f"must give hypotheses narrower than heading_search_above_deg "
+                 f"({self.heading_search_above_deg!r} deg): each one's heading sigma is "
+                 f"{HEADING_SEARCH_SIGMA_FRACTION:.3g} times the spacing")
 
 
-__all__ = ["InsOptions"]
+__all__ = ["HEADING_SEARCH_SIGMA_FRACTION", "InsOptions"]

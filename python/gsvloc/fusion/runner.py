@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gsvloc.fusion.ekf import InsEkf
+from gsvloc.fusion.heading_search import HeadingSearch, HeadingSearchResult
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.state import POSITION, VELOCITY
 from gsvloc.fusion.update import UpdateReport
@@ -125,6 +126,15 @@ class InsRunner:
     what :meth:`reinitialize` is given (e.g. a street-view fix). Each is a :class:`FilterEvent`
     in :attr:`events`; the run goes on.
 
+    A heading taken from a course (at the start, and at a restart from a GNSS fix) is
+    only good to ``options.init_heading_sigma_deg``. When that is above
+    ``options.heading_search_above_deg`` (beyond the EKF's linear range), the filter
+    starts as a :class:`gsvloc.fusion.heading_search.HeadingSearch`: a bank of filters
+    at heading offsets, each predicted and updated with everything the runner, or its
+    caller through :attr:`ekf`, gives it, until it collapses to the hypothesis the
+    measurements favour (:attr:`heading_searches` says how each search ended).
+    :attr:`ekf` is the bank while it is live, then the kept :class:`InsEkf`.
+
     Args:
         imu: :class:`gsvloc.types.ImuSamples` (device FRD axes).
         gps: :class:`gsvloc.types.GpsFixes`.
@@ -209,8 +219,11 @@ class InsRunner:
         speed_log = speed if speed is not None and len(speed.t_s) > 1 else course
         v0, v1 = np.interp([t0, t0 + 1.0], speed_log.t_s, speed_log.speed_m_s)
         position = self.fix_enu[i] + velocity * (t0 - gps.t_s[i] + self.gps_latency_s)
-        self.ekf = InsEkf.start(t0, position, velocity, heading, self.accel[level] if level.any() else None, options,
-                                forward_accel_m_s2=float(v1 - v0))
+        self.heading_searches: list[HeadingSearchResult] = []  # how each heading search ended
+        ekf = InsEkf.start(t0, position, velocity, heading, self.accel[level] if level.any() else None, options,
+                           forward_accel_m_s2=float(v1 - v0))
+        # A heading from the course is searched; one given (heading_at) is taken as it is.
+        self.ekf: InsEkf | HeadingSearch = self._searched(ekf) if heading_at is None else ekf
         self.last_heading_deg = heading  # of the last healthy state
         self.t_start = t0
         self.gps_i = i + 1
@@ -222,6 +235,29 @@ class InsRunner:
         self.track: list[tuple] = []
         if record:
             self._record()
+
+    def _searched(self, ekf: InsEkf) -> InsEkf | HeadingSearch:
+        """A heading search about ``ekf`` if init_heading_sigma_deg exceeds heading_search_above_deg, else ``ekf``."""
+        above = self.options.heading_search_above_deg
+        if above > 0 and self.options.init_heading_sigma_deg > above:
+            return HeadingSearch.start(ekf, self.options)
+        return ekf
+
+    def _end_heading_search(self, reason: str = "") -> None:
+        """Once the heading search has collapsed (or with ``reason``, made to), go on with the filter it kept."""
+        bank = self.ekf
+        if not isinstance(bank, HeadingSearch):
+            return
+        if reason:
+            bank.collapse(reason)
+        if bank.result is not None:
+            self.ekf = bank.collapse()
+            self.heading_searches.append(bank.result)
+
+    @property
+    def searching_heading(self) -> bool:
+        """Whether :attr:`ekf` is a heading search still live (a bank of hypotheses)."""
+        return isinstance(self.ekf, HeadingSearch)
 
     def _course_at(self, i: int) -> int | None:
         """The course row of fix i when it is fast enough to give a heading."""
@@ -256,6 +292,8 @@ class InsRunner:
         """Check the state (:func:`gsvloc.fusion.health.divergence`, far rejected fixes); False once diverged.
 
         A failed check marks the filter diverged (:attr:`diverged`, a :class:`FilterEvent`).
+        A heading search that has collapsed (or, diverged, is made to) hands over to the
+        filter it kept here: :attr:`ekf` is that filter after.
         """
         if self.diverged:
             return False
@@ -264,6 +302,7 @@ class InsRunner:
         if not reason and self.num_far_rejections >= limit:
             reason = (f"{self.num_far_rejections} GNSS fixes in a row were rejected more than "
                       f"{self.options.divergence_innovation_m:g} m (divergence_innovation_m) from the state")
+        self._end_heading_search("diverged" if reason else "")
         if reason:
             self.diverged = reason
             self.num_far_rejections = 0
@@ -273,7 +312,7 @@ class InsRunner:
         return True
 
     def reinitialize(self, t_s: float, position_m, heading_deg: float, speed_m_s: float, source: str, *,
-                     velocity_sigma_m_s: float | None = None) -> None:
+                     velocity_sigma_m_s: float | None = None, search_heading: bool = False) -> None:
         """Restart the filter at ``t_s`` (not before its time) from a position, a heading and a speed.
 
         Roll and pitch come from the IMU over the next second, as at the start; the
@@ -286,6 +325,8 @@ class InsRunner:
             heading_deg: heading of the body x axis; speed_m_s: along it.
             source: what the state comes from, in words (for :attr:`events`).
             velocity_sigma_m_s: 1-sigma of each velocity axis, or None for the start's.
+            search_heading: the heading is only as good as a course's: search it, as at the
+                start, when ``init_heading_sigma_deg`` is above ``heading_search_above_deg``.
         """
         t_s = float(t_s)
         if not math.isfinite(t_s) or t_s < self.ekf.t_s:
@@ -305,7 +346,7 @@ class InsRunner:
         if velocity_sigma_m_s is not None:
             ekf.covariance[VELOCITY, VELOCITY] = np.eye(3) * float(velocity_sigma_m_s) ** 2
         ekf.reports, ekf.num_imu_refused = old.reports, old.num_imu_refused
-        self.ekf = ekf
+        self.ekf = self._searched(ekf) if search_heading else ekf
         # The IMU at t_s: the last good sample at or before it.
         before = np.flatnonzero(self.good[:self.next_imu] & (self.imu_t[:self.next_imu] <= t_s))
         k = int(before[-1]) if len(before) else max(self.next_imu - 1, 0)
@@ -332,7 +373,7 @@ class InsRunner:
         velocity = speed * np.array([math.sin(b), math.cos(b), 0.0])
         position = self.fix_enu[i] + velocity * (t_s - self.gps.t_s[i] + self.gps_latency_s)
         self.reinitialize(t_s, position, heading, speed, f"the GNSS fix at t_s {float(self.gps.t_s[i])!r} ({how})",
-                          velocity_sigma_m_s=sigma)
+                          velocity_sigma_m_s=sigma, search_heading=True)
 
     @property
     def t_end(self) -> float:
