@@ -210,6 +210,12 @@ class LocalizeOptions(Options):
     # which at least two panoramas see the frame, so two of them must each have this many inliers.
     min_pano_inliers: int = 8
     min_inlier_ratio: float = 0.3  # a pose that most tracks disagree with is not trusted
+    # A second pose among the tracks the pose left out (repeated facades: the same windows one bay along the
+    # street). It needs bundle.min_inliers inliers and must lie farther than competing_min_separation sigmas
+    # of the two poses' covariances; then the result names it (competing_center_enu), the pose with more
+    # inliers is the result, and FrameResult.ambiguity_covariance() holds both. False: not searched.
+    competing_pose: bool = True
+    competing_min_separation: float = 3.0
     max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
     num_threads: int = 0  # threads of the views, matching and K-VLD; 0: OpenMP's default
     seed: int = 0  # RANSAC and FLANN seed; results are deterministic
@@ -273,6 +279,9 @@ class LocalizeOptions(Options):
         check_number(self, "fallback_tukey_initial_scale", low=1.0)
         check_number(self, "min_pano_inliers", low=1, integer=True)
         check_number(self, "min_inlier_ratio", low=0.0, high=1.0)
+        if not isinstance(self.competing_pose, bool):
+            fail(self, "competing_pose", "must be a bool")
+        check_number(self, "competing_min_separation", low=0.0)
         check_number(self, "max_rms_reprojection_px", low=0.0, low_open=True)
         check_number(self, "num_threads", low=0, high=256, integer=True)
         check_number(self, "seed", low=0, high=2**31 - 1, integer=True)

@@ -44,8 +44,12 @@ def solve(m: Tracks, options: LocalizeOptions) -> FrameResult:
     return result
 
 
-def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "") -> FrameResult:
-    """One variant's tracks (those matched in at least ``n_min`` panoramas) and geometry."""
+def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "", compete: bool = True) -> FrameResult:
+    """One variant's tracks (those matched in at least ``n_min`` panoramas) and geometry.
+
+    With ``compete`` (and ``options.competing_pose``), a pose is followed by the search
+    for a second one among its outlier tracks (:func:`_with_competitor`).
+    """
     camera, near, frame_features = m.camera, m.nearby, m.frame_features
     prior, origin, radius = near.prior, near.origin, near.radius_m
     pano_centers, pano_rotations = near.centers_enu, near.rotations
@@ -111,7 +115,7 @@ def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "") ->
     lat, lon, alt = origin.to_geodetic(center)
     heading_deg, pitch_deg, roll_deg = virtual_cam_angles(solved.enu_from_cam)
     timings["total"] = (time.perf_counter() - t_start) * 1e3
-    return FrameResult(
+    result = FrameResult(
         status="ok", message="", lat_deg=float(lat), lon_deg=float(lon),
         alt_m=float(alt) if known_alt else math.nan, heading_deg=heading_deg, pitch_deg=pitch_deg,
         roll_deg=roll_deg, center_enu=center.copy(), enu_from_cam=solved.enu_from_cam.copy(),
@@ -119,6 +123,50 @@ def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "") ->
         min_common_panoramas=n_min, panoramas=tuple(uses), num_tracks=len(frame_ids),
         num_inliers=int(solved.num_inliers), rms_reprojection_px=float(solved.rms_reprojection_px),
         timings_ms=dict(timings))
+    if not (compete and options.competing_pose):
+        return result
+    return _with_competitor(m, options, n_min, result, frame_ids[~np.asarray(solved.inlier, bool)])
+
+
+def _with_competitor(m: Tracks, options: LocalizeOptions, n_min: int, result: FrameResult,
+                     outliers: np.ndarray) -> FrameResult:
+    """``result`` with the second pose that its outlier tracks support, when there is one.
+
+    Repeated facades give two sets of matches that each agree on a pose, one bay
+    apart along the street. The outlier tracks (frame features ``outliers``) are
+    solved on their own, with the same n and checks. When their pose has more
+    inliers, the first solve ended in the weaker minimum and theirs is the result.
+    The other pose competes when it is farther than ``options.competing_min_separation``
+    sigmas of the two covariances together: it is then the result's
+    ``competing_center_enu``, and the message says so.
+    """
+    if len(outliers) < options.bundle.min_inliers:
+        return result
+    t0 = time.perf_counter()
+    keep = np.isin(m.obs_frame, outliers)
+    rest = dataclasses.replace(m, obs_frame=m.obs_frame[keep], obs_pano=m.obs_pano[keep],
+                               obs_bearing=m.obs_bearing[keep])
+    other = _solve_n(rest, options, n_min, compete=False)
+    spent = (time.perf_counter() - t0) * 1e3
+    timings = {**result.timings_ms, "geometry": result.timings_ms.get("geometry", 0.0) + spent,
+               "total": result.timings_ms.get("total", 0.0) + spent}
+    if not other.ok:
+        return dataclasses.replace(result, timings_ms=timings)
+    first, second = (result, other) if result.num_inliers >= other.num_inliers else (other, result)
+    first = dataclasses.replace(first, num_tracks=result.num_tracks, timings_ms=timings)  # every track of this n
+    d = second.center_enu - first.center_enu
+    with np.errstate(invalid="ignore"):
+        c = result.position_covariance + other.position_covariance
+    try:
+        separation = float(np.sqrt(d @ np.linalg.solve(c, d)))
+    except np.linalg.LinAlgError:
+        separation = math.inf
+    if not separation > options.competing_min_separation:  # the same pose (NaN: no covariance to tell)
+        return first
+    message = (f"ambiguous: a second pose {float(np.linalg.norm(d)):.2f} m away holds {second.num_inliers} "
+               f"inliers (this one {first.num_inliers})")
+    return dataclasses.replace(first, message=message, competing_center_enu=second.center_enu.copy(),
+                               competing_num_inliers=int(second.num_inliers))
 
 
 def _attempt(m: Tracks, options: LocalizeOptions, bundle, init, bundle_options, n_min: int, pixels, obs_track,

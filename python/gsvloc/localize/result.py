@@ -60,6 +60,10 @@ class FrameResult:
             "kvld", "geometry", "total").
         skipped_panoramas: pano_id -> why, for each nearby panorama whose image could not
             be read or used (missing, undecodable, truncated, too small); it was left out.
+        competing_center_enu: (3,) the centre of a second pose that the tracks this pose
+            left out support, in ``enu_origin`` (NaN when there is none): an ambiguity, such
+            as repeated facades one bay apart (``LocalizeOptions.competing_pose``).
+        competing_num_inliers: that pose's inliers (0 when there is none).
     """
 
     status: str
@@ -82,10 +86,29 @@ class FrameResult:
     rms_reprojection_px: float
     timings_ms: dict[str, float]
     skipped_panoramas: dict[str, str] = dataclasses.field(default_factory=dict)
+    competing_center_enu: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, np.nan))
+    competing_num_inliers: int = 0
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def ambiguous(self) -> bool:
+        """Whether a second, competing pose was found (:attr:`competing_center_enu`)."""
+        return self.ok and bool(np.all(np.isfinite(self.competing_center_enu)))
+
+    def ambiguity_covariance(self) -> np.ndarray:
+        """The (3, 3) position covariance that holds both poses of an ambiguous result, m^2.
+
+        ``position_covariance`` plus ``d d^T``, with ``d`` the offset to the competing
+        centre: a fix that cannot tell the two apart says nothing along ``d``, and keeps
+        its cross-``d`` information. Without a competing pose: ``position_covariance``.
+        """
+        if not self.ambiguous:
+            return self.position_covariance.copy()
+        d = self.competing_center_enu - self.center_enu
+        return self.position_covariance + np.outer(d, d)
 
     def position_sigma_m(self) -> float:
         """Horizontal 1-sigma uncertainty, m: sqrt of the mean of the E and N variances (NaN if unknown)."""
@@ -110,6 +133,9 @@ class FrameResult:
                          f"roll {self.roll_deg:.2f} deg")
             lines.append(f"  fit        {self.num_inliers} of {self.num_tracks} tracks inliers, "
                          f"RMS {self.rms_reprojection_px:.2f} px")
+            if self.ambiguous:
+                d = float(np.linalg.norm(self.competing_center_enu - self.center_enu))
+                lines.append(f"  ambiguous  a second pose {d:.2f} m away holds {self.competing_num_inliers} inliers")
         lines.append(f"  method     {self.method}, n = {self.min_common_panoramas}")
         for use in self.panoramas:
             lines.append(f"  panorama   {use.pano_id} at {use.distance_m:.1f} m: {use.num_matches} matches, "
@@ -139,13 +165,17 @@ class FrameResult:
             ValueError: a field is missing or unknown, or an array has the wrong shape.
         """
         names = [f.name for f in dataclasses.fields(cls)]
-        missing, unknown = set(names) - set(values) - {"skipped_panoramas"}, set(values) - set(names)
+        optional = {"skipped_panoramas", "competing_center_enu", "competing_num_inliers"}
+        missing, unknown = set(names) - set(values) - optional, set(values) - set(names)
         if missing or unknown:
             raise ValueError(f"FrameResult.from_dict: missing fields {sorted(missing)}, unknown {sorted(unknown)}")
         out = dict(values)
         for name in ("lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg", "rms_reprojection_px"):
             out[name] = math.nan if out[name] is None else float(out[name])
-        for name, shape in (("center_enu", (3,)), ("enu_from_cam", (3, 3)), ("position_covariance", (3, 3))):
+        for name, shape in (("center_enu", (3,)), ("enu_from_cam", (3, 3)), ("position_covariance", (3, 3)),
+                            ("competing_center_enu", (3,))):
+            if name not in out:
+                continue
             array = np.array(out[name], dtype=object)
             array = np.where(array == None, np.nan, array).astype(np.float64)  # noqa: E711 (elementwise)
             if array.shape != shape:
