@@ -75,5 +75,6 @@ def test_a_sequence_result_is_data_and_prints_briefly():
     assert "too_few_matches 134" in str(result)
     data = json.loads(json.dumps(result.to_dict(), allow_nan=False))
     assert len(data["rows"]) == 2400 and data["rows"][-1]["error_m"] is None
-    assert data["updates"][0] == {"t_s": 0.0, "kind": "gps", "nis": 1.5, "accepted": False, "reset": False}
+    assert data["updates"][0] == {"t_s": 0.0, "kind": "gps", "nis": 1.5, "accepted": False, "reset": False,
+                                  "dof": 0, "reason": ""}
     assert data["summary"]["nan"] is None and data["out_dir"] is None

@@ -65,6 +65,22 @@ def test_fused_beats_gps_alone_and_street_view_alone(drive_run):
     assert updates["vo"]["accepted"] > 100 and updates["streetview"]["accepted"] >= 20
 
 
+def test_fused_track_is_sub_half_metre_along_and_across_the_track(drive_run):
+    """The time-aligned APE, which sees along-track error, not only the distance to the polyline."""
+    fused = drive_run.summary["sources"]["fused"]
+    ape, track = fused["ape"]["horizontal"], fused["track"]
+    print(f"fused: polyline {fused['error']['rmse_m']:.2f} m, APE {ape['rmse_m']:.2f} m (max {ape['max_m']:.2f} m), "
+          f"along {track['along']['rmse_m']:.2f} m, across {track['cross']['rmse_m']:.2f} m")
+    assert ape["rmse_m"] <= 0.5 and ape["max_m"] <= 2.0
+    assert track["along"]["rmse_m"] <= 0.5 and track["cross"]["rmse_m"] <= 0.5
+    assert track["cross"]["rmse_m"] == pytest.approx(fused["error"]["rmse_m"], abs=1e-6)  # the polyline distance
+    # What the filter was told: the street-view innovations' NIS and the horizontal NEES against the truth.
+    consistency = drive_run.summary["consistency"]
+    assert consistency["streetview"]["accepted"] >= 20
+    nees = consistency["nees_horizontal"]
+    assert nees["fused"]["count"] == fused["error"]["count"] and nees["fused"]["in_95_fraction"] >= 0.6
+
+
 def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path):
     dataset = gsvloc.Dataset.open(drive_path)
     fused = drive_run.of("fused")

@@ -149,14 +149,20 @@ def demo_lines(report) -> list[str]:
     lines = [f"demo: {report.result.summary['frames_processed']} frames (facade textures: "
              f"{report.texture_source}); simulate {t['simulate_s']:.0f} s, "
              f"import {t['import_s']:.0f} s, localize {t['localize_s']:.0f} s; report in {report.run_dir}/",
-             "horizontal RMSE (distance to the ground-truth polyline; time-aligned APE):"]
+             "horizontal RMSE (distance to the ground-truth polyline; time-aligned APE, its max; along and across "
+             "the track):"]
     for source, h in report.headline().items():
         if h["rmse_m"] is None:
             lines.append(f"  {_DEMO_NAMES[source]:<18} no estimate")
             continue
-        lines.append(f"  {_DEMO_NAMES[source]:<18} {h['rmse_m']:6.2f} m   (APE {h['ape_rmse_m']:.2f} m, "
-                     f"{h['count']} estimates)")
+        figures = [f"APE {_m(h['ape_rmse_m'])}, max {_m(h['ape_max_m'])}",
+                   f"along {_m(h['along_rmse_m'])}, across {_m(h['cross_rmse_m'])}", f"{h['count']} estimates"]
+        lines.append(f"  {_DEMO_NAMES[source]:<18} {h['rmse_m']:6.2f} m   ({'; '.join(figures)})")
     return lines
+
+
+def _m(value) -> str:
+    return "n/a" if value is None else f"{value:.2f} m"
 
 
 def run_table(dataset, out_dir: Path, *, every: int, max_n: int, store: Path | None = None, max_frames: int = 0,

@@ -56,13 +56,17 @@ class DemoReport:
     texture_source: str = "photos"  # the drive's unique facades: "photos" or "procedural"
 
     def headline(self) -> dict[str, dict[str, float | int | None]]:
-        """Per source (gps, streetview, fused): count, RMSE to the polyline and time-aligned horizontal APE RMSE."""
+        """Per source (gps, streetview, fused): count, RMSE to the polyline, time-aligned horizontal APE (RMSE
+        and max), and the RMSE along and across the track."""
         out = {}
         for source in DEMO_SOURCES:
             entry = self.result.summary["sources"][source]
             error, ape = entry.get("error", {}), entry.get("ape", {}).get("horizontal", {})
+            track = entry.get("track", {})
             out[source] = {"count": error.get("count", 0), "rmse_m": error.get("rmse_m"),
-                           "ape_rmse_m": ape.get("rmse_m")}
+                           "ape_rmse_m": ape.get("rmse_m"), "ape_max_m": ape.get("max_m"),
+                           "along_rmse_m": track.get("along", {}).get("rmse_m"),
+                           "cross_rmse_m": track.get("cross", {}).get("rmse_m")}
         return out
 
 

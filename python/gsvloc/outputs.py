@@ -36,7 +36,7 @@ import numpy as np
 import gsvloc
 from gsvloc.drive import Drive, drive_ape
 from gsvloc.evaluate import POLYLINE_METRIC, along_cross_track_errors, error_stats
-from gsvloc.fusion.update import UpdateReport
+from gsvloc.fusion.update import UpdateReport, chi2_quantile
 from gsvloc.io import json_value
 from gsvloc.plots import plot_errors, plot_trajectory
 from gsvloc.readers import USED_STATUSES  # the statuses whose rows count in the metrics, tracks and plots
@@ -45,7 +45,7 @@ from gsvloc.report import Track, write_geojson, write_gpx, write_kml, write_tum
 # t_s is on the drive's clock; t_from_start_s = t_s - the drive's t_start_s (written, not a SequenceRow field).
 FRAME_COLUMNS = ["frame", "t_s", "t_from_start_s", "source", "status", "lat_deg", "lon_deg", "alt_m", "heading_deg",
                  "sigma_m", "num_inliers", "error_m", "message"]
-UPDATE_COLUMNS = ["t_s", "t_from_start_s", "kind", "nis", "accepted"]
+UPDATE_COLUMNS = ["t_s", "t_from_start_s", "kind", "nis", "dof", "accepted", "reason"]
 # Status of a "fused" row: the filter has a state, but no position update (GNSS or street view)
 # was accepted within COASTING_AFTER_S.
 COASTING_AFTER_S = 2.0
@@ -204,8 +204,8 @@ class RunWriter:
 
     def update(self, report: UpdateReport) -> None:
         if self.updates_csv is not None:
-            self.updates_csv.write([report.t_s, report.t_s - self.t_start_s, report.kind, report.nis,
-                                    report.accepted])
+            self.updates_csv.write([report.t_s, report.t_s - self.t_start_s, report.kind, report.nis, report.dof,
+                                    report.accepted, report.reason])
 
     def close(self) -> None:
         for f in (self.frames_csv, self.updates_csv):
@@ -216,6 +216,81 @@ class RunWriter:
 def _used(rows: list[SequenceRow], source: str) -> list[SequenceRow]:
     """The rows of ``source`` with a position that counts (:data:`USED_STATUSES`)."""
     return [r for r in rows if r.source == source and r.status in USED_STATUSES and math.isfinite(r.lat_deg)]
+
+
+def _signed_stats(values: np.ndarray) -> dict:
+    """:func:`gsvloc.evaluate.error_stats` of the absolute values, and the mean of the signed ones as ``bias_m``."""
+    values = np.asarray(values, float)
+    out = error_stats(np.abs(values)).to_dict()
+    finite = values[np.isfinite(values)]
+    out["bias_m"] = float(np.mean(finite)) if len(finite) else None
+    return out
+
+
+def track_components(enu: np.ndarray, polyline_enu: np.ndarray, t_s: np.ndarray, truth_t: np.ndarray,
+                     truth_enu: np.ndarray) -> dict:
+    """Errors along and across the track (:func:`gsvloc.evaluate.along_cross_track_errors`), as summary.json holds them.
+
+    ``along``: where along the road the estimate is against where the truth was at its
+    time (positive: ahead); ``cross``: the signed distance to the polyline (positive:
+    left). Each holds the statistics of the absolute values and ``bias_m``, the signed mean.
+    """
+    _, cross, along = along_cross_track_errors(enu, polyline_enu, t_s, truth_t, truth_enu)
+    return {"description": "along: station on the ground-truth polyline minus the truth's station at the same "
+                           "time (+ ahead); cross: signed distance to the polyline (+ left); statistics of the "
+                           "absolute values, bias_m the signed mean",
+            "along": _signed_stats(along), "cross": _signed_stats(cross)}
+
+
+CONSISTENCY_PROBABILITY = 0.95  # the two-sided band of the NIS consistency test
+
+
+def update_consistency(reports: list[UpdateReport]) -> dict:
+    """Per kind of update: the normalised innovation squared (NIS) against its chi-square distribution.
+
+    For the accepted updates of each kind (with their dimension known), the NIS sum
+    over the sum of the dimensions is 1 on average for a consistent filter; the
+    band is the two-sided 95 % interval of ``chi2(D) / D`` for D the summed
+    dimensions (white innovations assumed). ``in_gate_fraction`` is the share of
+    the accepted updates inside their own 95 % quantile (0.95 when consistent). All
+    of a kind's updates, rejected included, are counted in ``rejected``.
+    """
+    out: dict[str, dict] = {}
+    for kind in sorted({r.kind for r in reports}):
+        of_kind = [r for r in reports if r.kind == kind]
+        used = [r for r in of_kind if r.accepted and r.dof > 0 and math.isfinite(r.nis)]
+        entry: dict = {"accepted": len(used), "rejected": sum(not r.accepted for r in of_kind)}
+        if used:
+            dof = sum(r.dof for r in used)
+            low = 1.0 - CONSISTENCY_PROBABILITY
+            entry.update({
+                "nis_mean": float(np.mean([r.nis for r in used])),
+                "nis_per_dof": float(sum(r.nis for r in used) / dof),
+                "band_per_dof": [chi2_quantile(0.5 * low, dof) / dof, chi2_quantile(1.0 - 0.5 * low, dof) / dof],
+                "in_gate_fraction": float(np.mean([r.nis <= chi2_quantile(CONSISTENCY_PROBABILITY, r.dof)
+                                                   for r in used])),
+            })
+            reasons: dict[str, int] = {}
+            for r in of_kind:
+                if not r.accepted:
+                    key = r.reason.split(":")[0] or "rejected"
+                    reasons[key] = reasons.get(key, 0) + 1
+            entry["rejected_by"] = reasons
+        out[kind] = entry
+    return out
+
+
+def nees_summary(nees) -> dict:
+    """Horizontal (2-dof) NEES values against the truth: their mean (2 when consistent) and the share in the 95 % quantile.
+
+    Successive values of a filter's state are correlated, so the share, not a band on
+    the mean, is the test: 0.95 when the covariance describes the error.
+    """
+    values = np.asarray(nees, float)
+    return {"count": int(len(values)), "dof": 2, "mean": float(np.mean(values)), "median": float(np.median(values)),
+            "in_95_fraction": float(np.mean(values <= chi2_quantile(CONSISTENCY_PROBABILITY, 2))),
+            "description": "e^T P^-1 e of the horizontal error against the ground truth, P the horizontal covariance "
+                           "(fused: the filter's at each frame; streetview: the fix's as the filter was given it)"}
 
 
 def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateReport], options_dict: dict, *,
@@ -235,7 +310,11 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
         if drive.truth_t is not None and used:
             enu = drive.frame.to_enu([r.lat_deg for r in used], [r.lon_deg for r in used],
                                      [r.alt_m for r in used]).reshape(-1, 3)
-            entry["ape"] = drive_ape(drive, np.array([r.t_s for r in used]), enu)
+            t_used = np.array([r.t_s for r in used])
+            entry["ape"] = drive_ape(drive, t_used, enu)
+            if drive.polyline_enu is not None:
+                entry["track"] = track_components(enu[:, :2], drive.polyline_enu, t_used, drive.truth_t,
+                                                  drive.truth_enu)
         sources[source] = entry
     kinds: dict[str, dict[str, int]] = {}
     for report in reports:
@@ -265,6 +344,7 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
                          "(evo_ape's default)"),
         "sources": sources,
         "updates": kinds,
+        "consistency": update_consistency(reports),
         "cleaning": {name: {"input": r.num_input, "non_finite": r.num_non_finite, "duplicates": r.num_duplicates,
                             "out_of_order": r.num_out_of_order, "implausible": r.num_implausible,
                             "implausible_rows": list(r.implausible[:MAX_LISTED_ROWS])}

@@ -49,7 +49,7 @@ from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
 from gsvloc.io import InputError, write_json_atomic
 from gsvloc.localize import FrameResult, LocalizeOptions, Prior, localize_frame, virtual_cam_angles
 from gsvloc.outputs import (BAD_IMAGE, COASTING_AFTER_S, FRAME_COLUMNS, FUSED_STATUSES, OUTPUT_FILES, UPDATE_COLUMNS,
-                            RunWriter, SequenceResult, SequenceRow, run_summary, write_outputs)
+                            RunWriter, SequenceResult, SequenceRow, nees_summary, run_summary, write_outputs)
 from gsvloc.progress import progress as show_progress
 from gsvloc.vo import VisualOdometry, VoOptions, translation_norm_between
 
@@ -81,6 +81,14 @@ class SequenceOptions(Options):
     zero_velocity_sigma_m_s: float = 0.05  # its zero-velocity update's sigma (at least the AR speed); 0: none
     streetview_min_sigma_m: float = 0.3  # floor on a street-view fix's 1-sigma per axis
     streetview_heading_sigma_deg: float = 1.0  # 1-sigma of a street-view fix's heading; 0: no heading update
+    streetview_track_gates: bool = True  # gate street-view fixes along and across the track too, each on its own
+    # Street-view fixes share panoramas (and their metadata errors) with the fixes just before them, and so
+    # their errors: on the demo drive the correlation is 0.5 at 3-10 m, 0.3 at 10-15 m and 0.1 beyond 25 m. With
+    # a length L > 0, a fix d metres after the last accepted one is weighed with its covariance times
+    # (1 + rho) / (1 - rho), rho = exp(-d / L) (the gates test its own covariance). L = 10 m makes the fused
+    # NEES consistent on the demo drive (95 % quantile: 91 % of frames, against 81 %) but costs accuracy (APE
+    # 0.65 m against 0.53 m), so 0: fixes are taken as independent.
+    streetview_correlation_m: float = 0.0
     prior_min_sigma_m: float = 2.0  # the prior given to localize_frame is at least this uncertain
     start_from_streetview: bool = True  # before the course gives a heading, start from a street-view heading search
     start_min_inliers: int = 20  # inliers that fix needs
@@ -104,7 +112,7 @@ class SequenceOptions(Options):
     def check(self) -> None:
         check_number(self, "streetview_every", low=0, integer=True)
         check_number(self, "start_min_inliers", low=0, integer=True)
-        for name in ("use_vo", "use_gps", "use_speed", "start_from_streetview"):
+        for name in ("use_vo", "use_gps", "use_speed", "start_from_streetview", "streetview_track_gates"):
             if not isinstance(getattr(self, name), bool):
                 fail(self, name, "must be a bool")
         if self.gnss not in ("ublox", "qcom"):
@@ -123,6 +131,7 @@ class SequenceOptions(Options):
         check_number(self, "standstill_speed_m_s", low=0.0)
         check_number(self, "streetview_min_sigma_m", low=0.0, low_open=True)
         check_number(self, "streetview_heading_sigma_deg", low=0.0)
+        check_number(self, "streetview_correlation_m", low=0.0)
         check_number(self, "prior_min_sigma_m", low=0.0, low_open=True)
         check_number(self, "prior_min_heading_sigma_deg", low=0.0, low_open=True)
         for name, kind in (("localize", LocalizeOptions), ("ins", InsOptions), ("vo", VoOptions)):
@@ -171,6 +180,10 @@ class _Sequence:
         # Panoramas that street-view fixes skipped (unreadable images): pano_id -> [frames, first reason].
         self.skipped_panoramas: dict[str, list] = {}
         self.cache_failures_before = getattr(drive.panoramas, "cache_write_failures", 0)
+        # Horizontal NEES against the ground truth, where the drive has one: the fused state at every frame,
+        # and every street-view fix with the covariance the filter was given.
+        self.nees: dict[str, list[float]] = {"fused": [], "streetview": []}
+        self.last_fix_m: np.ndarray | None = None  # the device's position at the last accepted street-view fix
 
     def _runner(self, heading_at: tuple[float, float] | None = None) -> InsRunner:
         drive, options = self.drive, self.options
@@ -195,6 +208,18 @@ class _Sequence:
                 self.last_position_update = r.t_s
             self.writer.update(r)
         self.num_updates_written = len(reports)
+
+    def note_nees(self, source: str, t_s: float, enu: np.ndarray, covariance_m2: np.ndarray) -> None:
+        """The horizontal NEES of an estimate against the truth at ``t_s`` (nothing without a truth)."""
+        truth = self.drive.truth_at(t_s)
+        e = enu[:2] - truth[:2]
+        c = covariance_m2[:2, :2]
+        if not (np.all(np.isfinite(e)) and np.all(np.isfinite(c))):
+            return
+        try:
+            self.nees[source].append(float(e @ np.linalg.solve(c, e)))
+        except np.linalg.LinAlgError:
+            pass
 
     def error_m(self, t_s: float, enu: np.ndarray) -> float:
         """The paper's metric: the horizontal distance to the nearest segment of the ground-truth polyline.
@@ -321,6 +346,7 @@ class _Sequence:
         ekf = runner.ekf
         cam, enu_from_cam = self.camera_pose()
         sigma = horizontal_sigma_m(position_covariance(ekf.covariance))
+        self.note_nees("fused", t, cam, position_covariance(ekf.covariance))
         status = "ok" if t - self.last_position_update <= COASTING_AFTER_S else "coasting"
         self.emit(self.geodetic_row(i, t, "fused", status, cam, virtual_cam_angles(enu_from_cam)[0], sigma,
                                     message="; ".join(restarts)))
@@ -399,11 +425,19 @@ class _Sequence:
         cam, _ = self.camera_pose()
         has_alt = math.isfinite(result.alt_m)
         cam_sv = drive.frame.to_enu(result.lat_deg, result.lon_deg, result.alt_m if has_alt else cam[2])
-        cov = measurements.streetview_covariance(result.position_covariance, options.streetview_min_sigma_m)
+        # An ambiguous fix (a competing pose, e.g. one facade bay along) holds both poses in its covariance.
+        cov = measurements.streetview_covariance(result.ambiguity_covariance(), options.streetview_min_sigma_m)
+        moved = (float(np.hypot(*(ekf.position_m[:2] - self.last_fix_m[:2]))) if self.last_fix_m is not None
+                 else math.inf)
+        inflation = measurements.correlation_inflation(moved, options.streetview_correlation_m)
         report = ekf.update_streetview(cam_sv, result.enu_from_cam, cov, drive.cam_from_device, drive.cam_in_device,
-                                       use_altitude=has_alt, heading_sigma_deg=options.streetview_heading_sigma_deg)
+                                       use_altitude=has_alt, heading_sigma_deg=options.streetview_heading_sigma_deg,
+                                       track_gates=options.streetview_track_gates, inflation=inflation)
+        if report.accepted:
+            self.last_fix_m = ekf.position_m.copy()
         self.poses["streetview"].append((t, cam_sv.copy(), quat_wxyz_from_rotation(result.enu_from_cam)))
-        message = "; ".join(m for m in ("" if report.accepted else f"gated out (nis {report.nis:.3g})",
+        self.note_nees("streetview", t, cam_sv, cov)
+        message = "; ".join(m for m in ("" if report.accepted else f"gated out ({report.reason})",
                                          result.message) if m)  # an ok result's message names skipped panoramas
         self.emit(self.geodetic_row(i, t, "streetview", "ok" if report.accepted else "rejected", cam_sv,
                                     result.heading_deg, horizontal_sigma_m(cov), result.num_inliers, message))
@@ -492,6 +526,8 @@ class _Sequence:
         # Views not written to the store's cache because another connection kept it locked.
         summary["cache_write_failures"] = getattr(self.drive.panoramas, "cache_write_failures", 0) - \
             self.cache_failures_before
+        summary["consistency"]["nees_horizontal"] = {source: nees_summary(values)
+                                                     for source, values in self.nees.items() if values}
         return summary
 
     def filter_health(self) -> dict:

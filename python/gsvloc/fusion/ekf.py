@@ -170,7 +170,8 @@ class InsEkf:
         return self.update(measurements.vo_velocity(self, velocity_device_m_s, sigma_m_s, sigma_fraction))
 
     def update_streetview(self, camera_enu, enu_from_cam, covariance_m2, cam_from_device, cam_in_device, *,
-                          use_altitude: bool = True, heading_sigma_deg: float = 0.0) -> UpdateReport:
+                          use_altitude: bool = True, heading_sigma_deg: float = 0.0,
+                          track_gates: bool = False, inflation: float = 1.0) -> UpdateReport:
         """A street-view fix of the camera: the device's position and, once that is accepted, its heading.
 
         Args:
@@ -181,14 +182,18 @@ class InsEkf:
             cam_from_device, cam_in_device: the camera mount (rotation; centre in device axes).
             use_altitude: the fix has an altitude (else east/north only).
             heading_sigma_deg: 1-sigma of the heading update; 0: no heading update.
+            track_gates: also gate the fix along and across the track on its own
+                (:func:`gsvloc.fusion.measurements.streetview_position`).
+            inflation: the factor of the noise the gain weighs with, for errors that correlate
+                with earlier fixes' (:func:`gsvloc.fusion.measurements.correlation_inflation`).
 
         Returns:
             The report of the position update.
         """
         device, enu_from_device = measurements.device_pose_of_camera(camera_enu, enu_from_cam, cam_from_device,
                                                                     cam_in_device)
-        report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude),
-                             position_fix=True)
+        report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude, track_gates,
+                                                              inflation), position_fix=True)
         if report.accepted and heading_sigma_deg > 0:
             self.update(measurements.streetview_heading(self, enu_from_device, heading_sigma_deg))
         return report

@@ -172,11 +172,56 @@ def streetview_covariance(position_covariance_m2, min_sigma_m: float) -> np.ndar
     return cov + np.eye(3) * min_sigma_m ** 2
 
 
-def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, use_altitude: bool) -> Measurement:
-    """A street-view fix of the device's position: 3D, or east/north only when the fix has no altitude."""
-    if use_altitude:
-        return position(ekf, device_enu, covariance_m2, "streetview")
-    return position(ekf, device_enu[:2], covariance_m2[:2, :2], "streetview")
+TRACK_SPEED_M_S = 1.0  # slower than this, the track's direction is the heading's, not the velocity's
+
+
+def track_axes(ekf) -> tuple[np.ndarray, np.ndarray]:
+    """Unit (2,) east/north vectors along and across the track: the velocity's direction, else the heading's.
+
+    The cross vector points to the right of the track.
+    """
+    v = ekf.velocity_m_s[:2]
+    speed = float(np.hypot(*v))
+    if math.isfinite(speed) and speed >= TRACK_SPEED_M_S:
+        along = v / speed
+    else:
+        b = math.radians(heading_deg_of(ekf.rotation))
+        along = np.array([math.sin(b), math.cos(b)])
+    return along, np.array([along[1], -along[0]])
+
+
+def correlation_inflation(distance_m: float, correlation_m: float) -> float:
+    """The noise factor of a fix whose error correlates with the previous fix's, ``distance_m`` before it.
+
+    With errors correlated as ``rho = exp(-distance / correlation_m)`` (a first-order
+    Gauss-Markov error along the road), a run of such fixes averages down as
+    independent fixes with their variance times ``(1 + rho) / (1 - rho)`` would.
+    ``correlation_m`` 0 (or a first fix, ``distance_m`` infinite): 1. The distance is
+    floored at 1 % of the correlation length (a factor of about 200 at a standstill).
+    """
+    if correlation_m <= 0 or not math.isfinite(distance_m):
+        return 1.0
+    rho = math.exp(-max(distance_m, 0.01 * correlation_m) / correlation_m)
+    return (1.0 + rho) / (1.0 - rho)
+
+
+def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, use_altitude: bool,
+                        track_gates: bool = False, inflation: float = 1.0) -> Measurement:
+    """A street-view fix of the device's position: 3D, or east/north only when the fix has no altitude.
+
+    With ``track_gates`` the fix is also gated along and across the track
+    (:func:`track_axes`) on its own: a fix off by one facade bay along the street
+    can pass a joint gate whose other axes it fits. ``inflation`` multiplies the
+    noise the gain weighs with (:func:`correlation_inflation`); the gates test the
+    fix's own covariance.
+    """
+    n = 3 if use_altitude else 2
+    m = position(ekf, device_enu[:n], covariance_m2[:n, :n], "streetview")
+    gates: tuple = ()
+    if track_gates:
+        along, cross = (np.concatenate([u, np.zeros(n - 2)]) for u in track_axes(ekf))
+        gates = (("along-track", along), ("cross-track", cross))
+    return Measurement(m.kind, m.residual, m.jacobian, m.noise * float(inflation), gates, gate_noise=m.noise)
 
 
 def streetview_heading(ekf, enu_from_device_fix: np.ndarray, sigma_deg: float) -> Measurement:
@@ -184,6 +229,6 @@ def streetview_heading(ekf, enu_from_device_fix: np.ndarray, sigma_deg: float) -
     return heading(ekf, heading_deg_of(enu_from_device_fix), sigma_deg, "streetview_heading")
 
 
-__all__ = ["body_velocity", "device_pose_of_camera", "enu_from_device", "forward_angle_deg", "gnss_position",
+__all__ = ["body_velocity", "correlation_inflation", "device_pose_of_camera", "enu_from_device", "forward_angle_deg", "gnss_position",
            "heading", "nonholonomic", "position", "speed", "streetview_covariance", "streetview_heading",
-           "streetview_position", "vo_device_velocity", "vo_velocity", "zero_velocity"]
+           "streetview_position", "track_axes", "vo_device_velocity", "vo_velocity", "zero_velocity"]

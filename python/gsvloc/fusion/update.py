@@ -6,8 +6,10 @@ covariance. :func:`gated_update` tests the residual's normalised innovation
 squared (NIS) against a chi-square quantile and, when it passes, applies the
 Kalman gain with Joseph's covariance update (symmetrised) and injects the error
 into the nominal state. A rejected update is reported, not applied; so is one whose
-innovation, innovation covariance, gain or result is not finite. Position
-fixes go through :func:`update_position_fix`, which adds the reset after
+innovation, innovation covariance, gain or result is not finite. A measurement
+may add gates on single directions of its residual (``component_gates``: a
+street-view fix along and across the track), each a 1-dof test at the same
+probability. Position fixes go through :func:`update_position_fix`, which adds the reset after
 repeated rejections.
 
 Convention:
@@ -42,6 +44,13 @@ class Measurement:
     residual: np.ndarray
     jacobian: np.ndarray
     noise: np.ndarray
+    # Gates on single directions, on top of the joint one: (name, (m,) unit vector u) each, passed when
+    # (u.y)^2 / (u^T S u) is within the 1-dof quantile (e.g. a street-view fix along and across the track).
+    component_gates: tuple[tuple[str, np.ndarray], ...] = ()
+    # The noise the gates test against, when it differs from the noise the gain weighs with: a fix whose
+    # errors correlate with earlier fixes' is weighed with an inflated noise, but its innovation is still
+    # distributed with its own (None: ``noise``).
+    gate_noise: np.ndarray | None = None
 
 
 @dataclass
@@ -53,6 +62,8 @@ class UpdateReport:
     nis: float
     accepted: bool
     reset: bool = False  # applied after max_rejections rejections in a row, with the covariance inflated
+    dof: int = 0  # the measurement's dimension (the NIS's chi-square degrees of freedom)
+    reason: str = ""  # why it was rejected ("" when accepted)
 
 
 @functools.lru_cache(maxsize=None)
@@ -72,39 +83,45 @@ def gated_update(ekf, measurement: Measurement) -> UpdateReport:
     covariance or a NIS beyond the gate leaves the filter as it was.
     """
     kind, y, h, r = measurement.kind, measurement.residual, measurement.jacobian, measurement.noise
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverged state is refused below, not warned about
-        s = h @ ekf.covariance @ h.T + r
-        s = 0.5 * (s + s.T)
-    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(y))):
-        # A non-finite innovation or innovation covariance: nothing to gate on (the state is diverged).
-        report = UpdateReport(ekf.t_s, kind, math.inf, False)
+    dof = len(y)
+
+    def refused(nis: float, reason: str) -> UpdateReport:
+        report = UpdateReport(ekf.t_s, kind, nis, False, dof=dof, reason=reason)
         ekf.reports.append(report)
         return report
+
+    gate_r = r if measurement.gate_noise is None else measurement.gate_noise
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged state is refused below, not warned about
+        hph = h @ ekf.covariance @ h.T
+        s, s_gate = hph + r, hph + gate_r
+        s, s_gate = 0.5 * (s + s.T), 0.5 * (s_gate + s_gate.T)
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(s_gate)) and np.all(np.isfinite(y))):
+        # A non-finite innovation or innovation covariance: nothing to gate on (the state is diverged).
+        return refused(math.inf, "not finite")
     try:
         s_inv = np.linalg.inv(s)
+        nis = float(y @ np.linalg.solve(s_gate, y))
     except np.linalg.LinAlgError:
-        report = UpdateReport(ekf.t_s, kind, math.inf, False)
-        ekf.reports.append(report)
-        return report
-    with np.errstate(over="ignore", invalid="ignore"):
-        nis = float(y @ s_inv @ y)
-    gate = chi2_quantile(ekf.options.gate_probability, len(y))
+        return refused(math.inf, "singular innovation covariance")
+    probability = ekf.options.gate_probability
+    gate = chi2_quantile(probability, dof)
     if not math.isfinite(nis) or nis > gate:
-        report = UpdateReport(ekf.t_s, kind, nis, False)
-        ekf.reports.append(report)
-        return report
+        return refused(nis, f"gate: nis {nis:.3g} > {gate:.3g}")
+    for name, u in measurement.component_gates:
+        with np.errstate(over="ignore", invalid="ignore"):
+            nis_u = float((u @ y) ** 2 / (u @ s_gate @ u))
+        if not nis_u <= chi2_quantile(probability, 1):
+            return refused(nis, f"{name} gate: nis {nis_u:.3g} > {chi2_quantile(probability, 1):.3g}")
     with np.errstate(over="ignore", invalid="ignore"):
         k = ekf.covariance @ h.T @ s_inv
         dx = k @ y
         i_kh = np.eye(DIM) - k @ h
         covariance = i_kh @ ekf.covariance @ i_kh.T + k @ r @ k.T  # Joseph form
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(covariance))):
-        report = UpdateReport(ekf.t_s, kind, math.inf, False)
-        ekf.reports.append(report)
-        return report
+        return refused(math.inf, "not finite")
     ekf.covariance = 0.5 * (covariance + covariance.T)
     inject(ekf, dx)
-    report = UpdateReport(ekf.t_s, kind, nis, True)
+    report = UpdateReport(ekf.t_s, kind, nis, True, dof=dof)
     ekf.reports.append(report)
     return report
 
