@@ -67,14 +67,16 @@ def log_likelihood(covariance: np.ndarray, measurement: Measurement) -> float:
 
     Args:
         covariance: (DIM, DIM) the error-state covariance the measurement is linearised at.
-        measurement: its residual ``y``, Jacobian ``H`` and noise ``R`` (``S = H P H^T + R``).
+        measurement: its residual ``y``, Jacobian ``H`` and noise ``R`` (``S = H P H^T + R``; the
+            noise its gates test, ``gate_noise``, where it has one: the innovation's own distribution).
 
     Returns:
         The log-likelihood; -inf for a non-finite or singular innovation.
     """
     y, h = measurement.residual, measurement.jacobian
     with np.errstate(over="ignore", invalid="ignore"):
-        s = h @ covariance @ h.T + measurement.noise
+        noise = measurement.noise if measurement.gate_noise is None else measurement.gate_noise
+        s = h @ covariance @ h.T + noise
         s = 0.5 * (s + s.T)
     if not (np.all(np.isfinite(s)) and np.all(np.isfinite(y))):
         return -math.inf
