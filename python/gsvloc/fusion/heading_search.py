@@ -201,6 +201,11 @@ def _copy_filter(ekf: InsEkf, kind: type[InsEkf] = InsEkf, **changes) -> InsEkf:
     return kind(**values)
 
 
+def _of_best(name: str) -> property:
+    """A read-only attribute of the search that is its best hypothesis' attribute ``name``."""
+    return property(lambda self: getattr(self.best, name), doc=f"The best hypothesis' ``{name}``.")
+
+
 @dataclass(frozen=True)
 class HeadingSearchResult:
     """How a heading search ended.
@@ -431,25 +436,11 @@ class HeadingSearch:
         for h in self.hypotheses:
             h.t_s = float(t_s)
 
-    @property
-    def rotation(self) -> np.ndarray:
-        return self.best.rotation
-
-    @property
-    def position_m(self) -> np.ndarray:
-        return self.best.position_m
-
-    @property
-    def velocity_m_s(self) -> np.ndarray:
-        return self.best.velocity_m_s
-
-    @property
-    def gyro_bias_rad_s(self) -> np.ndarray:
-        return self.best.gyro_bias_rad_s
-
-    @property
-    def accel_bias_m_s2(self) -> np.ndarray:
-        return self.best.accel_bias_m_s2
+    rotation = _of_best("rotation")
+    position_m = _of_best("position_m")
+    velocity_m_s = _of_best("velocity_m_s")
+    gyro_bias_rad_s = _of_best("gyro_bias_rad_s")
+    accel_bias_m_s2 = _of_best("accel_bias_m_s2")
 
     @property
     def covariance(self) -> np.ndarray:
