@@ -940,4 +940,4 @@ def test_version_1_store_is_upgraded_in_place_keeping_its_features(tmp_path):
         store.set_heading("p2", None)
         assert store.get("p2").heading_deg is None
     with sqlite3.connect(path) as conn:
-        assert conn.execute("PRAGMA user_version").fetchone()[0] == 2
+        assert conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION

@@ -41,10 +41,12 @@ Convention:
 
 from __future__ import annotations
 
-from gsvloc.store.database import (BUSY_TIMEOUT_S, ImportReport, PanoramaStore, StoreCorruptError, StoredPanorama,
-                                   StoreError, StoreLockedError, import_source)
+from gsvloc.store.database import (BUSY_TIMEOUT_S, DEFAULT_CACHE_LIMIT_BYTES, CacheStats, EncodedArrays,
+                                   ImportReport, PanoramaStore, StoreCorruptError, StoredPanorama, StoreError,
+                                   StoreLockedError, encode_arrays, import_source)
 from gsvloc.store.importers import Progress, read_metadata
 from gsvloc.store.schema import APPLICATION_ID, SCHEMA_VERSION
 
-__all__ = ["APPLICATION_ID", "BUSY_TIMEOUT_S", "SCHEMA_VERSION", "ImportReport", "PanoramaStore", "Progress",
-           "StoreCorruptError", "StoreError", "StoreLockedError", "StoredPanorama", "import_source", "read_metadata"]
+__all__ = ["APPLICATION_ID", "BUSY_TIMEOUT_S", "DEFAULT_CACHE_LIMIT_BYTES", "SCHEMA_VERSION", "CacheStats",
+           "EncodedArrays", "ImportReport", "PanoramaStore", "Progress", "StoreCorruptError", "StoreError",
+           "StoreLockedError", "StoredPanorama", "encode_arrays", "import_source", "read_metadata"]

@@ -26,10 +26,10 @@ from gsvloc.io import InputError, read_image
 from gsvloc.store.images import _ImageFacts, _inspect_images
 from gsvloc.store.importers import (Progress, _check_unique, _headings_required, _make_row, _PanoramaFields,
                                     _read_rows, _Row)
-from gsvloc.store.schema import (_COMPARED, _READ_COLUMNS, _RTREE_FILL, _RTREE_SCHEMA, _SCHEMA, _SELECT, _UPSERT,
-                                 _WRITE_COLUMNS, APPLICATION_ID, SCHEMA_VERSION, _is_blank, _pragma,
-                                 _rtree_available, _rtree_needs_rebuild, _table_exists, _transaction,
-                                 _upgrade_from_v1)
+from gsvloc.store.schema import (_CACHE_SCHEMA, _COMPARED, _READ_COLUMNS, _RTREE_FILL, _RTREE_SCHEMA, _SCHEMA,
+                                 _SELECT, _UPSERT, _WRITE_COLUMNS, APPLICATION_ID, SCHEMA_VERSION, _is_blank,
+                                 _pragma, _rtree_available, _rtree_needs_rebuild, _table_exists, _transaction,
+                                 _upgrade_from_v1, _upgrade_from_v2)
 from gsvloc.store.spatial import (_CANDIDATE_MARGIN_M, _FIRST_RADIUS_M, _MAX_CHORD_M, _RADIUS_GROWTH,
                                   _build_kdtree, _check_query_number, _ecef_ground, _kdtree_candidates,
                                   _keep_within, _nearest_first, _rtree_candidates)
@@ -42,6 +42,15 @@ locked by another process is reported promptly instead of hanging."""
 
 _FULL_CHECK_MAX_BYTES = 256 * 2 ** 20  # above this, the integrity check on open skips the cache table
 _CACHE_RETRY_S = 60.0  # after a failed cache write, further cache writes are skipped for this long
+
+DEFAULT_CACHE_LIMIT_BYTES = 10 * 10 ** 9
+"""The cache's size limit where a store sets none (:meth:`PanoramaStore.set_cache_limit`): 10 GB of
+cached data (blob bytes; the file holds a few per cent more in page overhead)."""
+
+_EVICT_TO = 0.9  # an eviction brings the cache down to this fraction of its limit, so that it runs in batches
+_EVICT_BATCH = 256  # least recently used entries read per step of an eviction
+_TOUCH_FLUSH = 64  # reads of cache entries remembered before their use is written to the store
+_TOUCH_MAX = 100_000  # reads remembered at most while the store stays locked (the oldest are forgotten)
 _WRITE_CHUNK = 1000  # records per executemany batch and per "write" progress call
 _SQL_CHUNK = 500  # host parameters per IN (...) list; below every SQLite build's limit
 
@@ -140,6 +149,41 @@ class ImportReport:
         return text
 
 
+@dataclass(frozen=True)
+class CacheStats:
+    """The size of a store's cache of views and features (:meth:`PanoramaStore.cache_stats`).
+
+    ``bytes`` sums the cached blobs (the file holds a few per cent more in page overhead);
+    ``panoramas`` counts the panoramas with at least one entry, and ``largest_panorama_bytes``
+    is the most any one of them holds. ``limit_bytes`` is the cache's limit (None: none).
+
+    Convention:
+        Bytes; MB in the text are 10**6 bytes.
+    """
+
+    entries: int
+    bytes: int
+    panoramas: int
+    largest_panorama_bytes: int
+    limit_bytes: int | None
+
+    @property
+    def bytes_per_panorama(self) -> float:
+        """Mean bytes per panorama with entries (0 when the cache is empty)."""
+        return self.bytes / self.panoramas if self.panoramas else 0.0
+
+    @property
+    def entries_per_panorama(self) -> float:
+        """Mean entries per panorama with entries (0 when the cache is empty)."""
+        return self.entries / self.panoramas if self.panoramas else 0.0
+
+    def __str__(self) -> str:
+        limit = "no limit" if self.limit_bytes is None else f"limit {self.limit_bytes / 1e6:,.0f} MB"
+        return (f"cache: {self.entries} entries, {self.bytes / 1e6:,.1f} MB in {self.panoramas} panoramas "
+                f"({self.bytes_per_panorama / 1e6:.2f} MB and {self.entries_per_panorama:.1f} entries per panorama, "
+                f"at most {self.largest_panorama_bytes / 1e6:.2f} MB); {limit}")
+
+
 class PanoramaStore:
     """A panorama database in one SQLite file: metadata, image paths, spatial index, cache of views.
 
@@ -201,7 +245,11 @@ class PanoramaStore:
         self.busy_timeout_s = float(busy_timeout_s)
         self.check = bool(check)
         self.cache_write_failures = 0  # cache writes skipped because the store was locked (try_put_cached)
+        self.cache_evictions = 0  # cache entries this object evicted to keep the cache under its limit
         self._cache_retry_at = -math.inf
+        self._touched: dict[tuple[int, str], None] = {}  # (panorama row id, key) read since the last flush
+        self._touch_retry_at = -math.inf  # uses are not written before this (monotonic s) after a locked store
+        self._touch_disabled = False  # a store that cannot record uses (read-only) is not asked again
         self.path = Path(os.path.abspath(path))
         self._rtree_module = _rtree_available()
         if index == "rtree" and not self._rtree_module:
@@ -223,8 +271,9 @@ class PanoramaStore:
         return f"PanoramaStore({str(self.path)!r})"
 
     def close(self) -> None:
-        """Close the connection. Closing twice is harmless."""
+        """Close the connection, first writing when the cache entries read were used. Closing twice is harmless."""
         if self._conn is not None:
+            self._flush_touches(wait=False)
             self._conn.close()
             self._conn = None
 
@@ -258,7 +307,7 @@ class PanoramaStore:
             conn.execute("PRAGMA journal_mode = WAL")
             with _transaction(conn):
                 if _is_blank(conn):  # not created by another process meanwhile
-                    for statement in _SCHEMA + ((_RTREE_SCHEMA,) if self._rtree_module else ()):
+                    for statement in _SCHEMA + _CACHE_SCHEMA + ((_RTREE_SCHEMA,) if self._rtree_module else ()):
                         conn.execute(statement)
                     conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
                     conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
@@ -268,6 +317,9 @@ class PanoramaStore:
                              f"(application_id {application_id:#x}, expected {APPLICATION_ID:#x})")
         if version == 1:
             _upgrade_from_v1(conn)
+            version = _pragma(conn, "user_version")
+        if version == 2:
+            _upgrade_from_v2(conn)
             version = _pragma(conn, "user_version")
         if version != SCHEMA_VERSION:
             newer = " (written by a newer gsvloc; upgrade gsvloc)" if version > SCHEMA_VERSION else ""
@@ -560,6 +612,26 @@ class PanoramaStore:
         """Every panorama, ordered by pano_id."""
         return [_stored(row) for row in self._db.execute(f"{_SELECT} ORDER BY pano_id")]
 
+    def iter_panoramas(self, batch_size: int = 1000) -> Iterator[StoredPanorama]:
+        """Every panorama, ordered by pano_id, read ``batch_size`` at a time (for stores too large
+        for :meth:`all`). Panoramas imported meanwhile are yielded where their pano_id falls."""
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+            raise ValueError(f"PanoramaStore.iter_panoramas: batch_size must be a positive integer "
+                             f"(got {batch_size!r})")
+        after = None
+        while True:
+            try:
+                rows = self._db.execute(f"{_SELECT} ORDER BY pano_id LIMIT ?", (int(batch_size),)).fetchall() \
+                    if after is None else \
+                    self._db.execute(f"{_SELECT} WHERE pano_id > ? ORDER BY pano_id LIMIT ?",
+                                     (after, int(batch_size))).fetchall()
+            except sqlite3.DatabaseError as exc:
+                raise self._store_error("iter_panoramas", exc) from None
+            yield from (_stored(row) for row in rows)
+            if len(rows) < batch_size:
+                return
+            after = rows[-1][0]
+
     @_sqlite_errors
     def get(self, pano_id: str) -> StoredPanorama:
         """The panorama ``pano_id``.
@@ -678,33 +750,198 @@ class PanoramaStore:
         The cache holds per-panorama derived data that later stages compute once: rendered
         views and their features (e.g. a grey virtual view with its SIFT keypoints and
         descriptors), keyed by a string that names what was derived and how. It lives in
-        the store file's table ``features`` (named before it held views too).
+        the store file's table ``features`` (named before it held views too). When the
+        cache outgrows its limit (:attr:`cache_limit_bytes`), the least recently used
+        entries are evicted in the same transaction, down to 90 % of the limit.
 
         Args:
             pano_id: a stored panorama.
             key: names the view and feature settings, e.g. "sift-v1/heading=75/640x480/hfov60".
-            data: bytes, stored as given, or a mapping of names to arrays, stored as an
-                uncompressed NumPy .npz (no pickles: object arrays are refused).
+            data: bytes, stored as given; a mapping of names to arrays, stored as an
+                uncompressed NumPy .npz (no pickles: object arrays are refused); or
+                :class:`EncodedArrays` (such a mapping already encoded, e.g. by a worker
+                process), stored as the mapping would be.
 
         Raises:
             KeyError: no such panorama.
             ValueError: an empty key, an array of objects, or data of another type.
 
         Convention:
-            The cache entry lives until replaced, or until the panorama is re-imported
-            with another image or its heading is set.
+            The cache entry lives until replaced, evicted, or dropped when the panorama
+            is re-imported with another image or its heading is set.
         """
-        if not isinstance(key, str) or not key:
-            raise ValueError(f"PanoramaStore.put_cached: key must be a non-empty string (got {key!r})")
-        if isinstance(data, (bytes, bytearray, memoryview)):
-            encoding, blob = "bytes", bytes(data)
-        elif isinstance(data, Mapping):
-            encoding, blob = "npz", _encode_arrays(data)
-        else:
-            raise ValueError("PanoramaStore.put_cached: data must be bytes or a mapping of names to arrays "
-                             f"(got {type(data).__name__})")
-        panorama = self._panorama_rowid(pano_id)
-        self._db.execute("INSERT OR REPLACE INTO features VALUES (?, ?, ?, ?)", (panorama, key, encoding, blob))
+        self._write_cached(self._panorama_rowid(pano_id), {key: data}, (), "put_cached")
+
+    @_sqlite_errors
+    def replace_cached(self, pano_id: str,
+                       entries: Mapping[str, bytes | bytearray | memoryview | Mapping[str, np.ndarray]],
+                       drop: Collection[str] = ()) -> int:
+        """Write several cache entries of ``pano_id`` and delete others, in one transaction.
+
+        What :func:`gsvloc.store.precompute` writes per panorama: its new views, and the
+        removal of those made with other settings. Data as :meth:`put_cached` takes it;
+        then the cache is trimmed to its limit as there.
+
+        Args:
+            pano_id: a stored panorama.
+            entries: key -> data.
+            drop: keys to delete (absent ones are ignored; a key also in ``entries`` is written).
+
+        Returns:
+            The number of entries of ``drop`` that were there and are deleted.
+
+        Raises:
+            As :meth:`put_cached`.
+        """
+        return self._write_cached(self._panorama_rowid(pano_id), entries, drop, "replace_cached")
+
+    def _write_cached(self, panorama: int, entries: Mapping, drop: Collection[str], caller: str) -> int:
+        rows = [(panorama, key, *_encoded(caller, key, data)) for key, data in entries.items()]
+        gone = [(panorama, key) for key in drop if key not in entries]
+        db = self._db
+        with _transaction(db):
+            self._flush_touches_in(db)
+            dropped = db.executemany("DELETE FROM features WHERE panorama = ? AND key = ?", gone).rowcount \
+                if gone else 0
+            db.executemany("INSERT INTO features VALUES (?, ?, ?, ?) ON CONFLICT (panorama, key) DO UPDATE SET "
+                           "encoding = excluded.encoding, data = excluded.data", rows)
+            self._evict_in(db, self._cache_limit_in(db))
+        return dropped
+
+    @property
+    def cache_limit_bytes(self) -> int | None:
+        """The cache's size limit in bytes of cached data (None: no limit), as the store file records it.
+
+        A store that records none has :data:`DEFAULT_CACHE_LIMIT_BYTES` (10 GB). Every
+        connection that writes to the cache keeps it under the limit.
+        """
+        return self._cache_limit_in(self._db)
+
+    @_sqlite_errors
+    def set_cache_limit(self, limit_bytes: int | None) -> int:
+        """Record the cache's size limit in the store file and evict down to it now.
+
+        Args:
+            limit_bytes: bytes of cached data (blob sizes), >= 0 (0 keeps nothing), or
+                None for no limit.
+
+        Returns:
+            The number of entries evicted.
+
+        Raises:
+            ValueError: a negative or non-integer limit.
+        """
+        if limit_bytes is not None and (isinstance(limit_bytes, bool) or not isinstance(limit_bytes, (int, np.integer))
+                                        or limit_bytes < 0):
+            raise ValueError(f"PanoramaStore.set_cache_limit: limit_bytes must be an integer >= 0 or None "
+                             f"(got {limit_bytes!r})")
+        db = self._db
+        before = self.cache_evictions
+        with _transaction(db):
+            db.execute("INSERT OR REPLACE INTO store_state VALUES ('cache_limit_bytes', ?)",
+                       ("none" if limit_bytes is None else str(int(limit_bytes)),))
+            self._flush_touches_in(db)
+            self._evict_in(db, None if limit_bytes is None else int(limit_bytes))
+        return self.cache_evictions - before
+
+    @_sqlite_errors
+    def cache_stats(self) -> CacheStats:
+        """The cache's size: entries, bytes, panoramas with entries and the bytes per panorama.
+
+        Reads the bookkeeping table (about 50 ms per million entries), not the blobs.
+        """
+        db = self._db
+        with _transaction(db, "DEFERRED"):
+            entries, total = db.execute("SELECT entries, bytes FROM cache_usage").fetchone()
+            panoramas, largest = db.execute("SELECT count(*), coalesce(max(b), 0) FROM (SELECT sum(size_bytes) AS b "
+                                            "FROM cache_entries GROUP BY panorama)").fetchone()
+            limit = self._cache_limit_in(db)
+        return CacheStats(entries=entries, bytes=total, panoramas=panoramas, largest_panorama_bytes=largest,
+                          limit_bytes=limit)
+
+    @_sqlite_errors
+    def cached_keys(self, pano_id: str) -> list[str]:
+        """The keys of every cache entry of ``pano_id``, sorted (empty for an unknown pano id)."""
+        return [key for (key,) in self._db.execute(
+            "SELECT key FROM features JOIN panoramas ON panoramas.id = features.panorama WHERE pano_id = ? "
+            "ORDER BY key", (pano_id,))]
+
+    def _cache_limit_in(self, db: sqlite3.Connection) -> int | None:
+        row = db.execute("SELECT value FROM store_state WHERE name = 'cache_limit_bytes'").fetchone()
+        if row is None:
+            return DEFAULT_CACHE_LIMIT_BYTES
+        return None if row[0] == "none" else int(row[0])
+
+    def _evict_in(self, db: sqlite3.Connection, limit_bytes: int | None) -> None:
+        """Inside a write transaction: when the cache holds more than ``limit_bytes``, delete the least
+        recently used entries until it holds at most ``_EVICT_TO`` of the limit."""
+        if limit_bytes is None:
+            return
+        total = db.execute("SELECT bytes FROM cache_usage").fetchone()[0]
+        if total <= limit_bytes:
+            return
+        target = int(limit_bytes * _EVICT_TO)
+        while total > target:
+            batch = db.execute("SELECT panorama, key, size_bytes FROM cache_entries ORDER BY used LIMIT ?",
+                               (_EVICT_BATCH,)).fetchall()
+            if not batch:
+                break
+            victims = []
+            for panorama, key, size in batch:
+                if total <= target:
+                    break
+                victims.append((panorama, key))
+                total -= size
+            db.executemany("DELETE FROM features WHERE panorama = ? AND key = ?", victims)
+            self.cache_evictions += len(victims)
+            total = db.execute("SELECT bytes FROM cache_usage").fetchone()[0]
+
+    def _touch(self, panorama: int, key: str) -> None:
+        """Remember that an entry was read; the use is written with the next write, or every 64 reads."""
+        if self._touch_disabled:
+            return
+        self._touched.pop((panorama, key), None)
+        self._touched[(panorama, key)] = None
+        if len(self._touched) > _TOUCH_MAX:
+            del self._touched[next(iter(self._touched))]
+        if len(self._touched) >= _TOUCH_FLUSH and time.monotonic() >= self._touch_retry_at:
+            self._flush_touches(wait=False)
+
+    def _flush_touches(self, wait: bool) -> None:
+        """Write the uses remembered by :meth:`_touch` in a transaction of their own. Without ``wait``,
+        this never fails: a store that another connection keeps locked is left alone for a second (the
+        uses stay remembered), and one that cannot be written (read-only) is not asked again."""
+        if not self._touched or self._conn is None:
+            return
+        db = self._conn
+        try:
+            if not wait:
+                db.execute("PRAGMA busy_timeout = 0")
+            try:
+                with _transaction(db):
+                    self._flush_touches_in(db)
+            finally:
+                if not wait:
+                    db.execute(f"PRAGMA busy_timeout = {int(self.busy_timeout_s * 1000)}")
+        except sqlite3.Error as exc:
+            if wait:
+                raise self._store_error("_flush_touches", exc) from None
+            if _is_busy(exc):
+                self._touch_retry_at = time.monotonic() + 1.0
+            else:
+                log.debug(f"PanoramaStore {self.path}: the uses of cache entries are not recorded ({exc})")
+                self._touch_disabled = True
+                self._touched.clear()
+
+    def _flush_touches_in(self, db: sqlite3.Connection) -> None:
+        """Inside a write transaction: each entry read since the last flush is used now, in the order read."""
+        if not self._touched:
+            return
+        clock = db.execute("SELECT clock FROM cache_usage").fetchone()[0]
+        db.executemany("UPDATE cache_entries SET used = ? WHERE panorama = ? AND key = ?",
+                       [(clock + i, panorama, key) for i, (panorama, key) in enumerate(self._touched, start=1)])
+        db.execute("UPDATE cache_usage SET clock = ?", (clock + len(self._touched),))
+        self._touched.clear()
 
     def try_put_cached(self, pano_id: str, key: str,
                        data: bytes | bytearray | memoryview | Mapping[str, np.ndarray]) -> bool:
@@ -738,17 +975,23 @@ class PanoramaStore:
     def get_cached(self, pano_id: str, key: str) -> bytes | dict[str, np.ndarray] | None:
         """The data cached for ``pano_id`` under ``key`` (see :meth:`put_cached`), or None when there is none.
 
+        A read counts as a use of the entry for the cache's eviction (least recently used
+        first); uses are written to the store in batches (with the next write, every 64
+        reads, and on :meth:`close`), never waiting for another connection's lock.
+
         Returns:
             bytes where bytes were stored, a dict of arrays where a mapping was stored.
 
         Raises:
             KeyError: no such panorama.
         """
+        panorama = self._panorama_rowid(pano_id)
         row = self._db.execute("SELECT encoding, data FROM features WHERE panorama = ? AND key = ?",
-                               (self._panorama_rowid(pano_id), key)).fetchone()
+                               (panorama, key)).fetchone()
         if row is None:
             return None
         encoding, blob = row
+        self._touch(panorama, key)
         if encoding == "bytes":
             return bytes(blob)
         with np.load(BytesIO(blob), allow_pickle=False) as npz:
@@ -938,6 +1181,37 @@ def _row_values(row: _Row, facts: _ImageFacts | None, ecef: np.ndarray, old: tup
 def _image_changed(old: tuple, new: tuple) -> bool:
     """Another path, or another SHA-256 where both are known."""
     return old[1] != new[1] or (old[12] is not None and new[12] is not None and old[12] != new[12])
+
+
+class EncodedArrays(bytes):
+    """A mapping of names to arrays encoded as :meth:`PanoramaStore.put_cached` stores one (an
+    uncompressed NumPy .npz), so that a worker process can encode and the writer store it as it is;
+    :meth:`PanoramaStore.get_cached` returns it as the dict of arrays. Make one with :func:`encode_arrays`."""
+
+
+def encode_arrays(arrays: Mapping[str, np.ndarray]) -> EncodedArrays:
+    """``arrays`` encoded for :meth:`PanoramaStore.put_cached` (see :class:`EncodedArrays`).
+
+    Raises:
+        ValueError: a name that is not a string, or an array of objects.
+    """
+    return EncodedArrays(_encode_arrays(arrays))
+
+
+def _encoded(caller: str, key, data) -> tuple[str, bytes]:
+    """(encoding, blob) of one cache entry; ValueError naming ``caller`` for a bad key or data."""
+    if not isinstance(key, str) or not key:
+        raise ValueError(f"PanoramaStore.{caller}: key must be a non-empty string (got {key!r})")
+    if isinstance(data, EncodedArrays):
+        if not data.startswith(b"PK"):
+            raise ValueError(f"PanoramaStore.{caller}: EncodedArrays for key {key!r} are not an .npz")
+        return "npz", bytes(data)
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        return "bytes", bytes(data)
+    if isinstance(data, Mapping):
+        return "npz", _encode_arrays(data)
+    raise ValueError(f"PanoramaStore.{caller}: data must be bytes or a mapping of names to arrays "
+                     f"(got {type(data).__name__})")
 
 
 def _encode_arrays(arrays: Mapping[str, np.ndarray]) -> bytes:

@@ -7,7 +7,12 @@ Tables:
     ECEF ground points, where SQLite has the module. ``features``: the cache of
     per-panorama derived data (rendered views and their features, keyed by a string;
     :meth:`gsvloc.PanoramaStore.put_cached`); the table keeps its first name so that
-    stores on disk keep working. ``store_state``: flags such as ``rtree_stale``.
+    stores on disk keep working. ``cache_entries``: one small row per cache entry (its size
+    and when it was last used, on the cache's clock), kept by triggers on ``features``, so
+    that the least recently used entries are found through an index without reading a
+    blob. ``cache_usage``: one row, the cache's entry count, byte total and clock, kept by
+    the same triggers. ``store_state``: flags such as ``rtree_stale`` and settings such as
+    ``cache_limit_bytes``.
 """
 
 from __future__ import annotations
@@ -17,8 +22,8 @@ import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-SCHEMA_VERSION = 2
-"""The ``PRAGMA user_version`` this module writes and reads (version 1 stores are upgraded on open)."""
+SCHEMA_VERSION = 3
+"""The ``PRAGMA user_version`` this module writes and reads (version 1 and 2 stores are upgraded on open)."""
 
 APPLICATION_ID = 0x67737673
 """``PRAGMA application_id`` of a gsvloc panorama store (ASCII "gsvs")."""
@@ -51,6 +56,38 @@ _SCHEMA = (
         data BLOB NOT NULL,
         PRIMARY KEY (panorama, key)) WITHOUT ROWID""",
     "CREATE TABLE store_state (name TEXT PRIMARY KEY, value TEXT NOT NULL)",
+)
+
+# The cache's bookkeeping (schema version 3): a row per entry with its size and last use, totals, and the
+# triggers that keep both in step with every write to ``features`` (imports, eviction, cascades, and
+# INSERT OR REPLACE, whose implicit delete fires no trigger, included).
+_ENTRY = "SELECT size_bytes FROM cache_entries WHERE panorama = {row}.panorama AND key = {row}.key"
+_FORGET = (f"UPDATE cache_usage SET entries = entries - 1, bytes = bytes - ({_ENTRY}) "
+           f"WHERE EXISTS ({_ENTRY});"
+           " DELETE FROM cache_entries WHERE panorama = {row}.panorama AND key = {row}.key;")
+_RECORD = ("UPDATE cache_usage SET entries = entries + 1, bytes = bytes + length(NEW.data), clock = clock + 1;"
+           " INSERT INTO cache_entries VALUES (NEW.panorama, NEW.key, length(NEW.data), "
+           "(SELECT clock FROM cache_usage));")
+_CACHE_SCHEMA = (
+    """CREATE TABLE IF NOT EXISTS cache_entries (
+        panorama INTEGER NOT NULL,
+        key TEXT NOT NULL,
+        size_bytes INTEGER NOT NULL,
+        used INTEGER NOT NULL,
+        PRIMARY KEY (panorama, key)) WITHOUT ROWID""",
+    "CREATE INDEX IF NOT EXISTS cache_entries_by_use ON cache_entries (used)",
+    """CREATE TABLE IF NOT EXISTS cache_usage (
+        id INTEGER PRIMARY KEY CHECK (id = 0),
+        entries INTEGER NOT NULL,
+        bytes INTEGER NOT NULL,
+        clock INTEGER NOT NULL)""",
+    "INSERT OR IGNORE INTO cache_usage VALUES (0, 0, 0, 0)",
+    "CREATE TRIGGER IF NOT EXISTS features_insert AFTER INSERT ON features BEGIN "
+    + _FORGET.format(row="NEW") + " " + _RECORD + " END",
+    "CREATE TRIGGER IF NOT EXISTS features_update AFTER UPDATE ON features BEGIN "
+    + _FORGET.format(row="OLD") + " " + _RECORD + " END",
+    "CREATE TRIGGER IF NOT EXISTS features_delete AFTER DELETE ON features BEGIN "
+    + _FORGET.format(row="OLD") + " END",
 )
 _RTREE_SCHEMA = ("CREATE VIRTUAL TABLE panorama_rtree USING rtree("
                  "id, min_x_m, max_x_m, min_y_m, max_y_m, min_z_m, max_z_m)")
@@ -91,6 +128,21 @@ def _upgrade_from_v1(conn: sqlite3.Connection) -> None:
             conn.execute("PRAGMA user_version = 2")
     finally:
         conn.execute("PRAGMA foreign_keys = ON")
+
+
+def _upgrade_from_v2(conn: sqlite3.Connection) -> None:
+    """Version 3 adds the cache's bookkeeping (:data:`_CACHE_SCHEMA`), filled from the entries there are
+    (all as used at once, in the order of their keys)."""
+    with _transaction(conn):
+        if _pragma(conn, "user_version") != 2:  # upgraded by another process meanwhile
+            return
+        for statement in _CACHE_SCHEMA:
+            conn.execute(statement)
+        conn.execute("DELETE FROM cache_entries")
+        conn.execute("INSERT INTO cache_entries SELECT panorama, key, length(data), 0 FROM features")
+        conn.execute("UPDATE cache_usage SET entries = (SELECT count(*) FROM cache_entries), "
+                     "bytes = (SELECT coalesce(sum(size_bytes), 0) FROM cache_entries), clock = 0")
+        conn.execute("PRAGMA user_version = 3")
 
 
 @functools.cache
