@@ -57,15 +57,15 @@ from gsvloc.localize.matching import FrameFeatures, ViewMatcher, build_tracks, m
 from gsvloc.localize.options import MATCHING_FIELDS, LocalizeOptions, Panorama, PanoramaLike, Prior
 from gsvloc.localize.pose import solve
 from gsvloc.localize.result import STATUSES, FrameResult, PanoramaUse, failed_result, virtual_cam_angles, with_skipped
-from gsvloc.localize.views import (PanoramaSource, clear_view_cache, find_panoramas, view_camera,
-                                   view_window)
+from gsvloc.localize.views import (PanoramaSource, clear_view_cache, find_panoramas, frame_view_keys, view_camera,
+                                   view_counts, view_window)
 
 if TYPE_CHECKING:
     from gsvloc.store import PanoramaStore
 
 __all__ = ["MATCHING_FIELDS", "STATUSES", "FrameResult", "LocalizeOptions", "Panorama", "PanoramaLike", "PanoramaUse",
-           "Prior", "clear_view_cache", "localize_frame", "localize_frame_variants", "view_camera", "view_window",
-           "virtual_cam_angles"]
+           "Prior", "clear_view_cache", "frame_view_keys", "localize_frame", "localize_frame_variants", "view_camera",
+           "view_counts", "view_window", "virtual_cam_angles"]
 
 
 def localize_frame(frame: np.ndarray, panoramas: PanoramaStore | Sequence[PanoramaLike], camera: _core.Camera,

@@ -14,7 +14,8 @@ from gsvloc import _core
 from gsvloc.io import InputError
 from gsvloc.localize.options import LocalizeOptions, PanoramaLike
 from gsvloc.localize.result import PanoramaUse
-from gsvloc.localize.views import Nearby, PanoramaSource, View, first_of_each_location, heading_of, view_window
+from gsvloc.localize.views import (Nearby, PanoramaSource, View, first_of_each_location, heading_of, view_heading,
+                                   view_window)
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,15 +119,14 @@ def match_panoramas(matcher: ViewMatcher, nearby: Nearby, options: LocalizeOptio
         for h in np.arange(0.0, 360.0, options.heading_search_step_deg):
             searched[float(h)] = matcher(nearby.panoramas[0][0], float(h), window)
         heading = max(searched, key=lambda h: len(searched[h].kept))  # the first of equals
-    view_heading = (round(float(heading) / options.heading_step_deg) * options.heading_step_deg) % 360.0
+    rounded = view_heading(heading, options)
     matches = []
     for i, (pano, _) in enumerate(nearby.panoramas):
-        if i == 0 and view_heading in searched:
-            matches.append(searched[view_heading])
+        if i == 0 and rounded in searched:
+            matches.append(searched[rounded])
         else:
-            matches.append(matcher(pano, view_heading, view_window(camera, nearby.centers_enu[i], view_heading,
-                                                                   options)))
-    return PanoramaMatches(float(heading), bool(searched), view_heading, matches)
+            matches.append(matcher(pano, rounded, view_window(camera, nearby.centers_enu[i], rounded, options)))
+    return PanoramaMatches(float(heading), bool(searched), rounded, matches)
 
 
 @dataclass(frozen=True, eq=False)

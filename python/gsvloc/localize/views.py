@@ -5,8 +5,9 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import re
 import threading
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
@@ -78,10 +79,19 @@ class ViewCache:
 
 VIEWS = ViewCache()
 
+# Where this process's views came from: "memory" (the LRU above), "store" (a store's cache) or "rendered".
+VIEW_COUNTS: Counter[str] = Counter()
+
 
 def clear_view_cache() -> None:
     """Forget the views kept in memory (the store's feature cache is left as it is)."""
     VIEWS.clear()
+
+
+def view_counts() -> dict[str, int]:
+    """How many views this process took from memory, from a store's cache and rendered (with their
+    features extracted), since it started: ``{"memory": m, "store": s, "rendered": r}``."""
+    return {name: VIEW_COUNTS[name] for name in ("memory", "store", "rendered")}
 
 
 def _view_key(camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float], pano_heading_deg: float,
@@ -94,6 +104,23 @@ def _view_key(camera: _core.Camera, heading_deg: float, window_deg: tuple[float,
             f"w{window_deg[0]:g},{window_deg[1]:g}/m{options.view_margin_deg:g}/s{options.view_focal_scale:g}/"
             f"max{options.max_view_width_px}/{camera.width}x{camera.height}/f{camera.fx:.4f},{camera.fy:.4f}/"
             f"c{camera.cx:.4f},{camera.cy:.4f}")
+
+
+# The parts of a view key that vary with the frame (its heading and window); the rest names the settings.
+_PER_FRAME_PART = re.compile(r"^[hw]-?[0-9]")
+
+
+def _view_settings(key: str) -> str | None:
+    """The settings a view's key names (version, features, margins, camera, panorama heading): the key
+    without its heading and window; None for a key that is not a view's."""
+    if not key.startswith("view-v"):
+        return None
+    return "/".join(part for part in key.split("/") if not _PER_FRAME_PART.match(part))
+
+
+def view_heading(heading_deg: float, options: LocalizeOptions) -> float:
+    """The heading a frame's views are rendered at: its heading rounded to ``heading_step_deg``, in [0, 360)."""
+    return (round(float(heading_deg) / options.heading_step_deg) * options.heading_step_deg) % 360.0
 
 
 def view_window(camera: _core.Camera, pano_center_enu: np.ndarray | None, heading_deg: float,
@@ -113,19 +140,44 @@ def view_window(camera: _core.Camera, pano_center_enu: np.ndarray | None, headin
         ``pano_center_enu`` in the local ENU frame whose origin is the prior; degrees,
         positive to the right of the axis, each within +-``max_view_off_axis_deg``.
     """
+    if pano_center_enu is None or options.view_near_m <= 0:
+        half = 0.5 * camera.hfov_deg
+        angles = [-half, half, -0.5 * options.view_hfov_deg, 0.5 * options.view_hfov_deg]
+        step, limit = options.heading_step_deg, options.max_view_off_axis_deg
+        left = max(math.floor((min(angles) - options.view_margin_deg) / step) * step, -limit)
+        right = min(math.ceil((max(angles) + options.view_margin_deg) / step) * step, limit)
+        return float(left), float(right)
+    left, right = view_windows(camera, np.asarray(pano_center_enu, np.float64).reshape(1, -1), heading_deg,
+                               options)[0]
+    return float(left), float(right)
+
+
+def view_windows(camera: _core.Camera, pano_centers_enu: np.ndarray, heading_deg: float,
+                 options: LocalizeOptions) -> np.ndarray:
+    """:func:`view_window` of many panorama centres at once (what it computes for each, with a centre).
+
+    Args:
+        pano_centers_enu: (N, 2) or (N, 3) panorama centres in the ENU frame about the prior, metres.
+
+    Returns:
+        (N, 2) float64 windows (left, right), degrees off the view's axis.
+    """
+    centers = np.asarray(pano_centers_enu, np.float64)
     half = 0.5 * camera.hfov_deg
-    angles = [-half, half]
-    if pano_center_enu is not None and options.view_near_m > 0:
+    angles = [np.full(len(centers), -half), np.full(len(centers), half)]
+    if options.view_near_m > 0:
         for off in (-half, 0.0, half):
             a = math.radians(heading_deg + off)
-            d = options.view_near_m * np.array([math.sin(a), math.cos(a)]) - np.asarray(pano_center_enu)[:2]
-            angles.append(float(wrap_deg(math.degrees(math.atan2(d[0], d[1])) - heading_deg)))
+            d = options.view_near_m * np.array([math.sin(a), math.cos(a)]) - centers[:, :2]
+            angles.append(wrap_deg(np.degrees(np.arctan2(d[:, 0], d[:, 1])) - heading_deg))
     else:
-        angles += [-0.5 * options.view_hfov_deg, 0.5 * options.view_hfov_deg]
+        angles += [np.full(len(centers), -0.5 * options.view_hfov_deg),
+                   np.full(len(centers), 0.5 * options.view_hfov_deg)]
+    stacked = np.stack(angles, axis=1)
     step, limit = options.heading_step_deg, options.max_view_off_axis_deg
-    left = max(math.floor((min(angles) - options.view_margin_deg) / step) * step, -limit)
-    right = min(math.ceil((max(angles) + options.view_margin_deg) / step) * step, limit)
-    return float(left), float(right)
+    left = np.maximum(np.floor((stacked.min(axis=1) - options.view_margin_deg) / step) * step, -limit)
+    right = np.minimum(np.ceil((stacked.max(axis=1) + options.view_margin_deg) / step) * step, limit)
+    return np.column_stack((left, right)).astype(np.float64)
 
 
 def view_camera(camera: _core.Camera, window_deg: tuple[float, float], options: LocalizeOptions) -> _core.Camera:
@@ -213,34 +265,78 @@ class PanoramaSource:
         if memory_key is not None:
             view = VIEWS.get(memory_key)
             if view is not None:
+                VIEW_COUNTS["memory"] += 1
                 return view
             if self.store is not None:
-                cached = self.store.get_cached(pano.pano_id, key)
-                if isinstance(cached, dict) and {"image", "xy", "scale", "orientation_rad", "response",
-                                                 "descriptors", "intrinsics"} <= cached.keys():
-                    fx, fy, cx, cy, w, h = cached["intrinsics"].tolist()
-                    view = View(heading_deg, _core.Camera(fx, fy, cx, cy, int(w), int(h)), cached["image"],
-                                 _core.Features(
-                        cached["xy"], cached["scale"], cached["orientation_rad"], cached["response"],
-                        cached["descriptors"]))
+                view = view_from_arrays(self.store.get_cached(pano.pano_id, key), heading_deg)
+                if view is not None:
+                    VIEW_COUNTS["store"] += 1
                     VIEWS.put(memory_key, view)
                     return view
-        pano_image = self.image(pano)
-        cam = view_camera(camera, window_deg, options)
-        rendered = _core.backproject(pano_image, cam, heading_deg, 0.0, 0.0, heading_of(pano),
-                                     num_threads=options.num_threads)
-        grey = grey_image(rendered)
-        features = _core.extract_features(grey, options.sift)
-        view = View(heading_deg, cam, grey, features)
+        view = render_view(self.image(pano), camera, heading_deg, window_deg, heading_of(pano), options)
         if memory_key is not None:
             VIEWS.put(memory_key, view)
             if self.store is not None:  # skipped (and counted) while another connection keeps it locked
-                self.store.try_put_cached(pano.pano_id, key, {
-                    "intrinsics": np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height]),
-                    "image": grey, "xy": features.xy, "scale": features.scale,
-                    "orientation_rad": features.orientation_rad, "response": features.response,
-                    "descriptors": features.descriptors})
+                self.store.try_put_cached(pano.pano_id, key, view_arrays(view))
         return view
+
+
+def render_view(pano_image: np.ndarray, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
+                pano_heading_deg: float, options: LocalizeOptions) -> View:
+    """A panorama's view (see :func:`view_window` and :func:`view_camera`) rendered grey, with its features.
+
+    Counted as "rendered" in :func:`view_counts`.
+
+    Convention:
+        ``pano_image`` as :func:`gsvloc.backproject` takes it; headings clockwise from north, degrees.
+    """
+    cam = view_camera(camera, window_deg, options)
+    rendered = _core.backproject(pano_image, cam, heading_deg, 0.0, 0.0, pano_heading_deg,
+                                 num_threads=options.num_threads)
+    grey = grey_image(rendered)
+    features = _core.extract_features(grey, options.sift)
+    VIEW_COUNTS["rendered"] += 1
+    return View(heading_deg, cam, grey, features)
+
+
+_VIEW_ARRAYS = frozenset({"image", "xy", "scale", "orientation_rad", "response", "descriptors", "intrinsics"})
+
+
+def view_arrays(view: View) -> dict[str, np.ndarray]:
+    """What the store caches of a view (the arrays :func:`view_from_arrays` reads back)."""
+    cam, features = view.camera, view.features
+    return {"intrinsics": np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height]),
+            "image": view.image, "xy": features.xy, "scale": features.scale,
+            "orientation_rad": features.orientation_rad, "response": features.response,
+            "descriptors": features.descriptors}
+
+
+def view_from_arrays(cached: Any, heading_deg: float) -> View | None:
+    """The view a store's cache entry (see :func:`view_arrays`) holds, or None where it holds none."""
+    if not isinstance(cached, dict) or not _VIEW_ARRAYS <= cached.keys():
+        return None
+    fx, fy, cx, cy, w, h = cached["intrinsics"].tolist()
+    return View(heading_deg, _core.Camera(fx, fy, cx, cy, int(w), int(h)), cached["image"],
+                _core.Features(cached["xy"], cached["scale"], cached["orientation_rad"], cached["response"],
+                               cached["descriptors"]))
+
+
+def frame_view_keys(panoramas: PanoramaStore | Sequence[PanoramaLike], camera: _core.Camera, prior: Prior,
+                    options: LocalizeOptions | None = None) -> list[tuple[str, str]]:
+    """The (pano_id, cache key) of each view that :func:`gsvloc.localize_frame` looks up for a frame
+    with ``prior`` (whose heading is known and certain enough not to be searched), nearest panorama first.
+
+    Nothing is rendered or read: this is how a precomputed cache is checked against drives.
+    """
+    options = LocalizeOptions.coerce(options, "frame_view_keys")
+    if prior.heading_deg is None or prior.heading_sigma_deg > options.max_heading_sigma_deg:
+        raise ValueError("frame_view_keys: the prior's heading must be known and within max_heading_sigma_deg "
+                         "(a searched heading's views are not known in advance)")
+    nearby = find_panoramas(PanoramaSource(panoramas), prior, options)
+    heading = view_heading(prior.heading_deg, options)
+    windows = view_windows(camera, nearby.centers_enu, heading, options)
+    return [(pano.pano_id, _view_key(camera, heading, (float(w[0]), float(w[1])), heading_of(pano), options))
+            for (pano, _), w in zip(nearby.panoramas, windows)]
 
 
 def _distance_m(pano: StoredPanorama) -> float:
