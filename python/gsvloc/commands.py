@@ -27,16 +27,20 @@ def _options_from_dict(cls, values: Mapping[str, Any]):
 
 
 @contextlib.contextmanager
-def open_store(path: Path | None):
-    """The panorama store at ``path`` (which must exist), open for the block; None without a path."""
+def open_store(path: Path | None, *, read_only: bool = False):
+    """The panorama store at ``path`` (which must exist), open for the block; None without a path.
+
+    ``read_only`` opens it with ``PanoramaStore(read_only=True)``: nothing is written, views are not cached.
+    """
     if path is None:
         yield None
         return
+    path = Path(path)
     if not path.is_file():
         raise InputError(f"no such panorama store: {path}")
     from gsvloc.store import PanoramaStore
 
-    with PanoramaStore(path) as store:
+    with PanoramaStore(path, read_only=read_only) as store:
         yield store
 
 
@@ -77,7 +81,7 @@ TIME_BASES = ("start", "drive")  # how gsvloc run's time arguments count (--time
 
 
 def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *, store: Path | None = None,
-              progress: bool = False, time_base: str = "start"):
+              progress: bool = False, time_base: str = "start", store_read_only: bool = False):
     """Localize a whole drive into ``out_dir`` (``gsvloc run``).
 
     Args:
@@ -85,6 +89,8 @@ def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *,
         values: SequenceOptions fields (nested groups as dicts).
         store: a SQLite panorama store to localize against (default: the dataset's panoramas).
         progress: progress bars.
+        store_read_only: open the store read-only (``gsvloc batch``'s workers): the
+            results are the same, but no view is cached in it.
         time_base: how the times in ``values`` (``gps_outage_s``) count: "start",
             seconds from the drive's start (``Drive.t_start_s``, its first IMU
             sample), as :class:`~gsvloc.sequence.SequenceOptions` takes them; or
@@ -105,7 +111,7 @@ def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *,
         raise ValueError(f"run_drive: time_base must be one of {', '.join(TIME_BASES)} (got {time_base!r})")
     options = _options_from_dict(SequenceOptions, values)
     options.check()
-    with open_store(store) as panoramas:
+    with open_store(store, read_only=store_read_only) as panoramas:
         drive = open_drive(dataset, options, panoramas=panoramas)
         if options.gps_outage_s is not None:
             t0, t1 = options.gps_outage_s

@@ -216,6 +216,14 @@ class PanoramaStore:
             :data:`BUSY_TIMEOUT_S`.
         check: check the file's integrity and its spatial index on opening (see above);
             False skips both (e.g. to call :meth:`rebuild_index`).
+        read_only: open the file read-only (SQLite's ``mode=ro``): queries, images and
+            cached views work; the cache is not written (:meth:`try_put_cached` skips
+            without counting a failure, and reads are not recorded for the eviction),
+            and imports, :meth:`put_cached`, :meth:`replace_cached`, :meth:`set_heading`,
+            :meth:`set_cache_limit` and :meth:`rebuild_index` raise :class:`StoreError`.
+            The file must be an existing store of the current schema version. This is
+            how many processes (``gsvloc batch`` workers) share one store while nothing
+            writes it. A stale R*Tree is not rebuilt: queries then use the k-d tree.
 
     Raises:
         InputError: the file is not SQLite, not a gsvloc store, or has a schema version
@@ -233,7 +241,7 @@ class PanoramaStore:
     """
 
     def __init__(self, path: str | os.PathLike, *, index: str = "auto", busy_timeout_s: float | None = None,
-                 check: bool = True) -> None:
+                 check: bool = True, read_only: bool = False) -> None:
         if index not in ("auto", "rtree", "kdtree"):
             raise ValueError(f"PanoramaStore: index must be 'auto', 'rtree' or 'kdtree' (got {index!r})")
         if busy_timeout_s is None:
@@ -244,12 +252,13 @@ class PanoramaStore:
                              f"(got {busy_timeout_s!r})")
         self.busy_timeout_s = float(busy_timeout_s)
         self.check = bool(check)
+        self.read_only = bool(read_only)
         self.cache_write_failures = 0  # cache writes skipped because the store was locked (try_put_cached)
         self.cache_evictions = 0  # cache entries this object evicted to keep the cache under its limit
         self._cache_retry_at = -math.inf
         self._touched: dict[tuple[int, str], None] = {}  # (panorama row id, key) read since the last flush
         self._touch_retry_at = -math.inf  # uses are not written before this (monotonic s) after a locked store
-        self._touch_disabled = False  # a store that cannot record uses (read-only) is not asked again
+        self._touch_disabled = self.read_only  # a store that cannot record uses (read-only) is not asked again
         self.path = Path(os.path.abspath(path))
         self._rtree_module = _rtree_available()
         if index == "rtree" and not self._rtree_module:
@@ -268,7 +277,7 @@ class PanoramaStore:
         self.close()
 
     def __repr__(self) -> str:
-        return f"PanoramaStore({str(self.path)!r})"
+        return f"PanoramaStore({str(self.path)!r}{', read_only=True' if self.read_only else ''})"
 
     def close(self) -> None:
         """Close the connection, first writing when the cache entries read were used. Closing twice is harmless."""
@@ -287,7 +296,14 @@ class PanoramaStore:
 
     def _connect(self) -> sqlite3.Connection:
         try:
-            conn = sqlite3.connect(self.path, timeout=self.busy_timeout_s, isolation_level=None)
+            if self.read_only:
+                if not self.path.is_file():
+                    raise InputError(f"PanoramaStore: no such store: {self.path} (read_only=True opens an existing "
+                                     f"store)")
+                uri = f"{self.path.as_uri()}?mode=ro"
+                conn = sqlite3.connect(uri, uri=True, timeout=self.busy_timeout_s, isolation_level=None)
+            else:
+                conn = sqlite3.connect(self.path, timeout=self.busy_timeout_s, isolation_level=None)
         except sqlite3.Error as exc:
             raise InputError(f"PanoramaStore: cannot open {self.path} ({exc})") from None
         try:
@@ -303,6 +319,9 @@ class PanoramaStore:
         return conn
 
     def _prepare(self, conn: sqlite3.Connection) -> None:
+        if self.read_only:
+            self._prepare_read_only(conn)
+            return
         if _is_blank(conn):
             conn.execute("PRAGMA journal_mode = WAL")
             with _transaction(conn):
@@ -346,6 +365,33 @@ class PanoramaStore:
                     f"PanoramaStore: the spatial index of {self.path} disagrees with its panoramas ({problem}); "
                     f"rebuild it from the panorama table: gsvloc import {self.path} --rebuild-index "
                     f"(or PanoramaStore(path, check=False).rebuild_index())")
+
+    def _prepare_read_only(self, conn: sqlite3.Connection) -> None:
+        """:meth:`_prepare` for ``read_only``: the same checks, nothing created, upgraded or rebuilt."""
+        application_id, version = _pragma(conn, "application_id"), _pragma(conn, "user_version")
+        if application_id != APPLICATION_ID:
+            raise InputError(f"PanoramaStore: {self.path} is not a gsvloc panorama store (application_id "
+                             f"{application_id:#x}, expected {APPLICATION_ID:#x}; read_only=True creates nothing)")
+        if version != SCHEMA_VERSION:
+            hint = " (open it once without read_only to upgrade it)" if version < SCHEMA_VERSION else \
+                " (written by a newer gsvloc; upgrade gsvloc)"
+            raise InputError(f"PanoramaStore: {self.path} has schema version {version}; this gsvloc reads "
+                             f"version {SCHEMA_VERSION}{hint}")
+        if self.check:
+            self._check_file(conn)
+        conn.execute("PRAGMA query_only = ON")
+        if self._rtree_module and _rtree_needs_rebuild(conn):
+            self._query_rtree = False  # the R*Tree is stale or missing, and this connection may not rebuild it
+        elif self.check and self._rtree_module:
+            problem = _index_problem(conn)
+            if problem is not None:
+                raise StoreCorruptError(
+                    f"PanoramaStore: the spatial index of {self.path} disagrees with its panoramas ({problem}); "
+                    f"rebuild it from the panorama table: gsvloc import {self.path} --rebuild-index")
+
+    def _require_writable(self, method: str) -> None:
+        if self.read_only:
+            raise StoreError(f"PanoramaStore.{method}: {self.path} is open read-only")
 
     def _check_file(self, conn: sqlite3.Connection) -> None:
         """``PRAGMA quick_check`` of the whole file, or of every table but the cache in a large one."""
@@ -396,6 +442,7 @@ class PanoramaStore:
         """
         if not self._rtree_module:
             raise ValueError("PanoramaStore.rebuild_index: this SQLite has no R*Tree module")
+        self._require_writable("rebuild_index")
         db = self._db
         self._check_file(db)
         try:
@@ -542,6 +589,7 @@ class PanoramaStore:
     @_sqlite_errors
     def _import(self, rows: list[_Row], source: str, skipped: dict[str, int], verify_images: bool,
                 progress: Progress | None) -> ImportReport:
+        self._require_writable("import")
         _check_unique(rows)
         facts = _inspect_images(rows, progress) if verify_images else [None] * len(rows)
         odd = [r for r, f in zip(rows, facts) if f is not None and f.width_px != 2 * f.height_px]
@@ -796,6 +844,7 @@ class PanoramaStore:
         return self._write_cached(self._panorama_rowid(pano_id), entries, drop, "replace_cached")
 
     def _write_cached(self, panorama: int, entries: Mapping, drop: Collection[str], caller: str) -> int:
+        self._require_writable(caller)
         rows = [(panorama, key, *_encoded(caller, key, data)) for key, data in entries.items()]
         gone = [(panorama, key) for key in drop if key not in entries]
         db = self._db
@@ -835,6 +884,7 @@ class PanoramaStore:
                                         or limit_bytes < 0):
             raise ValueError(f"PanoramaStore.set_cache_limit: limit_bytes must be an integer >= 0 or None "
                              f"(got {limit_bytes!r})")
+        self._require_writable("set_cache_limit")
         db = self._db
         before = self.cache_evictions
         with _transaction(db):
@@ -952,12 +1002,16 @@ class PanoramaStore:
         60 s further writes are skipped without waiting. Each skipped write is counted in
         :attr:`cache_write_failures` (``gsvloc run`` reports it in summary.json).
 
+        A store open ``read_only`` caches nothing: the write is skipped and not counted.
+
         Returns:
             Whether the data was cached.
 
         Raises:
             As :meth:`put_cached`, except :class:`StoreLockedError`.
         """
+        if self.read_only:
+            return False
         if time.monotonic() < self._cache_retry_at:
             self.cache_write_failures += 1
             return False
@@ -1030,6 +1084,7 @@ class PanoramaStore:
                 raise ValueError(f"PanoramaStore.set_heading: heading_deg must be a finite number or None "
                                  f"(got {heading_deg!r})")
             heading_deg = float(heading_deg) % 360.0
+        self._require_writable("set_heading")
         rowid = self._panorama_rowid(pano_id)
         with _transaction(self._db):
             self._db.execute("UPDATE panoramas SET heading_deg = ? WHERE id = ?", (heading_deg, rowid))
