@@ -1,6 +1,6 @@
 """gsvloc: localize a car from one smartphone against Street View panoramas.
 
-Subcommands: demo, simulate, import, fetch, run, evaluate, table, bench, views.
+Subcommands: demo, simulate, import, fetch, run, batch, evaluate, table, bench, views.
 Exit codes: 0 success, 1 internal failure, 2 user error (bad arguments, a
 missing or malformed input file).
 
@@ -131,9 +131,8 @@ def cmd_fetch(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from gsvloc.commands import run_drive, run_lines
-
+def _sequence_values(args: argparse.Namespace) -> dict:
+    """SequenceOptions fields from --options and the flags of _add_sequence_arguments (`gsvloc run` and `batch`)."""
     values = _read_json_object(args.options, "SequenceOptions") if args.options is not None else {}
     localize = dict(values.get("localize") or {})
     for key, value in (("method", args.method), ("min_common_panoramas", args.min_common)):
@@ -147,11 +146,34 @@ def cmd_run(args: argparse.Namespace) -> int:
         values["use_vo"] = False
     if args.no_gps:
         values["use_gps"] = False
-    result = run_drive(args.dataset, args.out, values, store=args.store, progress=not args.quiet,
+    return values
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from gsvloc.commands import run_drive, run_lines
+
+    result = run_drive(args.dataset, args.out, _sequence_values(args), store=args.store, progress=not args.quiet,
                        time_base=args.time_base)
     if not args.quiet:
         print("\n".join(run_lines(result.summary, args.out)))
     return EXIT_OK
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    from gsvloc.batch import import_ray, localize_batch
+
+    if args.engine == "ray":
+        try:
+            import_ray()
+        except ImportError as exc:  # the ray extra is not installed
+            print(f"gsvloc batch: error: {exc}", file=sys.stderr)
+            return EXIT_USER_ERROR
+    report = localize_batch(args.drives, args.store, args.out, engine=args.engine, workers=args.workers,
+                            address=args.address, options=_sequence_values(args), retries=args.retries,
+                            time_base=args.time_base, log=None if args.quiet else log.info)
+    if not args.quiet:
+        print("\n".join(report.lines()))
+    return EXIT_OK if report.ok else EXIT_FAILURE
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -219,6 +241,29 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if not args.quiet:
         print("\n".join(report["lines"] + [f"-> {out}"]))
     return EXIT_OK
+
+
+def _add_sequence_arguments(parser: argparse.ArgumentParser) -> None:
+    """The SequenceOptions flags that `gsvloc run` and `gsvloc batch` share (read by _sequence_values)."""
+    parser.add_argument("--every", type=int, help="street-view localization on every k-th frame (default 5; 0: never)")
+    parser.add_argument("--method", choices=["bundle", "fixed"], help="pose strategy (default bundle)")
+    parser.add_argument("--min-common", type=int, help="min common panoramas n (default 2)")
+    parser.add_argument("--store", type=Path, help="SQLite panorama store to localize against "
+                                                   "(default: the dataset's panoramas)")
+    parser.add_argument("--gnss", choices=["ublox", "qcom"], help="comma2k19 receiver (default ublox)")
+    parser.add_argument("--gps-outage", type=_parse_span, metavar="T0:T1",
+                        help="drop GNSS fixes between T0 and T1 seconds (from the drive's start, or on its clock "
+                             "with --time-base drive)")
+    parser.add_argument("--time-base", choices=["start", "drive"], default="start",
+                        help="how the time arguments (--gps-outage) count: 'start' (default), seconds from the "
+                             "drive's start, its first IMU sample (t_from_start_s in frames.csv, the plots' time "
+                             "axis); 'drive', seconds on the drive's own clock (t_s in frames.csv and the TUM "
+                             "timestamps: device boot seconds for comma2k19). summary.json records t_start_s and the "
+                             "clock")
+    parser.add_argument("--no-vo", action="store_true", help="no VO velocity updates")
+    parser.add_argument("--no-gps", action="store_true", help="no GNSS updates after the filter's start")
+    parser.add_argument("--max-frames", type=int, help="process at most this many frames")
+    parser.add_argument("--options", type=Path, help="JSON file of SequenceOptions fields (nested groups as objects)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -319,25 +364,33 @@ def build_parser() -> argparse.ArgumentParser:
                                      "dataset folder or a comma2k19 segment (IMU, GNSS and speed only).")
     run.add_argument("dataset", type=Path, help="dataset folder or comma2k19 segment folder")
     run.add_argument("--out", type=Path, required=True, help="output folder (its outputs are never overwritten)")
-    run.add_argument("--every", type=int, help="street-view localization on every k-th frame (default 5; 0: never)")
-    run.add_argument("--method", choices=["bundle", "fixed"], help="pose strategy (default bundle)")
-    run.add_argument("--min-common", type=int, help="min common panoramas n (default 2)")
-    run.add_argument("--store", type=Path, help="SQLite panorama store to localize against "
-                                                "(default: the dataset's panoramas)")
-    run.add_argument("--gnss", choices=["ublox", "qcom"], help="comma2k19 receiver (default ublox)")
-    run.add_argument("--gps-outage", type=_parse_span, metavar="T0:T1",
-                     help="drop GNSS fixes between T0 and T1 seconds (from the drive's start, or on its clock "
-                          "with --time-base drive)")
-    run.add_argument("--time-base", choices=["start", "drive"], default="start",
-                     help="how the time arguments (--gps-outage) count: 'start' (default), seconds from the drive's "
-                          "start, its first IMU sample (t_from_start_s in frames.csv, the plots' time axis); "
-                          "'drive', seconds on the drive's own clock (t_s in frames.csv and the TUM timestamps: "
-                          "device boot seconds for comma2k19). summary.json records t_start_s and the clock")
-    run.add_argument("--no-vo", action="store_true", help="no VO velocity updates")
-    run.add_argument("--no-gps", action="store_true", help="no GNSS updates after the filter's start")
-    run.add_argument("--max-frames", type=int, help="process at most this many frames")
-    run.add_argument("--options", type=Path, help="JSON file of SequenceOptions fields (nested groups as objects)")
+    _add_sequence_arguments(run)
     run.set_defaults(func=cmd_run)
+
+    batch = sub.add_parser("batch", parents=[common], help="localize many drives on worker processes or Ray",
+                           description="Localize many drives, each as `gsvloc run` does, into its own folder under "
+                                       "--out, on local worker processes or Ray tasks. Writes batch.json (every "
+                                       "drive's status, metrics and timings), batch.csv and batch.md, and prints the "
+                                       "table. A drive that fails is recorded and the others go on; one whose worker "
+                                       "dies is retried; a second batch into the same --out skips the drives already "
+                                       "done. Workers open the store read-only; on a cluster, the store, the drives "
+                                       "and --out must be on a file system every node sees, at the same paths. Exit "
+                                       "code 1 when a drive failed.")
+    batch.add_argument("drives", type=Path, nargs="+", metavar="DRIVE",
+                       help="dataset folder, comma2k19 segment folder, or a text file listing them (one per line, "
+                            "# comments; relative paths from the file's folder)")
+    batch.add_argument("--out", type=Path, required=True,
+                       help="the batch's folder: a run folder per drive (named after its folder), batch.json")
+    batch.add_argument("--engine", choices=["processes", "ray"], default="processes",
+                       help="local worker processes (default), or Ray tasks (pip install gsvloc[ray])")
+    batch.add_argument("--workers", type=int, help="worker processes, or Ray tasks at once (default: the CPU count; "
+                                                   "on a Ray cluster, its CPUs)")
+    batch.add_argument("--address", help="the Ray cluster to run on (ray.init(address=...): auto, HOST:PORT or "
+                                         "ray://HOST:10001); default: a local Ray started for the batch")
+    batch.add_argument("--retries", type=int, default=1,
+                       help="how many more times a drive runs after its worker died (default 1)")
+    _add_sequence_arguments(batch)
+    batch.set_defaults(func=cmd_batch)
 
     ev = sub.add_parser("evaluate", parents=[common], help="evaluate a run against a drive's ground truth",
                         description="The paper's metric (distance from each estimate to the nearest segment of the "
