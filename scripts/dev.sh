@@ -107,7 +107,8 @@ ensure_venv() {
     "${pip[@]}" --upgrade "pip>=23" "setuptools>=70.1"
     "${pip[@]}" "scikit-build-core>=0.10" "pybind11>=2.12"
     say "building gsvloc (C++ core, bindings, tests, benchmarks) in $BUILD"
-    "${pip[@]}" "${build_flags[@]}" -e ".[test,bench]"
+    # The ray extra too: the tests run gsvloc batch on Ray (about 80 MB of wheels, 0.26 GB in the venv).
+    "${pip[@]}" "${build_flags[@]}" -e ".[test,bench,ray]"
     # The fetch extra is streetlevel, which also requires pyequilib and so torch and
     # the CUDA wheels (about 5 GB) for its Look Around reprojection; gsvloc never
     # imports that part. The venv takes streetlevel and its other requirements only.
