@@ -1,6 +1,6 @@
 """gsvloc: localize a car from one smartphone against Street View panoramas.
 
-Subcommands: demo, simulate, import, fetch, run, batch, evaluate, table, bench, views.
+Subcommands: demo, simulate, import, precompute, fetch, run, batch, evaluate, table, bench, views.
 Exit codes: 0 success, 1 internal failure, 2 user error (bad arguments, a
 missing or malformed input file).
 
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -111,6 +112,43 @@ def cmd_import(args: argparse.Namespace) -> int:
     report = import_source(args.store, args.source, verify_images=not args.no_verify,
                            missing_heading=args.missing_heading, busy_timeout_s=args.busy_timeout_s,
                            rebuild_index=args.rebuild_index)
+    if not args.quiet:
+        print(report)
+    return EXIT_OK
+
+
+def _parse_cache_limit(text: str) -> float:
+    """--cache-limit-mb: megabytes >= 0, or "none" for no limit (infinity)."""
+    if text.strip().lower() == "none":
+        return math.inf
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected megabytes >= 0 or 'none', got {text!r}") from None
+    if not np.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected megabytes >= 0 or 'none', got {text!r}")
+    return value
+
+
+def cmd_precompute(args: argparse.Namespace) -> int:
+    from gsvloc.store.precompute import localize_options_from, precompute, read_camera
+
+    if args.camera is not None and (args.size is not None or args.hfov_deg is not None):
+        raise InputError("give --camera or --size/--hfov-deg, not both")
+    if args.camera is not None:
+        camera = read_camera(args.camera)
+    elif args.size is not None or args.hfov_deg is not None:
+        width, height = args.size or (640, 480)
+        camera = gsvloc.Camera.from_fov(60.0 if args.hfov_deg is None else args.hfov_deg, width, height)
+    else:
+        camera = None
+    options = localize_options_from(_read_json_object(args.options, "LocalizeOptions")) \
+        if args.options is not None else None
+    plan = {"headings": args.headings, "heading_spread_deg": args.heading_spread_deg, "along_m": args.along_m}
+    limit = "keep" if args.cache_limit_mb is None else \
+        None if math.isinf(args.cache_limit_mb) else int(round(args.cache_limit_mb * 1e6))
+    report = precompute(args.store, camera, options, plan, workers=args.workers, progress=not args.quiet,
+                        cache_limit_bytes=limit, busy_timeout_s=args.busy_timeout_s)
     if not args.quiet:
         print(report)
     return EXIT_OK
@@ -331,6 +369,35 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a record without heading is an error (default), or is imported without one and its "
                           "heading estimated by matching it with the panoramas around it")
     imp.set_defaults(func=cmd_import)
+
+    pre = sub.add_parser("precompute", parents=[common], help="render the store's views into its cache, once",
+                         description="Render the views that localize_frame looks up for frames driving along each "
+                                     "panorama's street (its heading and the opposite way, frames every metre up "
+                                     "to --along-m from it) and extract their features, once, into the store's "
+                                     "cache, on worker processes. Resumable: a rerun renders only what is missing; "
+                                     "views made with other settings (camera, options) are replaced. Prints the "
+                                     "throughput and the cache's size per panorama.")
+    pre.add_argument("store", type=Path, help="the store file (SQLite)")
+    pre.add_argument("--camera", type=Path, help="the phone camera: a dataset folder (its dataset.json), or a JSON "
+                                                 "of fx, fy, cx, cy, width, height (or with a 'camera' object)")
+    pre.add_argument("--size", type=_parse_size, help="the phone camera's WIDTHxHEIGHT (with --hfov-deg; default "
+                                                      "640x480)")
+    pre.add_argument("--hfov-deg", type=float, help="the phone camera's horizontal field of view, deg (default 60)")
+    pre.add_argument("--options", type=Path, help="JSON of LocalizeOptions fields, or the SequenceOptions file of "
+                                                  "gsvloc run (its 'localize' group): the runs' view settings")
+    pre.add_argument("--headings", choices=["street", "all"], default="street",
+                     help="view headings: along each panorama's street both ways (default), or every heading step")
+    pre.add_argument("--heading-spread-deg", type=float, default=3.0,
+                     help="also the headings of frames up to this far off the street's direction (default 3)")
+    pre.add_argument("--along-m", type=float, default=20.0,
+                     help="frames up to this far along the street from a panorama, m (default 20)")
+    pre.add_argument("--workers", type=int, help="worker processes (default: the CPU count; 1: in this process)")
+    pre.add_argument("--cache-limit-mb", type=_parse_cache_limit, metavar="MB|none",
+                     help="first set the store's cache limit, MB (10^6 bytes; 'none': no limit). The least "
+                          "recently used views are evicted beyond it; the default limit is 10000 MB")
+    pre.add_argument("--busy-timeout-s", type=float, default=None,
+                     help="seconds to wait while another process holds the store's write lock (default 5)")
+    pre.set_defaults(func=cmd_precompute)
 
     fetch = sub.add_parser("fetch", parents=[common], help="download Street View panoramas along a route into a store",
                            description="Look up panoramas every --spacing-m metres along a route, keep those within "

@@ -975,7 +975,8 @@ class PanoramaStore:
                     db.execute(f"PRAGMA busy_timeout = {int(self.busy_timeout_s * 1000)}")
         except sqlite3.Error as exc:
             if wait:
-                raise self._store_error("_flush_touches", exc) from None
+                raise (self._store_error("_flush_touches", exc) if isinstance(exc, sqlite3.DatabaseError) else exc) \
+                    from None
             if _is_busy(exc):
                 self._touch_retry_at = time.monotonic() + 1.0
             else:
