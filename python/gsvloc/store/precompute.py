@@ -227,6 +227,9 @@ class PrecomputeReport:
                  f"{self.views / self.elapsed_s if self.elapsed_s > 0 else 0.0:.2f} views/s"]
         if self.cache is not None:
             lines.append(str(self.cache))
+            if self.evicted and self.cache.limit_bytes is not None:
+                lines.append(f"the cache's limit ({self.cache.limit_bytes / 1e6:,.0f} MB) evicted {self.evicted} "
+                             f"entries during the run: raise it (--cache-limit-mb) to keep every view")
         lines += [f"  failed {pano_id}: {why}" for pano_id, why in sorted(self.failed.items())[:10]]
         if len(self.failed) > 10:
             lines.append(f"  ... and {len(self.failed) - 10} more")
