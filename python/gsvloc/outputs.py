@@ -312,7 +312,7 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
                                      [r.alt_m for r in used]).reshape(-1, 3)
             t_used = np.array([r.t_s for r in used])
             entry["ape"] = drive_ape(drive, t_used, enu)
-            if drive.polyline_enu is not None:
+            if drive.polyline_enu is not None and drive.truth_enu is not None:
                 entry["track"] = track_components(enu[:, :2], drive.polyline_enu, t_used, drive.truth_t,
                                                   drive.truth_enu)
         sources[source] = entry
