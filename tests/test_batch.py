@@ -17,7 +17,7 @@ import pytest
 
 import gsvloc
 from gsvloc import batch, cli
-from gsvloc.batch import FAULT_ENV, collect_drives, complete_run, localize_batch
+from gsvloc.batch import FAULT_ENV, collect_drives, compare_runs, complete_run, localize_batch
 from gsvloc.outputs import OUTPUT_FILES
 from gsvloc.sim.simulate import SimulationOptions, simulate
 from gsvloc.sim.trajectory import RouteOptions
@@ -64,11 +64,18 @@ def sequential(drives, tmp_path_factory):
 
 
 def same_outputs(run: Path, reference: Path) -> None:
-    """A batch's run folder holds what `gsvloc run` wrote: the same rows and updates, byte for byte."""
-    for name in ("frames.csv", "updates.csv"):
-        assert (run / name).read_bytes() == (reference / name).read_bytes(), name
+    """A batch's run folder holds what `gsvloc run` wrote: the same files, rows, statuses and counts, and the same
+    numbers. Numbers are compared to 1e-9 relative, not byte for byte: the street-view covariance of the
+    development build differs in its last bits from one process to another (two `gsvloc run` of one drive do too;
+    gsvloc.batch.compare_runs)."""
+    assert compare_runs(run, reference) == []
     summary, expected = (json.loads((f / "summary.json").read_text()) for f in (run, reference))
-    assert summary["sources"] == expected["sources"] and summary["updates"] == expected["updates"]
+    assert summary["updates"] == expected["updates"] and summary["frames_processed"] == expected["frames_processed"]
+    for source, entry in expected["sources"].items():
+        got = summary["sources"][source]
+        assert got["rows"] == entry["rows"] and got["statuses"] == entry["statuses"], source
+        if entry.get("error", {}).get("rmse_m") is not None:
+            assert got["error"]["rmse_m"] == pytest.approx(entry["error"]["rmse_m"], rel=1e-9), source
     assert sorted(p.name for p in run.iterdir()) == sorted(p.name for p in reference.iterdir())
     assert set(summary["files"].values()) <= set(OUTPUT_FILES)
 
@@ -281,6 +288,32 @@ def test_drive_lists_names_and_complete_runs(tmp_path, sequential):
     assert complete_run(run) is None
     (run / "summary.json").write_text(json.dumps(summary)[:100])
     assert complete_run(run) is None
+
+
+def test_compare_runs_tells_rounding_from_a_change(sequential, tmp_path):
+    reference = sequential / "drive1"
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("frames.csv", "updates.csv"):
+        (run / name).write_bytes((reference / name).read_bytes())
+    assert compare_runs(run, reference, rtol=0) == []
+    lines = (run / "frames.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    row, column = 5, header.index("t_s")
+    cells = lines[row].split(",")
+    value = float(cells[column])
+    cells[column] = repr(value + max(1.0, value) * 1e-15)
+    lines[row] = ",".join(cells)
+    (run / "frames.csv").write_text("\n".join(lines) + "\n")
+    assert compare_runs(run, reference) == []  # the last bits
+    assert compare_runs(run, reference, rtol=0) == [
+        f"frames.csv line {row + 1}, t_s: {cells[column]!r} against {repr(value)!r}"]
+    cells[header.index("status")] = "coasting"
+    lines[row] = ",".join(cells)
+    (run / "frames.csv").write_text("\n".join(lines) + "\n")
+    assert any("status: 'coasting'" in line for line in compare_runs(run, reference))
+    (run / "frames.csv").write_text("\n".join(lines[:-1]) + "\n")
+    assert compare_runs(run, reference)[0].startswith("frames.csv: ")
 
 
 def test_bad_arguments_are_refused_before_any_work(drives, tmp_path, capsys):

@@ -6,7 +6,7 @@ engine, ``"processes"``: fresh interpreters that import gsvloc, and not the call
 ``__main__``, each sent one drive at a time) or a Ray task (``"ray"``, the optional extra
 ``pip install gsvloc[ray]``: a local Ray started for the batch, or a running
 cluster given its address). Both engines run the same function on the same
-inputs, so the outputs are those of ``gsvloc run`` (``frames.csv`` byte for byte).
+inputs, so the outputs are those of ``gsvloc run`` (:func:`compare_runs` checks two run folders).
 
 The output folder ``out_dir`` holds::
 
@@ -195,6 +195,54 @@ def drive_metrics(summary: Mapping[str, Any]) -> dict:
     return {"frames": summary.get("frames_processed"), "num_frames": summary.get("num_frames"),
             "fused_rmse_m": fused.get("rmse_m"), "fused_ape_m": fused.get("ape_rmse_m"), "sources": sources,
             "updates": summary.get("updates", {}), "filter_started_from": summary.get("filter_started_from")}
+
+
+def compare_runs(run: str | os.PathLike, reference: str | os.PathLike, *, rtol: float = 1e-9,
+                 max_listed: int = 5) -> list[str]:
+    """How two run folders' ``frames.csv`` and ``updates.csv`` differ (empty: they agree).
+
+    Rows must match one to one; text cells (source, status, message) and integers
+    exactly, numbers to ``rtol`` (relative, with the same absolute floor); NaN (an
+    empty cell) equals NaN. ``rtol=0`` asks for equal numbers.
+
+    The development build's street-view covariance (Ceres' sparse-QR covariance, on
+    Debian's SuiteSparse) can differ in its last bits from one process to another on
+    the same input, and the filter carries that along: two runs of the same drive, by
+    ``gsvloc run`` or by a batch, then differ by about 1e-15 relative while every row,
+    status and count is the same. Comparing with ``rtol`` tells that from a real change.
+
+    Returns:
+        At most ``max_listed`` lines per file, each naming the row, the column and both values.
+    """
+    out = []
+    for name in ("frames.csv", "updates.csv"):
+        a, b = (Path(folder) / name for folder in (run, reference))
+        if a.read_bytes() == b.read_bytes():
+            continue
+        with open(a, newline="") as fa, open(b, newline="") as fb:
+            rows_a, rows_b = list(csv.reader(fa)), list(csv.reader(fb))
+        found: list[str] = []
+        if len(rows_a) != len(rows_b) or rows_a[:1] != rows_b[:1]:
+            found.append(f"{name}: {len(rows_a) - 1} rows against {len(rows_b) - 1}, or other columns")
+        header = rows_a[0] if rows_a else []
+        for i, (ra, rb) in enumerate(zip(rows_a[1:], rows_b[1:]), start=2):
+            for column, x, y in zip(header, ra, rb):
+                if x != y and not _close(x, y, rtol):
+                    found.append(f"{name} line {i}, {column}: {x!r} against {y!r}")
+            if len(found) >= max_listed:
+                break
+        out.extend(found[:max_listed])
+    return out
+
+
+def _close(x: str, y: str, rtol: float) -> bool:
+    try:
+        u, v = float(x or "nan"), float(y or "nan")
+    except ValueError:
+        return False
+    if math.isnan(u) or math.isnan(v):
+        return math.isnan(u) and math.isnan(v)
+    return abs(u - v) <= rtol * max(1.0, abs(u), abs(v))
 
 
 # ---------------------------------------------------------------------------------------------- results
@@ -864,5 +912,5 @@ def _outcome_line(outcome: DriveOutcome) -> str:
 
 
 __all__ = ["BatchDrive", "BatchReport", "DEFAULT_RETRIES", "DriveOutcome", "ENGINES", "FAULT_ENV",
-           "RAY_INSTALL_HINT", "collect_drives", "complete_run", "default_workers", "drive_metrics", "import_ray",
-           "localize_batch", "read_drive_list"]
+           "RAY_INSTALL_HINT", "collect_drives", "compare_runs", "complete_run", "default_workers", "drive_metrics",
+           "import_ray", "localize_batch", "read_drive_list"]
