@@ -134,6 +134,19 @@ def test_ray_writes_what_gsvloc_run_writes(drives, sequential, tmp_path):
     no_partial_folders(out)
 
 
+def test_workers_can_open_the_store_immutable(drives, sequential, tmp_path):
+    """As on a cluster's other hosts: no locks, no shared memory; the batch checkpoints the store first."""
+    paths, store = drives
+    with PanoramaStore(store) as writer:  # leave changes in the write-ahead log
+        writer.try_put_cached(writer.near(DRIVES[2].origin_lat_deg, DRIVES[2].origin_lon_deg, k=1)[0].pano_id,
+                              "unused-key", b"x")
+        report = localize_batch(paths[2:], store, tmp_path / "batch", workers=1, options=OPTIONS,
+                                immutable_store=True)
+    assert report.ok and report.store_immutable
+    assert json.loads((tmp_path / "batch" / "batch.json").read_text())["store_opened"] == "read-only, immutable"
+    same_outputs(tmp_path / "batch" / paths[2].name, sequential / paths[2].name)
+
+
 def test_a_failing_drive_is_recorded_and_the_others_finish(drives, sequential, tmp_path, monkeypatch, capsys):
     paths, store = drives
     broken = tmp_path / "broken"

@@ -89,3 +89,26 @@ def test_read_only_queries_use_the_kdtree_where_the_rtree_is_stale(tmp_path):
         assert [p.pano_id for p in store.near(*TAIPEI, radius_m=30.0)] == expected
     with sqlite3.connect(path) as conn:  # and the flag is still there for a writer to rebuild the index
         assert conn.execute("SELECT count(*) FROM store_state WHERE name = 'rtree_stale'").fetchone()[0] == 1
+
+
+def test_an_immutable_store_needs_its_write_ahead_log_checkpointed(tmp_path):
+    path, _ = make_store(tmp_path)
+    wal, shm = (path.with_name(path.name + suffix) for suffix in ("-wal", "-shm"))
+    with PanoramaStore(path) as writer:
+        writer.put_cached("p1", "view", b"new")  # in the write-ahead log, not yet in the file
+        assert wal.stat().st_size > 0
+        with pytest.raises(StoreError, match="checkpoint the store first"):
+            PanoramaStore(path, read_only=True, immutable=True)
+        writer.checkpoint()
+        assert wal.stat().st_size == 0
+        with PanoramaStore(path, read_only=True, immutable=True) as store:
+            assert "immutable=True" in repr(store)
+            assert store.get_cached("p1", "view") == b"new"
+    assert not wal.exists() and not shm.exists()  # the writer, the last connection, removed them
+    with PanoramaStore(path, read_only=True, immutable=True) as store:
+        assert [p.pano_id for p in store.near(*TAIPEI, radius_m=30.0)] == ["p0", "p1", "p2"]
+        with pytest.raises(StoreError, match="is open read-only"):
+            store.checkpoint()
+    assert not wal.exists() and not shm.exists()  # no shared memory, no log: nothing written beside the file
+    with pytest.raises(ValueError, match="immutable=True needs read_only=True"):
+        PanoramaStore(path, immutable=True)

@@ -30,7 +30,10 @@ Workers open the panorama store read-only (``PanoramaStore(read_only=True)``:
 views are not cached into it); nothing but the batch's own process writes into
 ``out_dir``'s top level. On a cluster, the store, the drives and ``out_dir``
 must be at the same paths on every node (a shared file system), and gsvloc
-installed there.
+installed there; the workers then open the store ``immutable`` as well (no
+locks, no shared memory, which SQLite's write-ahead log cannot share between
+hosts), once the batch's process has checkpointed it, and nothing may write
+the store while the batch runs.
 
 Convention:
     Times are wall-clock seconds; ``drives_per_min`` and ``frames_per_s`` count
@@ -324,6 +327,7 @@ class BatchReport:
     started_utc: str = ""
     options: dict = field(default_factory=dict)
     store: str | None = None
+    store_immutable: bool = False
 
     def of(self, status: str) -> list[DriveOutcome]:
         return [d for d in self.drives if d.status == status]
@@ -386,6 +390,7 @@ class BatchReport:
     def to_dict(self) -> dict:
         """The content of ``batch.json``."""
         return {"format": "gsvloc-batch-1", "out_dir": str(self.out_dir), "store": self.store,
+                "store_opened": "read-only, immutable" if self.store_immutable else "read-only",
                 "engine": self.engine, "address": self.address, "workers": self.workers, "retries": self.retries,
                 "started_utc": self.started_utc, "elapsed_s": self.elapsed_s, "interrupted": self.interrupted,
                 "stale_removed": self.stale_removed, "counts": self.counts(), "throughput": self.throughput(),
@@ -431,7 +436,7 @@ def _run_task(task: dict) -> dict:
             _kill_after_rows(tmp / "frames.csv", int(fault.split(":")[1]) if ":" in fault else 20)
         store = Path(task["store"]) if task["store"] is not None else None
         result = run_drive(Path(task["path"]), tmp, task["values"], store=store, time_base=task["time_base"],
-                           store_read_only=True)
+                           store_read_only=True, store_immutable=task.get("store_immutable", False))
         if fault.startswith("kill"):  # the drive ended before the rows: die now, before reporting it
             os.kill(os.getpid(), signal.SIGKILL)
         summary = result.summary
@@ -731,6 +736,16 @@ def _options_values(options) -> dict:
     return values
 
 
+def _checkpoint(store: Path) -> None:
+    """Empty the store's write-ahead log into its file, where it holds changes (for immutable readers)."""
+    wal = store.with_name(store.name + "-wal")
+    if store.is_file() and wal.is_file() and wal.stat().st_size > 0:
+        from gsvloc.store import PanoramaStore
+
+        with PanoramaStore(store) as writable:
+            writable.checkpoint()
+
+
 def _previous_timings(out_dir: Path) -> dict[str, dict]:
     """Per drive name, the timings an earlier batch.json in ``out_dir`` recorded for a drive it ran."""
     try:
@@ -744,7 +759,8 @@ def _previous_timings(out_dir: Path) -> dict[str, dict]:
 def localize_batch(drives: Iterable[str | os.PathLike] | str | os.PathLike, store: str | os.PathLike | None,
                    out_dir: str | os.PathLike, *, engine: str = "processes", workers: int | None = None,
                    address: str | None = None, options=None, retries: int = DEFAULT_RETRIES,
-                   time_base: str = "start", log: Callable[[str], None] | None = None) -> BatchReport:
+                   time_base: str = "start", immutable_store: bool | None = None,
+                   log: Callable[[str], None] | None = None) -> BatchReport:
     """Localize many drives, each into its own folder under ``out_dir``, as ``gsvloc run`` would.
 
     Args:
@@ -763,6 +779,10 @@ def localize_batch(drives: Iterable[str | os.PathLike] | str | os.PathLike, stor
         options: :class:`gsvloc.SequenceOptions` or a dict of its fields, for every drive.
         retries: how many more times a drive is run after its worker died.
         time_base: how ``options``' times count (:func:`gsvloc.commands.run_drive`).
+        immutable_store: workers open the store ``immutable`` too (no locks, no shared
+            memory: for workers on other hosts than the store's, on a network file
+            system), after this process checkpoints its write-ahead log; nothing may
+            write the store during the batch. None: with a Ray cluster's ``address``.
         log: called with a line as each drive finishes.
 
     Returns:
@@ -792,10 +812,13 @@ def localize_batch(drives: Iterable[str | os.PathLike] | str | os.PathLike, stor
         drives = [drives]
     batch = collect_drives(drives)
     store_path = Path(os.path.abspath(store)) if store is not None else None
+    immutable = immutable_store if immutable_store is not None else (engine == "ray" and address is not None)
     if store_path is not None:
         from gsvloc.commands import open_store
 
-        with open_store(store_path, read_only=True):  # fail now for a missing or damaged store, not per drive
+        if immutable:
+            _checkpoint(store_path)
+        with open_store(store_path, read_only=True, immutable=immutable):  # fail now, not once per drive
             pass
     out = Path(os.path.abspath(out_dir))
     out.mkdir(parents=True, exist_ok=True)
@@ -807,7 +830,8 @@ def localize_batch(drives: Iterable[str | os.PathLike] | str | os.PathLike, stor
         report = BatchReport(out, engine, workers or 0, [DriveOutcome(d.name, d.path) for d in batch],
                              stale_removed=len(stale), address=address, retries=retries,
                              started_utc=datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                             options=values, store=str(store_path) if store_path is not None else None)
+                             options=values, store=str(store_path) if store_path is not None else None,
+                             store_immutable=immutable)
         previous = _previous_timings(out)
         todo = []
         for outcome in report.drives:
@@ -827,7 +851,7 @@ def localize_batch(drives: Iterable[str | os.PathLike] | str | os.PathLike, stor
             try:
                 _run(report, todo, count, engine, address, workers, retries,
                      {"store": str(store_path) if store_path is not None else None, "values": values,
-                      "time_base": time_base}, start, say)
+                      "time_base": time_base, "store_immutable": immutable}, start, say)
             except KeyboardInterrupt:
                 report.interrupted = True
                 report.elapsed_s = time.perf_counter() - start

@@ -27,10 +27,11 @@ def _options_from_dict(cls, values: Mapping[str, Any]):
 
 
 @contextlib.contextmanager
-def open_store(path: Path | None, *, read_only: bool = False):
+def open_store(path: Path | None, *, read_only: bool = False, immutable: bool = False):
     """The panorama store at ``path`` (which must exist), open for the block; None without a path.
 
-    ``read_only`` opens it with ``PanoramaStore(read_only=True)``: nothing is written, views are not cached.
+    ``read_only`` opens it with ``PanoramaStore(read_only=True)``: nothing is written, views are not cached;
+    ``immutable`` also without locks or shared memory (``PanoramaStore(immutable=True)``).
     """
     if path is None:
         yield None
@@ -40,7 +41,7 @@ def open_store(path: Path | None, *, read_only: bool = False):
         raise InputError(f"no such panorama store: {path}")
     from gsvloc.store import PanoramaStore
 
-    with PanoramaStore(path, read_only=read_only) as store:
+    with PanoramaStore(path, read_only=read_only or immutable, immutable=immutable) as store:
         yield store
 
 
@@ -81,7 +82,8 @@ TIME_BASES = ("start", "drive")  # how gsvloc run's time arguments count (--time
 
 
 def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *, store: Path | None = None,
-              progress: bool = False, time_base: str = "start", store_read_only: bool = False):
+              progress: bool = False, time_base: str = "start", store_read_only: bool = False,
+              store_immutable: bool = False):
     """Localize a whole drive into ``out_dir`` (``gsvloc run``).
 
     Args:
@@ -91,6 +93,7 @@ def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *,
         progress: progress bars.
         store_read_only: open the store read-only (``gsvloc batch``'s workers): the
             results are the same, but no view is cached in it.
+        store_immutable: read-only and immutable (workers on a cluster's other hosts).
         time_base: how the times in ``values`` (``gps_outage_s``) count: "start",
             seconds from the drive's start (``Drive.t_start_s``, its first IMU
             sample), as :class:`~gsvloc.sequence.SequenceOptions` takes them; or
@@ -111,7 +114,7 @@ def run_drive(dataset, out_dir: str | os.PathLike, values: Mapping[str, Any], *,
         raise ValueError(f"run_drive: time_base must be one of {', '.join(TIME_BASES)} (got {time_base!r})")
     options = _options_from_dict(SequenceOptions, values)
     options.check()
-    with open_store(store, read_only=store_read_only) as panoramas:
+    with open_store(store, read_only=store_read_only, immutable=store_immutable) as panoramas:
         drive = open_drive(dataset, options, panoramas=panoramas)
         if options.gps_outage_s is not None:
             t0, t1 = options.gps_outage_s

@@ -224,6 +224,13 @@ class PanoramaStore:
             The file must be an existing store of the current schema version. This is
             how many processes (``gsvloc batch`` workers) share one store while nothing
             writes it. A stale R*Tree is not rebuilt: queries then use the k-d tree.
+        immutable: with ``read_only``, also SQLite's ``immutable=1``: no locks and no
+            ``-shm`` file, the file is taken not to change while it is open. This is for
+            readers on other hosts than the store's (a cluster's nodes on a network file
+            system, where SQLite's write-ahead log, which shares memory between the
+            processes of one host, does not work). The write-ahead log would be ignored,
+            so a store whose ``-wal`` file holds changes is refused (:meth:`checkpoint` it
+            first), and nothing may write the store while it is open so.
 
     Raises:
         InputError: the file is not SQLite, not a gsvloc store, or has a schema version
@@ -241,7 +248,7 @@ class PanoramaStore:
     """
 
     def __init__(self, path: str | os.PathLike, *, index: str = "auto", busy_timeout_s: float | None = None,
-                 check: bool = True, read_only: bool = False) -> None:
+                 check: bool = True, read_only: bool = False, immutable: bool = False) -> None:
         if index not in ("auto", "rtree", "kdtree"):
             raise ValueError(f"PanoramaStore: index must be 'auto', 'rtree' or 'kdtree' (got {index!r})")
         if busy_timeout_s is None:
@@ -253,6 +260,9 @@ class PanoramaStore:
         self.busy_timeout_s = float(busy_timeout_s)
         self.check = bool(check)
         self.read_only = bool(read_only)
+        self.immutable = bool(immutable)
+        if self.immutable and not self.read_only:
+            raise ValueError("PanoramaStore: immutable=True needs read_only=True")
         self.cache_write_failures = 0  # cache writes skipped because the store was locked (try_put_cached)
         self.cache_evictions = 0  # cache entries this object evicted to keep the cache under its limit
         self._cache_retry_at = -math.inf
@@ -277,7 +287,8 @@ class PanoramaStore:
         self.close()
 
     def __repr__(self) -> str:
-        return f"PanoramaStore({str(self.path)!r}{', read_only=True' if self.read_only else ''})"
+        mode = ", read_only=True" + (", immutable=True" if self.immutable else "") if self.read_only else ""
+        return f"PanoramaStore({str(self.path)!r}{mode})"
 
     def close(self) -> None:
         """Close the connection, first writing when the cache entries read were used. Closing twice is harmless."""
@@ -301,6 +312,12 @@ class PanoramaStore:
                     raise InputError(f"PanoramaStore: no such store: {self.path} (read_only=True opens an existing "
                                      f"store)")
                 uri = f"{self.path.as_uri()}?mode=ro"
+                if self.immutable:
+                    wal = self.path.with_name(self.path.name + "-wal")
+                    if wal.is_file() and wal.stat().st_size > 0:
+                        raise StoreError(f"PanoramaStore: {wal} holds changes that immutable=True would not see; "
+                                         f"checkpoint the store first (PanoramaStore(path).checkpoint())")
+                    uri += "&immutable=1"
                 conn = sqlite3.connect(uri, uri=True, timeout=self.busy_timeout_s, isolation_level=None)
             else:
                 conn = sqlite3.connect(self.path, timeout=self.busy_timeout_s, isolation_level=None)
@@ -392,6 +409,25 @@ class PanoramaStore:
     def _require_writable(self, method: str) -> None:
         if self.read_only:
             raise StoreError(f"PanoramaStore.{method}: {self.path} is open read-only")
+
+    def checkpoint(self) -> None:
+        """Copy the write-ahead log into the store file and empty it (``PRAGMA wal_checkpoint(TRUNCATE)``).
+
+        What ``PanoramaStore(path, read_only=True, immutable=True)`` needs first.
+
+        Raises:
+            StoreLockedError: another connection kept the log in use (a reader or a
+                writer) for longer than ``busy_timeout_s``.
+        """
+        self._require_writable("checkpoint")
+        self._flush_touches(wait=False)
+        try:
+            busy = self._db.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchone()[0]
+        except sqlite3.DatabaseError as exc:
+            raise self._store_error("checkpoint", exc) from None
+        if busy:
+            raise StoreLockedError(f"PanoramaStore.checkpoint: {self.path}: another connection kept its "
+                                   f"write-ahead log in use; try again when the other import or run ends")
 
     def _check_file(self, conn: sqlite3.Connection) -> None:
         """``PRAGMA quick_check`` of the whole file, or of every table but the cache in a large one."""
