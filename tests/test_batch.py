@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -165,6 +164,7 @@ def test_a_failing_drive_is_recorded_and_the_others_finish(drives, sequential, t
     same_outputs(out / paths[0].name, sequential / paths[0].name)
     assert by_name[paths[1].name]["status"] == "failed"
     assert by_name[paths[1].name]["reason"].startswith("RuntimeError: ")
+    assert "_run_task" in by_name[paths[1].name]["traceback"] and by_name[paths[0].name]["traceback"] is None
     assert "dataset.json" in by_name["broken"]["reason"] and by_name["broken"]["status"] == "failed"
     assert "no such folder" in by_name["missing"]["reason"]
     assert [p.name for p in out.iterdir() if p.is_dir()] == [paths[0].name]  # nothing of the failed drives

@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import dataclasses
 import hashlib
 import io
 import json
@@ -68,7 +67,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping
 
 from gsvloc.io import InputError, write_bytes_atomic, write_json_atomic
 
@@ -264,6 +263,7 @@ class DriveOutcome:
         reason: why it failed, or why it was skipped.
         attempts: runs started (more than 1 where a worker died and it was retried).
         errors: the reason of each attempt that did not succeed.
+        traceback: where the exception of a failed drive was raised (the worker's traceback).
         metrics: :func:`drive_metrics` of its summary (ok and skipped drives).
         timings: ``wall_s`` (the worker's time for the drive: opening, localizing,
             writing), ``localize_s`` (the run's own ``elapsed_s``), ``worker`` (host and
@@ -276,6 +276,7 @@ class DriveOutcome:
     reason: str = ""
     attempts: int = 0
     errors: list[str] = field(default_factory=list)
+    traceback: str = ""
     metrics: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
 
@@ -286,8 +287,8 @@ class DriveOutcome:
     def to_dict(self, out_dir: Path) -> dict:
         return {"name": self.name, "path": str(self.path), "status": self.status, "reason": self.reason,
                 "out_dir": str(out_dir / self.name) if self.status in ("ok", "skipped") else None,
-                "attempts": self.attempts, "errors": list(self.errors), "metrics": self.metrics,
-                "timings": self.timings}
+                "attempts": self.attempts, "errors": list(self.errors), "traceback": self.traceback or None,
+                "metrics": self.metrics, "timings": self.timings}
 
     def table_row(self) -> dict:
         sources = self.metrics.get("sources", {})
@@ -450,7 +451,7 @@ def _run_task(task: dict) -> dict:
 
 
 def _kill_after_rows(frames_csv: Path, rows: int) -> None:
-    """SIGKILL this process once ``frames_csv`` holds more than ``rows`` rows (a fault for the tests)."""
+    """SIGKILL this process once ``frames_csv`` holds ``rows`` rows (a fault for the tests)."""
     def watch() -> None:
         while True:
             try:
@@ -906,6 +907,7 @@ def _run(report: BatchReport, todo: list[DriveOutcome], count: int, engine_name:
                     shutil.rmtree(tmp, ignore_errors=True)
                     outcome.status, outcome.reason = "failed", result["reason"]
                     outcome.errors.append(result["reason"])
+                    outcome.traceback = result.get("traceback", "")
                     outcome.timings = {"wall_s": result["wall_s"], "worker": result["worker"]}
                 report.elapsed_s = time.perf_counter() - start
                 report.write()
