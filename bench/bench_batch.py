@@ -10,13 +10,14 @@ localizes all of them (street view on every 5th frame, the defaults otherwise) f
 - ``localize_batch`` with ``engine="ray"``, 1 and 2 workers (a local Ray started by the batch, ``num_cpus=workers``).
 
 Prints one table: wall time (engine start-up included), drives per minute, frames per second, the speed-up over the
-sequential loop, the overhead of a 1-worker batch over it, and how many drives' frames.csv equal the sequential
-ones byte for byte and to 1e-9 (gsvloc.batch.compare_runs: the street-view covariance's last bits vary from process
-to process). The load average is printed beside each row: the figures are only comparable on a quiet machine.
+sequential loop, the overhead of a 1-worker batch over it, the median time of a drive, and how many drives'
+frames.csv equal the first run's byte for byte and to 1e-9 (gsvloc.batch.compare_runs: the street-view covariance's
+last bits vary from process to process). The sequential loop runs first and last: the baseline is their mean, and
+the two show how the machine's load drifted (the load average is printed beside each row too). A second table
+runs each drive's first frame only, so that what each engine costs on top of the work (starting its workers or
+Ray, handing over each drive) is most of the time.
 
     python bench/bench_batch.py [--drives 8] [--length-m 200] [--configs sequential,processes-2,...] [--json out.json]
-
-The sequential loop runs first and last (the baseline is their mean, and the two show how the load drifted).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import json
 import os
 import re
 import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -39,6 +41,7 @@ from gsvloc.sim.world import PROCEDURAL
 from gsvloc.store import PanoramaStore
 
 CONFIGS = ("sequential", "processes-1", "processes-2", "ray-1", "ray-2", "sequential")
+STARTUP = ("sequential", "processes-1", "processes-2", "ray-1", "ray-2")
 
 
 def drive_options(k: int, length_m: float, pano_width: int, frame_size: tuple[int, int], rate_hz: float):
@@ -74,13 +77,38 @@ def prepare(cache: Path, options: list[SimulationOptions]) -> tuple[list[Path], 
     return paths, store
 
 
-def run_sequential(paths: list[Path], store: Path, out: Path) -> int:
-    frames = 0
+def run_sequential(paths: list[Path], store: Path, out: Path, options: dict) -> tuple[int, list[float]]:
+    """The plain loop: frames run, and each drive's wall time."""
+    frames, times = 0, []
     with PanoramaStore(store, read_only=True) as panoramas:
         for path in paths:
-            result = gsvloc.localize_sequence(path, out_dir=out / path.name, panoramas=panoramas)
+            t = time.perf_counter()
+            result = gsvloc.localize_sequence(path, options, out_dir=out / path.name, panoramas=panoramas)
+            times.append(time.perf_counter() - t)
             frames += result.summary["frames_processed"]
-    return frames
+    return frames, times
+
+
+def run_config(config: str, paths: list[Path], store: Path, out: Path, options: dict) -> dict:
+    """One run of ``config`` ("sequential", "processes-N", "ray-N"): its wall time, frames and per-drive times."""
+    load = os.getloadavg()[0]
+    t = time.perf_counter()
+    if config == "sequential":
+        frames, times = run_sequential(paths, store, out, options)
+        workers = 1
+    else:
+        engine, count = config.rsplit("-", 1)
+        workers = int(count)
+        report = localize_batch(paths, store, out, engine=engine, workers=workers, options=options)
+        if not report.ok:
+            raise SystemExit(f"{config}: {report.counts()}: " + "; ".join(
+                f"{d.name} {d.reason}" for d in report.drives if d.status != "ok"))
+        frames = report.throughput()["frames"]
+        times = [d.timings["wall_s"] for d in report.drives]
+    wall_s = time.perf_counter() - t
+    return {"config": config, "workers": workers, "drives": len(paths), "frames": frames, "wall_s": wall_s,
+            "drive_median_s": statistics.median(times), "drives_per_min": 60.0 * len(paths) / wall_s,
+            "frames_per_s": frames / wall_s, "load_before": load, "load_after": os.getloadavg()[0]}
 
 
 def main() -> int:
@@ -92,6 +120,8 @@ def main() -> int:
     parser.add_argument("--frame-rate-hz", type=float, default=5.0, help="phone frames per second (default 5)")
     parser.add_argument("--configs", default=",".join(CONFIGS),
                         help=f"which runs, in order (default {','.join(CONFIGS)})")
+    parser.add_argument("--no-startup", action="store_true",
+                        help="leave out the start-up runs (each drive's first frame only)")
     parser.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "gsvloc-bench-batch",
                         help="where the simulated drives and their store are kept between runs")
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
@@ -104,37 +134,27 @@ def main() -> int:
     options = [drive_options(k, args.length_m, args.pano_size, (width, height), args.frame_rate_hz)
                for k in range(args.drives)]
     paths, store = prepare(args.cache, options)
-    rows = []
+    rows, startup = [], []
     with tempfile.TemporaryDirectory(prefix="gsvloc-bench-batch-") as tmp:
         reference: Path | None = None
         for index, config in enumerate(configs):
             out = Path(tmp) / f"{index}-{config}"
-            load = os.getloadavg()[0]
-            t = time.perf_counter()
-            if config == "sequential":
-                frames = run_sequential(paths, store, out)
-                workers = 1
-            else:
-                engine, count = config.rsplit("-", 1)
-                workers = int(count)
-                report = localize_batch(paths, store, out, engine=engine, workers=workers)
-                if not report.ok:
-                    raise SystemExit(f"{config}: {report.counts()}: " + "; ".join(
-                        f"{d.name} {d.reason}" for d in report.drives if d.status != "ok"))
-                frames = report.throughput()["frames"]
-            wall_s = time.perf_counter() - t
-            if reference is None:
-                reference = out
-            same = sum((out / p.name / "frames.csv").read_bytes() == (reference / p.name / "frames.csv").read_bytes()
-                       for p in paths)
-            agree = sum(not compare_runs(out / p.name, reference / p.name) for p in paths)
-            row = {"config": config, "workers": workers, "drives": len(paths), "frames": frames,
-                   "wall_s": wall_s, "drives_per_min": 60.0 * len(paths) / wall_s, "frames_per_s": frames / wall_s,
-                   "identical_frames_csv": same, "agreeing_runs": agree, "load_before": load,
-                   "load_after": os.getloadavg()[0]}
+            row = run_config(config, paths, store, out, {})
+            reference = reference or out
+            row["identical_frames_csv"] = sum(
+                (out / p.name / "frames.csv").read_bytes() == (reference / p.name / "frames.csv").read_bytes()
+                for p in paths)
+            row["agreeing_runs"] = sum(not compare_runs(out / p.name, reference / p.name) for p in paths)
             rows.append(row)
-            print(f"{config}: {wall_s:.1f} s, {row['drives_per_min']:.2f} drives/min, {row['frames_per_s']:.2f} "
-                  f"frames/s, frames.csv identical {same}/{len(paths)}, agreeing {agree}/{len(paths)}", flush=True)
+            print(f"{config}: {row['wall_s']:.1f} s, {row['drives_per_min']:.2f} drives/min, "
+                  f"{row['frames_per_s']:.2f} frames/s, frames.csv identical {row['identical_frames_csv']}/"
+                  f"{len(paths)}, agreeing {row['agreeing_runs']}/{len(paths)}", flush=True)
+        # What an engine costs on top of the work: every drive opened, its first frame localized and its outputs
+        # written, so that the start-up (processes, Ray) and the hand-over of each drive are most of the time.
+        for index, config in enumerate(() if args.no_startup else STARTUP):
+            startup.append(run_config(config, paths, store, Path(tmp) / f"startup-{index}-{config}",
+                                      {"max_frames": 1}))
+            print(f"start-up {config}: {startup[-1]['wall_s']:.1f} s", flush=True)
     # The baseline: the sequential runs' mean (list "sequential" first and last to see the load drift).
     sequential_s = [r["wall_s"] for r in rows if r["config"] == "sequential"]
     baseline = sum(sequential_s) / len(sequential_s) if sequential_s else None
@@ -144,19 +164,27 @@ def main() -> int:
     frames_note = f"{rows[0]['frames']} frames" if rows else ""
     print(f"\n{len(paths)} drives of {args.length_m:.0f} m ({frames_note}; {args.pano_size} px panoramas, "
           f"{width}x{height} frames at {args.frame_rate_hz:g} Hz), {os.cpu_count()} CPUs\n")
-    print("| run | workers | wall s | drives/min | frames/s | speed-up | overhead (1 worker) | identical frames.csv "
-          "| agreeing to 1e-9 | load avg before, after |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| run | workers | wall s | drives/min | frames/s | speed-up | overhead (1 worker) | median s per drive "
+          "| identical frames.csv | agreeing to 1e-9 | load avg before, after |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         overhead = "" if r["overhead_s"] is None else \
             f"{r['overhead_s']:+.1f} s ({100 * r['overhead_s'] / baseline:+.1f} %)"
         speedup = "" if r["speedup"] is None else f"{r['speedup']:.2f}x"
         print(f"| {r['config']} | {r['workers']} | {r['wall_s']:.1f} | {r['drives_per_min']:.2f} | "
-              f"{r['frames_per_s']:.2f} | {speedup} | {overhead} | {r['identical_frames_csv']}/{r['drives']} | "
-              f"{r['agreeing_runs']}/{r['drives']} | {r['load_before']:.1f}, {r['load_after']:.1f} |")
+              f"{r['frames_per_s']:.2f} | {speedup} | {overhead} | {r['drive_median_s']:.1f} | "
+              f"{r['identical_frames_csv']}/{r['drives']} | {r['agreeing_runs']}/{r['drives']} | "
+              f"{r['load_before']:.1f}, {r['load_after']:.1f} |")
+    if startup:
+        first = startup[0]["wall_s"]
+        print(f"\nstart-up: the same {len(paths)} drives, each only its first frame (open, localize, write)\n")
+        print("| run | workers | wall s | over the sequential loop |")
+        print("| --- | --- | --- | --- |")
+        for r in startup:
+            print(f"| {r['config']} | {r['workers']} | {r['wall_s']:.1f} | {r['wall_s'] - first:+.1f} s |")
     if args.json is not None:
         args.json.write_text(json.dumps({"drives": len(paths), "length_m": args.length_m, "baseline_s": baseline,
-                                         "rows": rows}, indent=2))
+                                         "rows": rows, "startup": startup}, indent=2))
     return 0
 
 
