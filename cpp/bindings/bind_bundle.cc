@@ -167,14 +167,27 @@ Convention:
       .def_readonly("rms_reprojection_px", &gsvloc::PnpResult::rms_reprojection_px);
 
   BindOptions<gsvloc::PnpOptions>(m, "PnpOptions", R"doc(
-Options of estimate_camera_pose (RANSAC EPnP, then Levenberg-Marquardt on the
-inliers). Build from keyword arguments or a dict.
+Options of estimate_camera_pose (LO-RANSAC with 3-point AP3P samples, or
+OpenCV's EPnP RANSAC, then Levenberg-Marquardt on the inliers). Build from
+keyword arguments or a dict.
 )doc")
       .def_readwrite("ransac_threshold_px", &gsvloc::PnpOptions::ransac_threshold_px,
                      "Reprojection error of a RANSAC inlier, pixels.")
-      .def_readwrite("confidence", &gsvloc::PnpOptions::confidence, "RANSAC confidence, in (0, 1).")
-      .def_readwrite("max_iterations", &gsvloc::PnpOptions::max_iterations, "RANSAC iterations.")
-      .def_readwrite("min_inliers", &gsvloc::PnpOptions::min_inliers, "Fewer inliers is status too_few_inliers.");
+      .def_readwrite("confidence", &gsvloc::PnpOptions::confidence,
+                     "RANSAC confidence, in (0, 1): the adaptive stopping rule's.")
+      .def_readwrite("max_iterations", &gsvloc::PnpOptions::max_iterations, "RANSAC iterations at most.")
+      .def_readwrite("min_inliers", &gsvloc::PnpOptions::min_inliers, "Fewer inliers is status too_few_inliers.")
+      .def_property(
+          "minimal_solver", [](const gsvloc::PnpOptions& o) { return gsvloc::ToString(o.minimal_solver); },
+          [](gsvloc::PnpOptions& o, const std::string& name) {
+            o.minimal_solver = gsvloc::PnpMinimalSolverFromString(name);
+          },
+          "'p3p': AP3P on 3-point samples in an LO-MSAC loop with the adaptive stopping rule (default); "
+          "'epnp': OpenCV's solvePnPRansac with EPnP on 5-point samples.")
+      .def_readwrite("local_iterations", &gsvloc::PnpOptions::local_iterations,
+                     "p3p: Gauss-Newton refits of each new best model on its inliers, kept while they lower the "
+                     "MSAC cost (0: plain MSAC).")
+      .def_readwrite("seed", &gsvloc::PnpOptions::seed, "p3p: sampling seed; results are deterministic.");
 
   m.def("estimate_camera_pose",
         [](const py::object& points_obj, const py::object& pixels_obj, const Camera& camera,
@@ -197,8 +210,10 @@ inliers). Build from keyword arguments or a dict.
           return gsvloc::EstimateCameraPose(p, q, camera, options);
         },
         py::arg("points_enu"), py::arg("pixels"), py::arg("camera"), py::arg("options") = py::none(), R"doc(
-The camera pose from 3D points (ENU) and their pixels: RANSAC (EPnP) and
-Levenberg-Marquardt refinement on the inliers (OpenCV, in C++).
+The camera pose from 3D points (ENU) and their pixels: RANSAC (by default
+LO-MSAC on 3-point AP3P samples with the adaptive stopping rule) and
+Levenberg-Marquardt refinement on the inliers (C++, OpenCV's solvers).
+Inliers on a line are status degenerate_geometry.
 
 Args:
     points_enu: (N, 3) points, ENU metres. pixels: (N, 2) their pixels.
@@ -227,6 +242,9 @@ Each field's docstring gives its units.
                      "Gaussian prior of the panorama headings on their metadata, degrees; 0 switches it off.")
       .def_readwrite("pano_tilt_sigma_deg", &gsvloc::BundleOptions::pano_tilt_sigma_deg,
                      "Prior on panorama pitch and roll, degrees; used when a panorama prior is on.")
+      .def_readwrite("pano_position_cauchy_sigmas", &gsvloc::BundleOptions::pano_position_cauchy_sigmas,
+                     "> 0: a Cauchy loss on the panorama position prior, its scale in sigmas (a panorama whose"
+                     " metadata is metres off then weighs little and follows its rays); 0: Gaussian.")
       .def_readwrite("pixel_sigma_px", &gsvloc::BundleOptions::pixel_sigma_px,
                      "Sigma of a phone-frame observation, pixels.")
       .def_readwrite("bearing_sigma_rad", &gsvloc::BundleOptions::bearing_sigma_rad,

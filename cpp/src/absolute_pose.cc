@@ -1,11 +1,15 @@
 #include "gsvloc/absolute_pose.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
+#include <random>
 #include <sstream>
 #include <stdexcept>
 
 #include <Eigen/Dense>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
 
 namespace gsvloc {
@@ -20,6 +24,218 @@ const char* ToString(PnpStatus status) {
   return "unknown";
 }
 
+const char* ToString(PnpMinimalSolver solver) {
+  switch (solver) {
+    case PnpMinimalSolver::kP3p: return "p3p";
+    case PnpMinimalSolver::kEpnp: return "epnp";
+  }
+  return "unknown";
+}
+
+PnpMinimalSolver PnpMinimalSolverFromString(const std::string& name) {
+  for (const auto s : {PnpMinimalSolver::kP3p, PnpMinimalSolver::kEpnp}) {
+    if (name == ToString(s)) return s;
+  }
+  throw std::invalid_argument("minimal_solver must be 'p3p' or 'epnp' (got '" + name + "')");
+}
+
+namespace {
+
+// cam_from_object: x_cam = rotation * x + translation.
+struct PoseModel {
+  Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+};
+
+// The correspondences (object points about their centroid) and the pinhole.
+struct PnpScene {
+  const std::vector<cv::Point3d>& object;
+  const std::vector<cv::Point2d>& image;
+  double fx, fy, cx, cy;
+};
+
+constexpr double kMinDepth = 1e-9;
+
+// The MSAC cost of a model (each residual's squared pixel error, truncated at
+// the threshold's square; a point behind the camera costs the threshold's),
+// and its inliers when asked. Stops early, returning infinity, once the cost
+// passes `stop_above`.
+double MsacCost(const PnpScene& scene, const PoseModel& model, double threshold_sq, double stop_above,
+                std::vector<int>* inliers) {
+  if (inliers != nullptr) inliers->clear();
+  double cost = 0.0;
+  const int n = static_cast<int>(scene.object.size());
+  for (int i = 0; i < n; ++i) {
+    const cv::Point3d& p = scene.object[i];
+    const Eigen::Vector3d x = model.rotation * Eigen::Vector3d(p.x, p.y, p.z) + model.translation;
+    double e2 = threshold_sq;
+    if (x.z() > kMinDepth) {
+      const double du = scene.fx * x.x() / x.z() + scene.cx - scene.image[i].x;
+      const double dv = scene.fy * x.y() / x.z() + scene.cy - scene.image[i].y;
+      e2 = du * du + dv * dv;
+      if (e2 < threshold_sq) {
+        if (inliers != nullptr) inliers->push_back(i);
+      } else {
+        e2 = threshold_sq;
+      }
+    }
+    cost += e2;
+    if (cost > stop_above) return std::numeric_limits<double>::infinity();
+  }
+  return cost;
+}
+
+// Gauss-Newton on the reprojection error of `points`, the rotation
+// perturbed on the left (rotation <- Exp(dtheta) rotation). False when the
+// normal equations are singular or the pose leaves the points' front.
+bool RefitGaussNewton(const PnpScene& scene, const std::vector<int>& points, int iterations, PoseModel* model) {
+  PoseModel m = *model;
+  for (int it = 0; it < iterations; ++it) {
+    Eigen::Matrix<double, 6, 6> normal = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> rhs = Eigen::Matrix<double, 6, 1>::Zero();
+    for (const int i : points) {
+      const cv::Point3d& p = scene.object[i];
+      const Eigen::Vector3d r = m.rotation * Eigen::Vector3d(p.x, p.y, p.z);
+      const Eigen::Vector3d x = r + m.translation;
+      if (x.z() <= kMinDepth) return false;
+      const double iz = 1.0 / x.z();
+      Eigen::Matrix<double, 2, 3> d_proj;
+      d_proj << scene.fx * iz, 0.0, -scene.fx * x.x() * iz * iz, 0.0, scene.fy * iz, -scene.fy * x.y() * iz * iz;
+      Eigen::Matrix<double, 3, 6> d_x;
+      d_x << 0.0, r.z(), -r.y(), 1.0, 0.0, 0.0,  // d(x)/d(dtheta) = -[r]x, d(x)/d(dt) = I
+          -r.z(), 0.0, r.x(), 0.0, 1.0, 0.0,
+          r.y(), -r.x(), 0.0, 0.0, 0.0, 1.0;
+      const Eigen::Matrix<double, 2, 6> j = d_proj * d_x;
+      const Eigen::Vector2d e(scene.fx * x.x() * iz + scene.cx - scene.image[i].x,
+                              scene.fy * x.y() * iz + scene.cy - scene.image[i].y);
+      normal += j.transpose() * j;
+      rhs -= j.transpose() * e;
+    }
+    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(normal);
+    if (ldlt.info() != Eigen::Success) return false;
+    const Eigen::Matrix<double, 6, 1> step = ldlt.solve(rhs);
+    if (!step.allFinite()) return false;
+    const Eigen::Vector3d w = step.head<3>();
+    const double angle = w.norm();
+    const Eigen::Matrix3d turn =
+        angle > 0.0 ? Eigen::AngleAxisd(angle, w / angle).toRotationMatrix() : Eigen::Matrix3d::Identity();
+    m.rotation = turn * m.rotation;
+    m.translation = turn * m.translation + step.tail<3>();  // x = Exp(w) (R p + t) + dt, to first order
+    if (step.norm() < 1e-12) break;
+  }
+  *model = m;
+  return true;
+}
+
+// Up to four poses of three correspondences (OpenCV's AP3P).
+void SolveP3P(const PnpScene& scene, const cv::Matx33d& k, const int sample[3], std::vector<PoseModel>* models) {
+  models->clear();
+  cv::Point3d object[3];
+  cv::Point2d image[3];
+  for (int j = 0; j < 3; ++j) {
+    object[j] = scene.object[sample[j]];
+    image[j] = scene.image[sample[j]];
+  }
+  std::vector<cv::Mat> rvecs, tvecs;
+  int found = 0;
+  try {
+    found = cv::solveP3P(cv::Mat(3, 1, CV_64FC3, object), cv::Mat(3, 1, CV_64FC2, image), k, cv::noArray(), rvecs,
+                         tvecs, cv::SOLVEPNP_AP3P);
+  } catch (const cv::Exception&) {
+    return;  // a degenerate sample
+  }
+  for (int s = 0; s < found; ++s) {
+    cv::Matx33d r;
+    cv::Rodrigues(rvecs[s], r);
+    PoseModel m;
+    for (int a = 0; a < 3; ++a) {
+      for (int b = 0; b < 3; ++b) m.rotation(a, b) = r(a, b);
+      m.translation[a] = tvecs[s].at<double>(a);
+    }
+    if (m.rotation.allFinite() && m.translation.allFinite()) models->push_back(m);
+  }
+}
+
+// Three distinct correspondences, the points not on a line.
+bool DrawSample(const PnpScene& scene, std::mt19937* rng, int sample[3]) {
+  const int n = static_cast<int>(scene.object.size());
+  std::uniform_int_distribution<int> pick(0, n - 1);
+  sample[0] = pick(*rng);
+  do sample[1] = pick(*rng); while (sample[1] == sample[0]);
+  do sample[2] = pick(*rng); while (sample[2] == sample[0] || sample[2] == sample[1]);
+  const cv::Point3d a = scene.object[sample[1]] - scene.object[sample[0]];
+  const cv::Point3d b = scene.object[sample[2]] - scene.object[sample[0]];
+  const double scale = std::max(a.dot(a), b.dot(b));
+  return scale > 0.0 && a.cross(b).dot(a.cross(b)) > 1e-12 * scale * scale;
+}
+
+// The iterations the adaptive rule asks for with an inlier share w: the
+// confidence that one sample of three was all inliers.
+double RequiredIterations(double inlier_share, double confidence) {
+  const double all_in = inlier_share * inlier_share * inlier_share;
+  if (all_in >= 1.0) return 1.0;
+  if (all_in <= 0.0) return std::numeric_limits<double>::infinity();
+  return std::log(1.0 - confidence) / std::log(1.0 - all_in);
+}
+
+// LO-MSAC with AP3P samples: a new best model is refit on its inliers by
+// Gauss-Newton while that lowers the cost; stops when the adaptive rule is
+// met. False when no model had three inliers.
+bool P3PRansac(const PnpScene& scene, const cv::Matx33d& k, const PnpOptions& options, PoseModel* best_model) {
+  const int n = static_cast<int>(scene.object.size());
+  const double threshold_sq = options.ransac_threshold_px * options.ransac_threshold_px;
+  std::mt19937 rng(options.seed);
+  std::vector<PoseModel> models;
+  std::vector<int> inliers;
+  double best_cost = std::numeric_limits<double>::infinity();
+  int best_inliers = 0;
+  double required = options.max_iterations;
+  for (int iteration = 0; iteration < options.max_iterations && iteration < required; ++iteration) {
+    int sample[3];
+    if (!DrawSample(scene, &rng, sample)) continue;
+    SolveP3P(scene, k, sample, &models);
+    for (PoseModel& model : models) {
+      const double cost = MsacCost(scene, model, threshold_sq, best_cost, &inliers);
+      if (!(cost < best_cost)) continue;
+      best_cost = cost;
+      *best_model = model;
+      best_inliers = static_cast<int>(inliers.size());
+      for (int lo = 0; lo < options.local_iterations && static_cast<int>(inliers.size()) >= 6; ++lo) {
+        PoseModel refit = *best_model;
+        if (!RefitGaussNewton(scene, inliers, 5, &refit)) break;
+        std::vector<int> refit_inliers;
+        const double refit_cost = MsacCost(scene, refit, threshold_sq, best_cost, &refit_inliers);
+        if (!(refit_cost < best_cost)) break;
+        best_cost = refit_cost;
+        *best_model = refit;
+        best_inliers = static_cast<int>(refit_inliers.size());
+        inliers.swap(refit_inliers);
+      }
+      required = std::min<double>(options.max_iterations,
+                                  RequiredIterations(static_cast<double>(best_inliers) / n, options.confidence));
+    }
+  }
+  return best_inliers >= 3;
+}
+
+// Whether the points lie (nearly) on a line: the second principal spread
+// under 1e-3 of the first.
+bool OnALine(const std::vector<cv::Point3d>& points, const std::vector<int>& which) {
+  if (which.size() < 3) return true;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const int i : which) mean += Eigen::Vector3d(points[i].x, points[i].y, points[i].z);
+  mean /= static_cast<double>(which.size());
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  for (const int i : which) {
+    const Eigen::Vector3d d = Eigen::Vector3d(points[i].x, points[i].y, points[i].z) - mean;
+    scatter += d * d.transpose();
+  }
+  const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scatter).eigenvalues();
+  return !(ev[1] > 1e-6 * ev[2]);
+}
+
+}  // namespace
+
 bool PnpOptions::Check(std::string* error) const {
   const auto fail = [error](const char* message) {
     if (error != nullptr) *error = message;
@@ -32,6 +248,7 @@ bool PnpOptions::Check(std::string* error) const {
   // OpenCV's RANSAC cannot be interrupted: 1e5 samples bound it to seconds.
   if (max_iterations < 1 || max_iterations > 100000) return fail("max_iterations must be in [1, 100000]");
   if (min_inliers < 4) return fail("min_inliers must be >= 4");
+  if (local_iterations < 0 || local_iterations > 100) return fail("local_iterations must be in [0, 100]");
   return true;
 }
 
@@ -72,17 +289,57 @@ PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
   const cv::Matx33d k(camera.fx, 0, camera.cx, 0, camera.fy, camera.cy, 0, 0, 1);
   cv::Mat rvec, tvec;
   std::vector<int> inliers;
-  bool found = false;
-  try {
-    found = cv::solvePnPRansac(object, image, k, cv::noArray(), rvec, tvec, false, options.max_iterations,
-                               static_cast<float>(options.ransac_threshold_px), options.confidence, inliers,
-                               cv::SOLVEPNP_EPNP);
-  } catch (const cv::Exception&) {
-    found = false;  // OpenCV rejects some degenerate sets by throwing
-  }
-  if (!found || rvec.empty() || tvec.empty()) {
-    result.status = PnpStatus::kDegenerateGeometry;
-    return result;
+  if (options.minimal_solver == PnpMinimalSolver::kP3p) {
+    const PnpScene scene{object, image, camera.fx, camera.fy, camera.cx, camera.cy};
+    PoseModel model;
+    if (!P3PRansac(scene, k, options, &model)) {
+      result.status = PnpStatus::kDegenerateGeometry;
+      return result;
+    }
+    const double threshold_sq = options.ransac_threshold_px * options.ransac_threshold_px;
+    MsacCost(scene, model, threshold_sq, std::numeric_limits<double>::infinity(), &inliers);
+    if (static_cast<int>(inliers.size()) >= 4) {
+      // Levenberg-Marquardt on the inliers, then the inliers of the refined pose.
+      cv::Mat rotation(3, 3, CV_64F);
+      for (int a = 0; a < 3; ++a) {
+        for (int b = 0; b < 3; ++b) rotation.at<double>(a, b) = model.rotation(a, b);
+      }
+      cv::Rodrigues(rotation, rvec);
+      tvec = (cv::Mat_<double>(3, 1) << model.translation.x(), model.translation.y(), model.translation.z());
+      std::vector<cv::Point3d> object_in;
+      std::vector<cv::Point2d> image_in;
+      for (const int i : inliers) {
+        object_in.push_back(object[i]);
+        image_in.push_back(image[i]);
+      }
+      cv::solvePnPRefineLM(object_in, image_in, k, cv::noArray(), rvec, tvec);
+      cv::Mat refined;
+      cv::Rodrigues(rvec, refined);
+      for (int a = 0; a < 3; ++a) {
+        for (int b = 0; b < 3; ++b) model.rotation(a, b) = refined.at<double>(a, b);
+        model.translation[a] = tvec.at<double>(a);
+      }
+      if (model.rotation.allFinite() && model.translation.allFinite()) {
+        MsacCost(scene, model, threshold_sq, std::numeric_limits<double>::infinity(), &inliers);
+      }
+    }
+    if (OnALine(object, inliers)) {
+      result.status = PnpStatus::kDegenerateGeometry;
+      return result;
+    }
+  } else {
+    bool found = false;
+    try {
+      found = cv::solvePnPRansac(object, image, k, cv::noArray(), rvec, tvec, false, options.max_iterations,
+                                 static_cast<float>(options.ransac_threshold_px), options.confidence, inliers,
+                                 cv::SOLVEPNP_EPNP);
+    } catch (const cv::Exception&) {
+      found = false;  // OpenCV rejects some degenerate sets by throwing
+    }
+    if (!found || rvec.empty() || tvec.empty()) {
+      result.status = PnpStatus::kDegenerateGeometry;
+      return result;
+    }
   }
   if (static_cast<int>(inliers.size()) < options.min_inliers) {
     result.status = PnpStatus::kTooFewInliers;
@@ -95,7 +352,9 @@ PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
     object_in.push_back(object[i]);
     image_in.push_back(image[i]);
   }
-  cv::solvePnPRefineLM(object_in, image_in, k, cv::noArray(), rvec, tvec);
+  if (options.minimal_solver == PnpMinimalSolver::kEpnp) {
+    cv::solvePnPRefineLM(object_in, image_in, k, cv::noArray(), rvec, tvec);
+  }
   cv::Mat rmat;
   cv::Rodrigues(rvec, rmat);
   Eigen::Matrix3d cam_from_world;

@@ -265,21 +265,33 @@ Features ExtractFeatures(const ImageView<std::uint8_t>& image, const SiftOptions
   // nothing to detect (and OpenCV fails), so the answer is no features.
   constexpr int kMinSidePx = 16;
   if (grey.rows < kMinSidePx || grey.cols < kMinSidePx) return Features();
-  auto sift = cv::SIFT::create(0, options.num_octave_layers, options.contrast_threshold,
+  // One pass: the pyramid is built once for detection and description.
+  // OpenCV's own cut (nfeatures) keeps every keypoint at least as strong as
+  // the max_features-th, ties included, so the cut below takes the same set
+  // as sorting all of them would.
+  auto sift = cv::SIFT::create(options.max_features, options.num_octave_layers, options.contrast_threshold,
                                options.edge_threshold, options.sigma);
-  std::vector<cv::KeyPoint> keypoints;
-  sift->detect(grey, keypoints);
+  std::vector<cv::KeyPoint> detected;
+  cv::Mat all_descriptors;
+  sift->detectAndCompute(grey, cv::noArray(), detected, all_descriptors);
   // OpenCV detects in parallel and its order follows the threads: sort for a
   // deterministic result, strongest first, then keep the strongest.
-  std::sort(keypoints.begin(), keypoints.end(), [](const cv::KeyPoint& a, const cv::KeyPoint& b) {
-    return std::make_tuple(-a.response, a.pt.y, a.pt.x, a.size, a.angle, a.octave) <
-           std::make_tuple(-b.response, b.pt.y, b.pt.x, b.size, b.angle, b.octave);
-  });
-  if (options.max_features > 0 && static_cast<int>(keypoints.size()) > options.max_features) {
-    keypoints.resize(options.max_features);
+  std::vector<int> order(detected.size());
+  std::iota(order.begin(), order.end(), 0);
+  const auto key = [&detected](int i) {
+    const cv::KeyPoint& k = detected[i];
+    return std::make_tuple(-k.response, k.pt.y, k.pt.x, k.size, k.angle, k.octave);
+  };
+  std::sort(order.begin(), order.end(), [&key](int a, int b) { return key(a) < key(b); });
+  if (options.max_features > 0 && static_cast<int>(order.size()) > options.max_features) {
+    order.resize(options.max_features);
   }
-  cv::Mat descriptors;
-  sift->compute(grey, keypoints, descriptors);  // keeps the order given
+  std::vector<cv::KeyPoint> keypoints(order.size());
+  cv::Mat descriptors(static_cast<int>(order.size()), Features::kDescriptorSize, CV_32F);
+  for (size_t i = 0; i < order.size(); ++i) {
+    keypoints[i] = detected[order[i]];
+    all_descriptors.row(order[i]).copyTo(descriptors.row(static_cast<int>(i)));
+  }
   Features f;
   const int n = static_cast<int>(keypoints.size());
   f.xy.resize(2 * n);

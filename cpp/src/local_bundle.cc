@@ -198,13 +198,15 @@ void AddObservations(const BundleInput& input, const BundleOptions& options,
 }
 
 // The observed panoramas: held constant (fix_panoramas), or bounded and,
-// with a pano sigma, pulled towards their metadata by a Gaussian prior. The
+// with a pano sigma, pulled towards their metadata by a Gaussian prior (a
+// Cauchy one on the position with pano_position_cauchy_sigmas). The
 // phone's horizontal prior, and the points held when fix_points.
 void AddPriorsAndBounds(const BundleInput& input, const BundleOptions& options, const BundleResult& result,
                         LocalProblem* lp) {
   const int num_panos = static_cast<int>(input.panoramas.size());
   const int num_tracks = static_cast<int>(input.tracks.size());
   const bool pano_prior = HasPanoPrior(options);
+  const bool robust_position = options.pano_position_sigma_m > 0.0 && options.pano_position_cauchy_sigmas > 0.0;
   Eigen::Matrix<double, 6, 1> prior_weights = Eigen::Matrix<double, 6, 1>::Zero();
   if (pano_prior) {
     const double tilt = 1.0 / (options.pano_tilt_sigma_deg * kDegToRad);
@@ -221,7 +223,17 @@ void AddPriorsAndBounds(const BundleInput& input, const BundleOptions& options, 
       lp->problem.SetParameterBlockConstant(d);
       continue;
     }
-    if (pano_prior) {
+    if (pano_prior && robust_position) {
+      // Two blocks, so that the loss weighs the position's residual only.
+      Eigen::Matrix<double, 6, 1> rotation = prior_weights, position = prior_weights;
+      rotation.tail<3>().setZero();
+      position.head<3>().setZero();
+      lp->problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<PanoPriorCost, 6, 6>(new PanoPriorCost(rotation)), nullptr, d);
+      lp->problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<PanoPriorCost, 6, 6>(new PanoPriorCost(position)),
+          new ceres::CauchyLoss(options.pano_position_cauchy_sigmas), d);
+    } else if (pano_prior) {
       lp->problem.AddResidualBlock(
           new ceres::AutoDiffCostFunction<PanoPriorCost, 6, 6>(new PanoPriorCost(prior_weights)), nullptr, d);
     }
@@ -540,6 +552,7 @@ bool BundleOptions::Check(std::string* error) const {
   if (!non_negative(pano_position_sigma_m)) return fail("pano_position_sigma_m must be finite and >= 0");
   if (!non_negative(pano_heading_sigma_deg)) return fail("pano_heading_sigma_deg must be finite and >= 0");
   if (!positive(pano_tilt_sigma_deg)) return fail("pano_tilt_sigma_deg must be finite and > 0");
+  if (!non_negative(pano_position_cauchy_sigmas)) return fail("pano_position_cauchy_sigmas must be finite and >= 0");
   if (!positive(pixel_sigma_px)) return fail("pixel_sigma_px must be finite and > 0");
   if (!positive(bearing_sigma_rad)) return fail("bearing_sigma_rad must be finite and > 0");
   if (!positive(tukey_c)) return fail("tukey_c must be finite and > 0");

@@ -140,14 +140,43 @@ PnpScene MakePnpScene(int n, double outlier_fraction, unsigned seed) {
 }
 
 TEST(Pnp, RecoversThePoseDespiteOutliers) {
-  const PnpScene s = MakePnpScene(200, 0.3, 1);
-  const PnpResult r = EstimateCameraPose(s.points, s.pixels, s.camera, PnpOptions());
-  ASSERT_EQ(r.status, PnpStatus::kOk) << ToString(r.status);
-  EXPECT_LT((r.center_enu - s.center).norm(), 0.1);
-  const Eigen::AngleAxisd error(r.enu_from_cam.transpose() * s.enu_from_cam);
-  EXPECT_LT(error.angle() * 180.0 / M_PI, 0.2);
-  EXPECT_GE(r.inliers.size(), 130u);
-  EXPECT_LT(r.rms_reprojection_px, 1.0);
+  // (points, outlier share): both solvers on 30 %, the 3-point one on 60 % too.
+  for (const auto solver : {PnpMinimalSolver::kP3p, PnpMinimalSolver::kEpnp}) {
+    for (const auto& [n, outliers] : {std::pair<int, double>{200, 0.3}, std::pair<int, double>{1000, 0.6}}) {
+      if (solver == PnpMinimalSolver::kEpnp && outliers > 0.5) continue;
+      const PnpScene s = MakePnpScene(n, outliers, 1);
+      PnpOptions options;
+      options.minimal_solver = solver;
+      const PnpResult r = EstimateCameraPose(s.points, s.pixels, s.camera, options);
+      const std::string what = std::string(ToString(solver)) + ", " + std::to_string(n) + " points";
+      ASSERT_EQ(r.status, PnpStatus::kOk) << what << ": " << ToString(r.status);
+      EXPECT_LT((r.center_enu - s.center).norm(), 0.1) << what;
+      const Eigen::AngleAxisd error(r.enu_from_cam.transpose() * s.enu_from_cam);
+      EXPECT_LT(error.angle() * 180.0 / M_PI, 0.2) << what;
+      // Of the true inliers (0.5 px noise, a 4 px threshold) nearly all are found, and no outlier is among them
+      // unless it falls on its point's pixel by chance.
+      int true_found = 0, false_found = 0;
+      for (const int i : r.inliers) (i < outliers * n ? false_found : true_found) += 1;
+      EXPECT_GE(true_found, 0.97 * (1.0 - outliers) * n) << what;
+      EXPECT_LE(false_found, 0.01 * n) << what;
+      EXPECT_LT(r.rms_reprojection_px, 1.0) << what;
+    }
+  }
+}
+
+TEST(Pnp, ThreePointRansacIsDeterministicForASeed) {
+  const PnpScene s = MakePnpScene(300, 0.5, 9);
+  PnpOptions options;
+  const PnpResult a = EstimateCameraPose(s.points, s.pixels, s.camera, options);
+  const PnpResult b = EstimateCameraPose(s.points, s.pixels, s.camera, options);
+  ASSERT_EQ(a.status, PnpStatus::kOk);
+  EXPECT_EQ(a.inliers, b.inliers);
+  EXPECT_EQ(a.center_enu, b.center_enu);
+  EXPECT_EQ(a.enu_from_cam, b.enu_from_cam);
+  options.seed = 1;
+  const PnpResult c = EstimateCameraPose(s.points, s.pixels, s.camera, options);
+  ASSERT_EQ(c.status, PnpStatus::kOk);
+  EXPECT_LT((c.center_enu - a.center_enu).norm(), 0.05);  // another seed: the same pose to the noise
 }
 
 TEST(Pnp, BadGeometryIsAStatus) {
@@ -175,6 +204,11 @@ TEST(Pnp, RejectsBadInput) {
   PnpOptions bad;
   bad.confidence = 1.0;
   EXPECT_FALSE(bad.Check(nullptr));
+  bad = PnpOptions();
+  bad.local_iterations = -1;
+  EXPECT_FALSE(bad.Check(nullptr));
+  EXPECT_EQ(PnpMinimalSolverFromString("epnp"), PnpMinimalSolver::kEpnp);
+  EXPECT_THROW(PnpMinimalSolverFromString("p4p"), std::invalid_argument);
 }
 
 
@@ -296,6 +330,8 @@ TEST(BundleOptions, DefaultsAreValidAndEachBadValueIsNamed) {
     add("pano_position_sigma_m", [](BundleOptions* o) { o->pano_position_sigma_m = -0.5; });
     add("pano_heading_sigma_deg", [inf](BundleOptions* o) { o->pano_heading_sigma_deg = inf; });
     add("pano_tilt_sigma_deg", [](BundleOptions* o) { o->pano_tilt_sigma_deg = 0.0; });
+    add("pano_position_cauchy_sigmas", [](BundleOptions* o) { o->pano_position_cauchy_sigmas = -1.0; });
+    add("pano_position_cauchy_sigmas", [nan](BundleOptions* o) { o->pano_position_cauchy_sigmas = nan; });
     add("pixel_sigma_px", [](BundleOptions* o) { o->pixel_sigma_px = 0.0; });
     add("bearing_sigma_rad", [nan](BundleOptions* o) { o->bearing_sigma_rad = nan; });
     add("tukey_c", [](BundleOptions* o) { o->tukey_c = -3.0; });
@@ -524,6 +560,33 @@ TEST(LocalBundle, PanoramaBoundsHoldAgainstLargeMetadataErrors) {
     }
     // The errors really press against the bounds.
     EXPECT_GT(largest_m, 0.5 * options.position_bound_m) << with_prior;
+  }
+}
+
+// One panorama's metadata 3 m off: under the Gaussian prior it drags the
+// phone; under the Cauchy prior it follows its rays back to its true place
+// and the phone stays where the other three put it.
+TEST(LocalBundle, CauchyPanoramaPriorLetsAnOutlierPanoramaGo) {
+  const BundleScene truth = MakeBundleScene(120, 0.0, 31);
+  BundleInput input = truth.input;
+  const Eigen::Vector3d offset(1.2, -0.9, 0.0);
+  input.panoramas[2].center_enu += offset;
+  double gaussian_error_m = 0.0;
+  for (const double cauchy : {0.0, 1.0}) {
+    BundleOptions options = FreePanoramasWithPrior();
+    options.pano_position_cauchy_sigmas = cauchy;
+    const BundleResult r = InitializeAndSolve(input, options);
+    ASSERT_EQ(r.status, BundleStatus::kOk) << "cauchy " << cauchy << ": " << ToString(r.status);
+    const double error_m = (r.center_enu - truth.center_enu).norm();
+    const double pano_error_m = (r.panoramas[2].center_enu - truth.input.panoramas[2].center_enu).norm();
+    if (cauchy == 0.0) {
+      gaussian_error_m = error_m;
+      EXPECT_GT(error_m, 0.3);  // the Gaussian prior's pull, about the offset over the panoramas
+    } else {
+      EXPECT_LT(error_m, 0.3 * gaussian_error_m);
+      EXPECT_LT(pano_error_m, 0.5) << "the outlier panorama's centre, moved by " << r.pano_deltas[2].tail<3>().transpose();
+      EXPECT_TRUE(r.covariance_ok);
+    }
   }
 }
 

@@ -1,11 +1,15 @@
 #include "gsvloc/features.h"
 
+#include <algorithm>
+#include <cstring>
 #include <random>
 #include <stdexcept>
+#include <tuple>
 #include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <opencv2/features2d.hpp>
 
 namespace gsvloc {
 namespace {
@@ -44,6 +48,41 @@ TEST(Features, ExtractionIsDeterministicAndSerialises) {
   bytes.pop_back();
   EXPECT_THROW(Features::Deserialize(bytes), std::invalid_argument);
   EXPECT_THROW(Features::Deserialize("GSVF"), std::invalid_argument);
+}
+
+// The single pass (detectAndCompute, OpenCV's own cut at max_features) gives
+// the keypoints and descriptors of two passes: detect every keypoint, sort,
+// keep the max_features strongest, then describe those.
+TEST(Features, OnePassEqualsDetectingSortingAndDescribing) {
+  const auto pixels = Texture(640, 480, 7);
+  const auto view = ImageView<std::uint8_t>::Packed(pixels.data(), 480, 640, 1);
+  for (const int max_features : {0, 150}) {
+    SiftOptions options;  // plain SIFT descriptors (root_sift off)
+    options.max_features = max_features;
+    const Features one = ExtractFeatures(view, options);
+    const cv::Mat grey(480, 640, CV_8UC1, const_cast<std::uint8_t*>(pixels.data()));
+    auto sift = cv::SIFT::create(0, options.num_octave_layers, options.contrast_threshold, options.edge_threshold,
+                                 options.sigma);
+    std::vector<cv::KeyPoint> keypoints;
+    sift->detect(grey, keypoints);
+    std::sort(keypoints.begin(), keypoints.end(), [](const cv::KeyPoint& a, const cv::KeyPoint& b) {
+      return std::make_tuple(-a.response, a.pt.y, a.pt.x, a.size, a.angle, a.octave) <
+             std::make_tuple(-b.response, b.pt.y, b.pt.x, b.size, b.angle, b.octave);
+    });
+    if (max_features > 0) keypoints.resize(std::min<size_t>(keypoints.size(), max_features));
+    cv::Mat descriptors;
+    sift->compute(grey, keypoints, descriptors);
+    ASSERT_GT(keypoints.size(), 100u);
+    ASSERT_EQ(one.size(), static_cast<int>(keypoints.size())) << "max_features " << max_features;
+    for (int i = 0; i < one.size(); ++i) {
+      ASSERT_EQ(one.xy[2 * i], keypoints[i].pt.x) << i;
+      ASSERT_EQ(one.xy[2 * i + 1], keypoints[i].pt.y) << i;
+      ASSERT_EQ(one.response[i], keypoints[i].response) << i;
+      ASSERT_EQ(std::memcmp(&one.descriptors[static_cast<size_t>(i) * Features::kDescriptorSize],
+                            descriptors.ptr<float>(i), Features::kDescriptorSize * sizeof(float)), 0)
+          << "descriptor " << i;
+    }
+  }
 }
 
 TEST(Features, MatchingIsDeterministicForASeedAndFindsTheShift) {

@@ -795,8 +795,9 @@ class PnpResult:
         ...
 class PnpOptions:
     """
-    Options of estimate_camera_pose (RANSAC EPnP, then Levenberg-Marquardt on the
-    inliers). Build from keyword arguments or a dict.
+    Options of estimate_camera_pose (LO-RANSAC with 3-point AP3P samples, or
+    OpenCV's EPnP RANSAC, then Levenberg-Marquardt on the inliers). Build from
+    keyword arguments or a dict.
     """
     __hash__: typing.ClassVar[None] = None
     @staticmethod
@@ -830,15 +831,23 @@ class PnpOptions:
     @property
     def confidence(self) -> float:
         """
-        RANSAC confidence, in (0, 1).
+        RANSAC confidence, in (0, 1): the adaptive stopping rule's.
         """
     @confidence.setter
     def confidence(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
+    def local_iterations(self) -> int:
+        """
+        p3p: Gauss-Newton refits of each new best model on its inliers, kept while they lower the MSAC cost (0: plain MSAC).
+        """
+    @local_iterations.setter
+    def local_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
     def max_iterations(self) -> int:
         """
-        RANSAC iterations.
+        RANSAC iterations at most.
         """
     @max_iterations.setter
     def max_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
@@ -852,12 +861,28 @@ class PnpOptions:
     def min_inliers(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
+    def minimal_solver(self) -> str:
+        """
+        'p3p': AP3P on 3-point samples in an LO-MSAC loop with the adaptive stopping rule (default); 'epnp': OpenCV's solvePnPRansac with EPnP on 5-point samples.
+        """
+    @minimal_solver.setter
+    def minimal_solver(self, arg1: str) -> None:
+        ...
+    @property
     def ransac_threshold_px(self) -> float:
         """
         Reprojection error of a RANSAC inlier, pixels.
         """
     @ransac_threshold_px.setter
     def ransac_threshold_px(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def seed(self) -> int:
+        """
+        p3p: sampling seed; results are deterministic.
+        """
+    @seed.setter
+    def seed(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class BundleOptions:
     """
@@ -1040,6 +1065,14 @@ class BundleOptions:
         """
     @pano_heading_sigma_deg.setter
     def pano_heading_sigma_deg(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def pano_position_cauchy_sigmas(self) -> float:
+        """
+        > 0: a Cauchy loss on the panorama position prior, its scale in sigmas (a panorama whose metadata is metres off then weighs little and follows its rays); 0: Gaussian.
+        """
+    @pano_position_cauchy_sigmas.setter
+    def pano_position_cauchy_sigmas(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def pano_position_sigma_m(self) -> float:
@@ -1403,8 +1436,10 @@ def enu_from_virtual_cam(heading_deg: typing.SupportsFloat | typing.SupportsInde
     """
 def estimate_camera_pose(points_enu: typing.Any, pixels: typing.Any, camera: Camera, options: typing.Any = None) -> PnpResult:
     """
-    The camera pose from 3D points (ENU) and their pixels: RANSAC (EPnP) and
-    Levenberg-Marquardt refinement on the inliers (OpenCV, in C++).
+    The camera pose from 3D points (ENU) and their pixels: RANSAC (by default
+    LO-MSAC on 3-point AP3P samples with the adaptive stopping rule) and
+    Levenberg-Marquardt refinement on the inliers (C++, OpenCV's solvers).
+    Inliers on a line are status degenerate_geometry.
     
     Args:
         points_enu: (N, 3) points, ENU metres. pixels: (N, 2) their pixels.

@@ -167,6 +167,9 @@ def _options(options, fn: str) -> _core.BundleOptions:
         options.check()
     except ValueError as exc:
         raise ValueError(f"{fn}: {exc}") from None
+    if options.pano_position_cauchy_sigmas > 0.0:
+        raise ValueError(f"{fn}: the SciPy reference has Gaussian panorama priors only "
+                         f"(pano_position_cauchy_sigmas must be 0, got {options.pano_position_cauchy_sigmas:g})")
     return options
 
 

@@ -22,11 +22,23 @@ enum class PnpStatus {
 };
 const char* ToString(PnpStatus status);
 
+// The RANSAC's minimal solver: OpenCV's AP3P on 3 points in gsvloc's
+// LO-MSAC loop (default), or OpenCV's solvePnPRansac with EPnP on 5 points.
+enum class PnpMinimalSolver { kP3p, kEpnp };
+const char* ToString(PnpMinimalSolver solver);
+// Throws std::invalid_argument for an unknown name.
+PnpMinimalSolver PnpMinimalSolverFromString(const std::string& name);
+
 struct PnpOptions {
   double ransac_threshold_px = 4.0;  // Reprojection error of an inlier, pixels.
-  double confidence = 0.999;         // RANSAC confidence in (0, 1).
-  int max_iterations = 1000;         // RANSAC iterations.
+  double confidence = 0.999;         // RANSAC confidence in (0, 1): the adaptive stopping rule's.
+  int max_iterations = 1000;         // RANSAC iterations at most.
   int min_inliers = 6;               // Fewer inliers is a failure.
+  PnpMinimalSolver minimal_solver = PnpMinimalSolver::kP3p;
+  // P3P: Gauss-Newton refits of a new best model on its inliers (local
+  // optimisation), each kept only when it lowers the MSAC cost.
+  int local_iterations = 3;
+  unsigned int seed = 0;             // P3P sampling seed; results are deterministic.
   bool Check(std::string* error) const;
 };
 
@@ -39,9 +51,12 @@ struct PnpResult {
 };
 
 // The phone camera's pose from 3D points (ENU) and their pixels: RANSAC
-// (OpenCV's EPnP minimal solver) and then Levenberg-Marquardt refinement on
-// the inliers. Throws std::invalid_argument on mismatched sizes, non-finite
-// values or an invalid camera; bad geometry is a status.
+// (by default LO-MSAC with 3-point samples: AP3P, a Gauss-Newton refit of
+// each new best model on its inliers, and the adaptive stopping rule), then
+// Levenberg-Marquardt refinement on the inliers. Inlier points on a line are
+// degenerate geometry (a pose about that line is undetermined). Throws
+// std::invalid_argument on mismatched sizes, non-finite values or an invalid
+// camera; bad geometry is a status.
 PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
                              const std::vector<Eigen::Vector2d>& pixels, const Camera& camera,
                              const PnpOptions& options);

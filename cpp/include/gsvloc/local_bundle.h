@@ -41,10 +41,10 @@ namespace gsvloc {
 // bearing_sigma_rad is usually pixel_sigma_px / f of the virtual view the
 // panorama features were detected in, so that one pixel of error weighs the
 // same in the frame and in a view. Both carry Tukey's biweight with
-// c = tukey_c (3 by default) on the whitened norm. Gaussian priors (no robust
-// loss) pull each panorama towards its metadata when the pano sigmas are > 0,
-// and the phone's horizontal centre towards the prior when
-// prior_position_sigma_m > 0.
+// c = tukey_c (3 by default) on the whitened norm. Gaussian priors pull each
+// panorama towards its metadata when the pano sigmas are > 0 (the position
+// prior under a Cauchy loss when pano_position_cauchy_sigmas > 0), and the
+// phone's horizontal centre towards the prior when prior_position_sigma_m > 0.
 // ---------------------------------------------------------------------------
 
 // One feature of the phone frame and the panoramas it was matched in.
@@ -75,6 +75,10 @@ struct BundleOptions {
   double pano_position_sigma_m = 0.0;  // m, Gaussian prior on panorama centres; 0 = no prior.
   double pano_heading_sigma_deg = 0.0; // deg, Gaussian prior on panorama headings; 0 = no prior.
   double pano_tilt_sigma_deg = 0.5;    // deg, prior on pitch and roll, used when either prior above is on.
+  // > 0: the position prior is robust, a Cauchy loss on its whitened norm with
+  // this scale (in sigmas), so a panorama whose metadata is metres off weighs
+  // little and goes where its rays put it; 0: Gaussian.
+  double pano_position_cauchy_sigmas = 0.0;
   double pixel_sigma_px = 2.0;         // px, phone observation sigma.
   double bearing_sigma_rad = 2.0 / 554.0;  // rad, panorama observation sigma.
   double tukey_c = 3.0;                // Tukey biweight constant, in sigmas.
