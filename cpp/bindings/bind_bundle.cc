@@ -167,7 +167,7 @@ Convention:
       .def_readonly("rms_reprojection_px", &gsvloc::PnpResult::rms_reprojection_px);
 
   BindOptions<gsvloc::PnpOptions>(m, "PnpOptions", R"doc(
-Options of estimate_camera_pose (LO-RANSAC with 3-point AP3P samples, or
+Options of estimate_camera_pose (LO-RANSAC with 3-point P3P samples, or
 OpenCV's EPnP RANSAC, then Levenberg-Marquardt on the inliers). Build from
 keyword arguments or a dict.
 )doc")
@@ -182,7 +182,7 @@ keyword arguments or a dict.
           [](gsvloc::PnpOptions& o, const std::string& name) {
             o.minimal_solver = gsvloc::PnpMinimalSolverFromString(name);
           },
-          "'p3p': AP3P on 3-point samples in an LO-MSAC loop with the adaptive stopping rule (default); "
+          "'p3p': P3P (Grunert's) on 3-point samples in an LO-MSAC loop with the adaptive stopping rule (default); "
           "'epnp': OpenCV's solvePnPRansac with EPnP on 5-point samples.")
       .def_readwrite("local_iterations", &gsvloc::PnpOptions::local_iterations,
                      "p3p: Gauss-Newton refits of each new best model on its inliers, kept while they lower the "
@@ -211,8 +211,8 @@ keyword arguments or a dict.
         },
         py::arg("points_enu"), py::arg("pixels"), py::arg("camera"), py::arg("options") = py::none(), R"doc(
 The camera pose from 3D points (ENU) and their pixels: RANSAC (by default
-LO-MSAC on 3-point AP3P samples with the adaptive stopping rule) and
-Levenberg-Marquardt refinement on the inliers (C++, OpenCV's solvers).
+LO-MSAC on 3-point P3P samples with the adaptive stopping rule) and
+Levenberg-Marquardt refinement on the inliers (C++).
 Inliers on a line are status degenerate_geometry.
 
 Args:

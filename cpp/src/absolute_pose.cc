@@ -2,12 +2,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <complex>
 #include <limits>
 #include <random>
 #include <sstream>
 #include <stdexcept>
 
 #include <Eigen/Dense>
+#include <Eigen/Eigenvalues>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
@@ -127,32 +129,90 @@ bool RefitGaussNewton(const PnpScene& scene, const std::vector<int>& points, int
   return true;
 }
 
-// Up to four poses of three correspondences (OpenCV's AP3P).
-void SolveP3P(const PnpScene& scene, const cv::Matx33d& k, const int sample[3], std::vector<PoseModel>* models) {
-  models->clear();
-  cv::Point3d object[3];
-  cv::Point2d image[3];
-  for (int j = 0; j < 3; ++j) {
-    object[j] = scene.object[sample[j]];
-    image[j] = scene.image[sample[j]];
-  }
-  std::vector<cv::Mat> rvecs, tvecs;
-  int found = 0;
-  try {
-    found = cv::solveP3P(cv::Mat(3, 1, CV_64FC3, object), cv::Mat(3, 1, CV_64FC2, image), k, cv::noArray(), rvecs,
-                         tvecs, cv::SOLVEPNP_AP3P);
-  } catch (const cv::Exception&) {
-    return;  // a degenerate sample
-  }
-  for (int s = 0; s < found; ++s) {
-    cv::Matx33d r;
-    cv::Rodrigues(rvecs[s], r);
-    PoseModel m;
-    for (int a = 0; a < 3; ++a) {
-      for (int b = 0; b < 3; ++b) m.rotation(a, b) = r(a, b);
-      m.translation[a] = tvecs[s].at<double>(a);
+// The real roots of a4 x^4 + a3 x^3 + a2 x^2 + a1 x + a0 (a4 != 0): the
+// companion matrix's real eigenvalues, each polished by two Newton steps.
+int QuarticRealRoots(const double a[5], double roots[4]) {
+  Eigen::Matrix4d companion = Eigen::Matrix4d::Zero();
+  companion.block<3, 3>(1, 0).setIdentity();
+  for (int i = 0; i < 4; ++i) companion(i, 3) = -a[i] / a[4];
+  const Eigen::EigenSolver<Eigen::Matrix4d> solver(companion, false);
+  if (solver.info() != Eigen::Success) return 0;
+  int n = 0;
+  const double scale = companion.cwiseAbs().maxCoeff() + 1.0;
+  for (int i = 0; i < 4; ++i) {
+    const std::complex<double> z = solver.eigenvalues()[i];
+    if (std::abs(z.imag()) > 1e-6 * scale) continue;
+    double x = z.real();
+    for (int it = 0; it < 2; ++it) {
+      const double f = (((a[4] * x + a[3]) * x + a[2]) * x + a[1]) * x + a[0];
+      const double df = ((4.0 * a[4] * x + 3.0 * a[3]) * x + 2.0 * a[2]) * x + a[1];
+      if (df == 0.0) break;
+      x -= f / df;
     }
-    if (m.rotation.allFinite() && m.translation.allFinite()) models->push_back(m);
+    roots[n++] = x;
+  }
+  return n;
+}
+
+// The rigid motion taking three world points onto three camera points
+// (least squares, Kabsch): camera = rotation * world + translation.
+bool AlignThree(const Eigen::Vector3d world[3], const Eigen::Vector3d camera[3], PoseModel* model) {
+  const Eigen::Vector3d mw = (world[0] + world[1] + world[2]) / 3.0;
+  const Eigen::Vector3d mc = (camera[0] + camera[1] + camera[2]) / 3.0;
+  Eigen::Matrix3d cross = Eigen::Matrix3d::Zero();
+  for (int i = 0; i < 3; ++i) cross += (camera[i] - mc) * (world[i] - mw).transpose();
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(cross, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) d(2, 2) = -1.0;
+  model->rotation = svd.matrixU() * d * svd.matrixV().transpose();
+  model->translation = mc - model->rotation * mw;
+  return model->rotation.allFinite() && model->translation.allFinite();
+}
+
+// Up to four poses of three correspondences: Grunert's solution (as reviewed
+// by Haralick et al., IJCV 1994). With s_i the depths along the unit rays
+// f_i, s_2 = u s_1 and s_3 = v s_1, the law of cosines on the triangle's
+// sides gives a quartic in v; each real root gives u, then s_1, and the
+// camera points s_i f_i are aligned with the world points.
+void SolveP3P(const PnpScene& scene, const int sample[3], std::vector<PoseModel>* models) {
+  models->clear();
+  Eigen::Vector3d f[3], world[3];
+  for (int j = 0; j < 3; ++j) {
+    const int i = sample[j];
+    f[j] = Eigen::Vector3d((scene.image[i].x - scene.cx) / scene.fx, (scene.image[i].y - scene.cy) / scene.fy, 1.0)
+               .normalized();
+    world[j] = Eigen::Vector3d(scene.object[i].x, scene.object[i].y, scene.object[i].z);
+  }
+  const double a2 = (world[1] - world[2]).squaredNorm();  // the sides opposite each point
+  const double b2 = (world[0] - world[2]).squaredNorm();
+  const double c2 = (world[0] - world[1]).squaredNorm();
+  if (!(b2 > 0.0)) return;
+  const double ca = f[1].dot(f[2]), cb = f[0].dot(f[2]), cg = f[0].dot(f[1]);
+  const double p = (a2 - c2) / b2, q = (a2 + c2) / b2;
+  const double ra = a2 / b2, rc = c2 / b2, rb = (b2 - c2) / b2, rba = (b2 - a2) / b2;
+  double coeffs[5];
+  coeffs[4] = (p - 1.0) * (p - 1.0) - 4.0 * rc * ca * ca;
+  coeffs[3] = 4.0 * (p * (1.0 - p) * cb - (1.0 - q) * ca * cg + 2.0 * rc * ca * ca * cb);
+  coeffs[2] = 2.0 * (p * p - 1.0 + 2.0 * p * p * cb * cb + 2.0 * rb * ca * ca - 4.0 * q * ca * cb * cg +
+                     2.0 * rba * cg * cg);
+  coeffs[1] = 4.0 * (-p * (1.0 + p) * cb + 2.0 * ra * cg * cg * cb - (1.0 - q) * ca * cg);
+  coeffs[0] = (1.0 + p) * (1.0 + p) - 4.0 * ra * cg * cg;
+  if (!(std::abs(coeffs[4]) > 1e-12 * (std::abs(coeffs[0]) + std::abs(coeffs[2]) + 1e-300))) return;
+  double roots[4];
+  const int num_roots = QuarticRealRoots(coeffs, roots);
+  for (int r = 0; r < num_roots; ++r) {
+    const double v = roots[r];
+    if (!(v > 0.0)) continue;
+    const double den = 2.0 * (cg - v * ca);
+    if (std::abs(den) < 1e-12) continue;
+    const double u = ((p - 1.0) * v * v - 2.0 * p * cb * v + 1.0 + p) / den;
+    if (!(u > 0.0)) continue;
+    const double s1_sq = b2 / (1.0 + v * v - 2.0 * v * cb);
+    if (!(s1_sq > 0.0)) continue;
+    const double s1 = std::sqrt(s1_sq);
+    const Eigen::Vector3d camera[3] = {s1 * f[0], u * s1 * f[1], v * s1 * f[2]};
+    PoseModel m;
+    if (AlignThree(world, camera, &m)) models->push_back(m);
   }
 }
 
@@ -178,10 +238,10 @@ double RequiredIterations(double inlier_share, double confidence) {
   return std::log(1.0 - confidence) / std::log(1.0 - all_in);
 }
 
-// LO-MSAC with AP3P samples: a new best model is refit on its inliers by
+// LO-MSAC with P3P samples: a new best model is refit on its inliers by
 // Gauss-Newton while that lowers the cost; stops when the adaptive rule is
 // met. False when no model had three inliers.
-bool P3PRansac(const PnpScene& scene, const cv::Matx33d& k, const PnpOptions& options, PoseModel* best_model) {
+bool P3PRansac(const PnpScene& scene, const PnpOptions& options, PoseModel* best_model) {
   const int n = static_cast<int>(scene.object.size());
   const double threshold_sq = options.ransac_threshold_px * options.ransac_threshold_px;
   std::mt19937 rng(options.seed);
@@ -193,7 +253,7 @@ bool P3PRansac(const PnpScene& scene, const cv::Matx33d& k, const PnpOptions& op
   for (int iteration = 0; iteration < options.max_iterations && iteration < required; ++iteration) {
     int sample[3];
     if (!DrawSample(scene, &rng, sample)) continue;
-    SolveP3P(scene, k, sample, &models);
+    SolveP3P(scene, sample, &models);
     for (PoseModel& model : models) {
       const double cost = MsacCost(scene, model, threshold_sq, best_cost, &inliers);
       if (!(cost < best_cost)) continue;
@@ -292,7 +352,7 @@ PnpResult EstimateCameraPose(const std::vector<Eigen::Vector3d>& points_enu,
   if (options.minimal_solver == PnpMinimalSolver::kP3p) {
     const PnpScene scene{object, image, camera.fx, camera.fy, camera.cx, camera.cy};
     PoseModel model;
-    if (!P3PRansac(scene, k, options, &model)) {
+    if (!P3PRansac(scene, options, &model)) {
       result.status = PnpStatus::kDegenerateGeometry;
       return result;
     }

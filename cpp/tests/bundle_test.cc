@@ -164,6 +164,31 @@ TEST(Pnp, RecoversThePoseDespiteOutliers) {
   }
 }
 
+// Exact correspondences: a pose from three of them reprojects all the others
+// to 1e-4 px, for many poses (the minimal solver itself, before any refit).
+TEST(Pnp, ThreePointSolverIsExact) {
+  for (unsigned seed = 0; seed < 20; ++seed) {
+    PnpScene s = MakePnpScene(40, 0.0, 100 + seed);
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    s.enu_from_cam = EnuFromVirtualCam(180.0 * u(rng), 10.0 * u(rng), 5.0 * u(rng));
+    for (size_t i = 0; i < s.points.size(); ++i) {
+      const Eigen::Vector3d pc = s.enu_from_cam.transpose() * (s.points[i] - s.center);
+      if (pc.z() <= 0.1) s.points[i] = s.center + s.enu_from_cam * Eigen::Vector3d(pc.x(), pc.y(), 5.0 + u(rng));
+      const Eigen::Vector3d q = s.enu_from_cam.transpose() * (s.points[i] - s.center);
+      s.pixels[i] = Eigen::Vector2d(s.camera.fx * q.x() / q.z() + s.camera.cx, s.camera.fy * q.y() / q.z() + s.camera.cy);
+    }
+    PnpOptions options;
+    options.ransac_threshold_px = 1e-4;
+    options.min_inliers = 40;
+    options.local_iterations = 0;
+    options.max_iterations = 50;
+    const PnpResult r = EstimateCameraPose(s.points, s.pixels, s.camera, options);
+    ASSERT_EQ(r.status, PnpStatus::kOk) << "seed " << seed << ": " << ToString(r.status) << ", " << r.inliers.size();
+    EXPECT_LT((r.center_enu - s.center).norm(), 1e-6) << seed;
+  }
+}
+
 TEST(Pnp, ThreePointRansacIsDeterministicForASeed) {
   const PnpScene s = MakePnpScene(300, 0.5, 9);
   PnpOptions options;

@@ -795,7 +795,7 @@ class PnpResult:
         ...
 class PnpOptions:
     """
-    Options of estimate_camera_pose (LO-RANSAC with 3-point AP3P samples, or
+    Options of estimate_camera_pose (LO-RANSAC with 3-point P3P samples, or
     OpenCV's EPnP RANSAC, then Levenberg-Marquardt on the inliers). Build from
     keyword arguments or a dict.
     """
@@ -863,7 +863,7 @@ class PnpOptions:
     @property
     def minimal_solver(self) -> str:
         """
-        'p3p': AP3P on 3-point samples in an LO-MSAC loop with the adaptive stopping rule (default); 'epnp': OpenCV's solvePnPRansac with EPnP on 5-point samples.
+        'p3p': P3P (Grunert's) on 3-point samples in an LO-MSAC loop with the adaptive stopping rule (default); 'epnp': OpenCV's solvePnPRansac with EPnP on 5-point samples.
         """
     @minimal_solver.setter
     def minimal_solver(self, arg1: str) -> None:
@@ -1437,8 +1437,8 @@ def enu_from_virtual_cam(heading_deg: typing.SupportsFloat | typing.SupportsInde
 def estimate_camera_pose(points_enu: typing.Any, pixels: typing.Any, camera: Camera, options: typing.Any = None) -> PnpResult:
     """
     The camera pose from 3D points (ENU) and their pixels: RANSAC (by default
-    LO-MSAC on 3-point AP3P samples with the adaptive stopping rule) and
-    Levenberg-Marquardt refinement on the inliers (C++, OpenCV's solvers).
+    LO-MSAC on 3-point P3P samples with the adaptive stopping rule) and
+    Levenberg-Marquardt refinement on the inliers (C++).
     Inliers on a line are status degenerate_geometry.
     
     Args:

@@ -22,7 +22,7 @@ enum class PnpStatus {
 };
 const char* ToString(PnpStatus status);
 
-// The RANSAC's minimal solver: OpenCV's AP3P on 3 points in gsvloc's
+// The RANSAC's minimal solver: P3P on 3 points (Grunert's solution) in an
 // LO-MSAC loop (default), or OpenCV's solvePnPRansac with EPnP on 5 points.
 enum class PnpMinimalSolver { kP3p, kEpnp };
 const char* ToString(PnpMinimalSolver solver);
@@ -51,7 +51,7 @@ struct PnpResult {
 };
 
 // The phone camera's pose from 3D points (ENU) and their pixels: RANSAC
-// (by default LO-MSAC with 3-point samples: AP3P, a Gauss-Newton refit of
+// (by default LO-MSAC with 3-point samples: P3P, a Gauss-Newton refit of
 // each new best model on its inliers, and the adaptive stopping rule), then
 // Levenberg-Marquardt refinement on the inliers. Inlier points on a line are
 // degenerate geometry (a pose about that line is undetermined). Throws
