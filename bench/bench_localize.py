@@ -25,6 +25,8 @@ import gsvloc
 from gsvloc.sim.simulate import SimulationOptions, simulate
 from gsvloc.sim.trajectory import RouteOptions
 
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
 STAGES = ("views", "frame_features", "matching", "kvld", "geometry", "total")
 
 # The options that reproduce the pipeline before views followed the frame's content (views at the prior
@@ -45,19 +47,53 @@ def truth_and_prior(ds, i, rng):
     return e, gsvloc.Prior(float(lat), float(lon), float(gt.heading_deg[i] + rng.normal(0, 3)), 5.0, 5.0)
 
 
+def simulate_drive(folder: Path, photo_dir: Path | None) -> gsvloc.Dataset:
+    """The bench's drive: 150 m with two turns, 4096x2048 panoramas, 640x480 frames at 1 Hz (seed 3)."""
+    options = SimulationOptions(seed=3, route=RouteOptions(length_m=150.0, num_turns=2, min_straight_m=30.0,
+                                                           num_stops=0), pano_width=4096, frame_rate_hz=1.0)
+    simulate(folder, options, progress=False, photo_dir=photo_dir)
+    return gsvloc.Dataset.open(folder)
+
+
+def frame_priors(ds, frames) -> list[tuple[np.ndarray, gsvloc.Prior]]:
+    """The true ENU position and the prior of each of ``frames`` (:func:`truth_and_prior`, seeded 0)."""
+    rng = np.random.default_rng(0)
+    return [truth_and_prior(ds, i, rng) for i in frames]
+
+
+def position_error_m(ds, truth_enu: np.ndarray, result) -> float | None:
+    """The horizontal distance between a result and the truth; None for a failed frame."""
+    if not result.ok:
+        return None
+    est = ds.enu_origin.to_enu(result.lat_deg, result.lon_deg, result.alt_m)
+    return float(np.linalg.norm(est[:2] - truth_enu[:2]))
+
+
+def localize_frames(ds, frames, panoramas, options, stages=STAGES) -> tuple[dict[str, list[float]], list[float]]:
+    """Localize ``frames`` with the priors of :func:`frame_priors`: the milliseconds of each of ``stages`` per
+    frame and the horizontal errors (m) of the frames that are ok."""
+    timings: dict[str, list[float]] = {s: [] for s in stages}
+    errors = []
+    for i, (e, prior) in zip(frames, frame_priors(ds, frames)):
+        r = gsvloc.localize_frame(ds.frame_image(i), panoramas, ds.camera, prior, options)
+        for s in stages:
+            timings[s].append(r.timings_ms[s])
+        error = position_error_m(ds, e, r)
+        if error is not None:
+            errors.append(error)
+    return timings, errors
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=24, help="frames to localize")
     parser.add_argument("--threads", type=int, default=0, help="threads (0: OpenMP's default)")
     parser.add_argument("--accuracy", action="store_true", help="also the strategies over n = 1..4")
-    parser.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "data",
+    parser.add_argument("--shared", type=Path, default=SHARED_DATA,
                         help="folder of the real photographs used for the simulator's textures")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        options = SimulationOptions(seed=3, route=RouteOptions(length_m=150.0, num_turns=2, min_straight_m=30.0,
-                                                               num_stops=0), pano_width=4096, frame_rate_hz=1.0)
-        simulate(Path(tmp) / "drive", options, progress=False, photo_dir=args.shared)
-        ds = gsvloc.Dataset.open(Path(tmp) / "drive")
+        ds = simulate_drive(Path(tmp) / "drive", args.shared)
         panoramas = [gsvloc.Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
                                      image_path=ds.panorama_path(r.pano_id)) for r in ds.panoramas]
         frames = list(range(min(args.frames, ds.num_frames)))
@@ -68,24 +104,17 @@ def main() -> None:
         for method, extra in (("fixed", {}), ("bundle", {}), ("bundle, previous", PREVIOUS)):
             gsvloc.clear_view_cache()
             for caches in ("cold", "warm"):
-                rng = np.random.default_rng(0)
-                timings = {s: [] for s in STAGES}
-                errors = []
-                for i in frames:
-                    e, prior = truth_and_prior(ds, i, rng)
-                    r = gsvloc.localize_frame(ds.frame_image(i), panoramas, ds.camera, prior,
-                                              {"method": method.split(",")[0], "num_threads": args.threads,
-                                               **extra})
-                    for s in STAGES:
-                        timings[s].append(r.timings_ms[s])
-                    if r.ok:
-                        est = ds.enu_origin.to_enu(r.lat_deg, r.lon_deg, r.alt_m)
-                        errors.append(np.linalg.norm(est[:2] - e[:2]))
-                cells = " | ".join(f"{np.median(timings[s]):.1f}" for s in STAGES)
-                err = f"{np.median(errors):.2f}" if errors else "-"
-                print(f"| {method} | {caches} | {len(errors)}/{len(frames)} | {cells} | {err} |")
+                options = {"method": method.split(",")[0], "num_threads": args.threads, **extra}
+                timings, errors = localize_frames(ds, frames, panoramas, options)
+                print(f"| {method} | {caches} | {len(errors)}/{len(frames)} | {stage_cells(timings)} | "
+                      f"{f'{np.median(errors):.2f}' if errors else '-'} |")
         if args.accuracy:
             accuracy_table(ds, frames)
+
+
+def stage_cells(timings: dict[str, list[float]]) -> str:
+    """The median milliseconds of each stage, as Markdown table cells."""
+    return " | ".join(f"{np.median(v):.1f}" for v in timings.values())
 
 
 def accuracy_table(ds, frames) -> None:
