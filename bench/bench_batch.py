@@ -11,8 +11,8 @@ localizes all of them (street view on every 5th frame, the defaults otherwise) f
 
 Prints one table: wall time (engine start-up included), drives per minute, frames per second, the speed-up over the
 sequential loop, the overhead of a 1-worker batch over it, the median time of a drive, and how many drives'
-frames.csv equal the first run's byte for byte and to 1e-9 (gsvloc.batch.compare_runs: the street-view covariance's
-last bits vary from process to process). The sequential loop runs first and last: the baseline is their mean, and
+frames.csv equal the first run's byte for byte (as they should) and to 1e-9 (gsvloc.batch.compare_runs, which
+names the cells that differ). The sequential loop runs first and last: the baseline is their mean, and
 the two show how the machine's load drifted (the load average is printed beside each row too). A second table
 runs each drive's first frame only, so that what each engine costs on top of the work (starting its workers or
 Ray, handing over each drive) is most of the time.

@@ -63,18 +63,17 @@ def sequential(drives, tmp_path_factory):
 
 
 def same_outputs(run: Path, reference: Path) -> None:
-    """A batch's run folder holds what `gsvloc run` wrote: the same files, rows, statuses and counts, and the same
-    numbers. Numbers are compared to 1e-9 relative, not byte for byte: the street-view covariance of the
-    development build differs in its last bits from one process to another (two `gsvloc run` of one drive do too;
-    gsvloc.batch.compare_runs)."""
-    assert compare_runs(run, reference) == []
+    """A batch's run folder holds what `gsvloc run` wrote: frames.csv and updates.csv byte for byte, and the same
+    files, statuses and counts."""
+    for name in ("frames.csv", "updates.csv"):
+        assert (run / name).read_bytes() == (reference / name).read_bytes(), compare_runs(run, reference, rtol=0)
     summary, expected = (json.loads((f / "summary.json").read_text()) for f in (run, reference))
     assert summary["updates"] == expected["updates"] and summary["frames_processed"] == expected["frames_processed"]
     for source, entry in expected["sources"].items():
         got = summary["sources"][source]
         assert got["rows"] == entry["rows"] and got["statuses"] == entry["statuses"], source
         if entry.get("error", {}).get("rmse_m") is not None:
-            assert got["error"]["rmse_m"] == pytest.approx(entry["error"]["rmse_m"], rel=1e-9), source
+            assert got["error"]["rmse_m"] == entry["error"]["rmse_m"], source
     assert sorted(p.name for p in run.iterdir()) == sorted(p.name for p in reference.iterdir())
     assert set(summary["files"].values()) <= set(OUTPUT_FILES)
 

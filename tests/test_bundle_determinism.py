@@ -19,10 +19,6 @@ pytestmark = [pytest.mark.bindings]
 SOLVES = 20
 
 
-@pytest.mark.xfail(raises=AssertionError, reason=(
-    "cpp/src/local_bundle.cc: LocalProblemOptions() sets enable_fast_removal, so the RemoveParameterBlock calls of "
-    "ComputeCenterCovariance drop each outlier point's residual blocks in the order of Ceres' unordered_set of "
-    "pointers: the Jacobian's rows, and the sparse QR's rounding, follow the heap's addresses"))
 def test_the_centre_covariance_does_not_depend_on_the_heap_layout():
     # Noisy pixels: some tracks that the solve uses end as outliers, whose points leave the problem before the
     # covariance is computed.

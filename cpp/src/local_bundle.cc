@@ -78,7 +78,12 @@ void CheckSolveArguments(const char* fn, const BundleInput& input, const Eigen::
 
 ceres::Problem::Options LocalProblemOptions() {
   ceres::Problem::Options problem_options;
-  problem_options.enable_fast_removal = true;
+  // No fast removal: it keeps each parameter block's residual blocks in an
+  // unordered_set of pointers, so removing the outliers' points before the
+  // covariance would order the residual blocks (the Jacobian's rows, and so
+  // the sparse QR's rounding) by heap address. Without it the removal scans
+  // the residual blocks in the order they were added.
+  problem_options.enable_fast_removal = false;
   problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   return problem_options;
 }

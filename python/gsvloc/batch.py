@@ -6,7 +6,8 @@ engine, ``"processes"``: fresh interpreters that import gsvloc, and not the call
 ``__main__``, each sent one drive at a time) or a Ray task (``"ray"``, the optional extra
 ``pip install gsvloc[ray]``: a local Ray started for the batch, or a running
 cluster given its address). Both engines run the same function on the same
-inputs, so the outputs are those of ``gsvloc run`` (:func:`compare_runs` checks two run folders).
+inputs, so the outputs are those of ``gsvloc run``, byte for byte (:func:`compare_runs` lists where
+two run folders differ).
 
 The output folder ``out_dir`` holds::
 
@@ -207,11 +208,12 @@ def compare_runs(run: str | os.PathLike, reference: str | os.PathLike, *, rtol: 
     exactly, numbers to ``rtol`` (relative, with the same absolute floor); NaN (an
     empty cell) equals NaN. ``rtol=0`` asks for equal numbers.
 
-    The development build's street-view covariance (Ceres' sparse-QR covariance, on
-    Debian's SuiteSparse) can differ in its last bits from one process to another on
-    the same input, and the filter carries that along: two runs of the same drive, by
-    ``gsvloc run`` or by a batch, then differ by about 1e-15 relative while every row,
-    status and count is the same. Comparing with ``rtol`` tells that from a real change.
+    Two runs of one drive on one machine, with the same build, options and store, write
+    the same bytes (``gsvloc run`` in any process, or a batch's workers). Runs with
+    other builds (another Ceres, SuiteSparse or BLAS), on other CPUs or with another
+    version of gsvloc may differ in the last bits of a street-view fix's covariance,
+    which the filter carries into every later row (about 1e-15 relative); comparing
+    with ``rtol`` tells that from a real change.
 
     Returns:
         At most ``max_listed`` lines per file, each naming the row, the column and both values.
