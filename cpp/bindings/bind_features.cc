@@ -135,7 +135,13 @@ ValueError on an invalid value. OpenCV's SIFT always doubles the image first.
       .def_readwrite("sigma", &gsvloc::SiftOptions::sigma, "Base blur of octave 0, pixels (1.6).")
       .def_readwrite("root_sift", &gsvloc::SiftOptions::root_sift,
                      "RootSIFT descriptors (L1-normalised, square-rooted; unit L2 norm), which match more "
-                     "reliably under L2 (Arandjelovic and Zisserman, CVPR 2012).");
+                     "reliably under L2 (Arandjelovic and Zisserman, CVPR 2012).")
+      .def_readwrite("num_threads", &gsvloc::SiftOptions::num_threads,
+                     "1: the whole image in one pass (OpenCV's keypoints exactly). More, or 0 (OpenMP's default): "
+                     "the image cut into that many strips across its longer side, one thread each, each reading "
+                     "tile_overlap_px beyond its own part; keypoints near a cut may differ from the one pass'.")
+      .def_readwrite("tile_overlap_px", &gsvloc::SiftOptions::tile_overlap_px,
+                     "Pixels each strip reads beyond its own part when num_threads > 1 (96).");
 
   BindOptions<gsvloc::MatchOptions>(m, "MatchOptions", R"doc(
 Options of match_features: a FLANN kd-tree forest and Lowe's ratio test.

@@ -8,11 +8,13 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <mutex>
 #include <numeric>
 #include <random>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 #include <tuple>
 
 #include <opencv2/core.hpp>
@@ -254,8 +256,93 @@ bool SiftOptions::Check(std::string* error) const {
     return Fail(error, "edge_threshold must be in [1, 1e6]");
   }
   if (!std::isfinite(sigma) || sigma < 0.1 || sigma > 10) return Fail(error, "sigma must be in [0.1, 10]");
+  if (num_threads < 0 || num_threads > kMaxThreads) {
+    return Fail(error, "num_threads must be in [0, " + std::to_string(kMaxThreads) + "]");
+  }
+  if (tile_overlap_px < 0 || tile_overlap_px > 100000) return Fail(error, "tile_overlap_px must be in [0, 100000]");
   return true;
 }
+
+namespace {
+
+// One pass: the pyramid is built once for detection and description.
+// OpenCV's own cut (nfeatures) keeps every keypoint at least as strong as the
+// max_features-th, ties included, so the sort and cut after it take the same
+// set as sorting all of them would.
+void DetectAndDescribe(const cv::Mat& grey, const SiftOptions& options, std::vector<cv::KeyPoint>* keypoints,
+                       cv::Mat* descriptors) {
+  auto sift = cv::SIFT::create(options.max_features, options.num_octave_layers, options.contrast_threshold,
+                               options.edge_threshold, options.sigma);
+  sift->detectAndCompute(grey, cv::noArray(), *keypoints, *descriptors);
+}
+
+// How many strips the image is cut into: one per thread, each owning at
+// least kMinStripPx along the image's longer side.
+constexpr int kMinStripPx = 64;
+int SiftStrips(const cv::Mat& grey, const SiftOptions& options) {
+  const int length = std::max(grey.cols, grey.rows);
+  return std::max(1, std::min(ResolveThreads(options.num_threads), length / kMinStripPx));
+}
+
+// SIFT on strips cut across the image's longer side, each in its own thread:
+// a strip reads tile_overlap_px beyond its own part on either side, and keeps
+// the keypoints that lie in its own part. Each strip's cut at max_features
+// keeps all of its own keypoints that the image's cut can keep.
+void DetectAndDescribeInStrips(const cv::Mat& grey, const SiftOptions& options, int strips,
+                               std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors) {
+  const bool along_x = grey.cols >= grey.rows;
+  const int length = along_x ? grey.cols : grey.rows;
+  std::vector<std::vector<cv::KeyPoint>> strip_keypoints(strips);
+  std::vector<cv::Mat> strip_descriptors(strips);
+  std::vector<std::exception_ptr> errors(strips);
+  const auto run = [&](int s) {
+    try {
+      const int own_begin = static_cast<int>(static_cast<long long>(length) * s / strips);
+      const int own_end = static_cast<int>(static_cast<long long>(length) * (s + 1) / strips);
+      const int begin = std::max(0, own_begin - options.tile_overlap_px);
+      const int end = std::min(length, own_end + options.tile_overlap_px);
+      const cv::Rect rect = along_x ? cv::Rect(begin, 0, end - begin, grey.rows)
+                                    : cv::Rect(0, begin, grey.cols, end - begin);
+      std::vector<cv::KeyPoint> found;
+      cv::Mat described;
+      DetectAndDescribe(grey(rect), options, &found, &described);
+      std::vector<cv::KeyPoint>& kept = strip_keypoints[s];
+      std::vector<int> rows;
+      for (size_t i = 0; i < found.size(); ++i) {
+        cv::KeyPoint k = found[i];
+        (along_x ? k.pt.x : k.pt.y) += static_cast<float>(begin);
+        const float at = along_x ? k.pt.x : k.pt.y;
+        if (at < static_cast<float>(own_begin) || at >= static_cast<float>(own_end)) continue;
+        kept.push_back(k);
+        rows.push_back(static_cast<int>(i));
+      }
+      strip_descriptors[s].create(static_cast<int>(rows.size()), Features::kDescriptorSize, CV_32F);
+      for (size_t r = 0; r < rows.size(); ++r) described.row(rows[r]).copyTo(strip_descriptors[s].row(r));
+    } catch (...) {
+      errors[s] = std::current_exception();
+    }
+  };
+  std::vector<std::thread> threads;
+  for (int s = 1; s < strips; ++s) threads.emplace_back(run, s);
+  run(0);
+  for (auto& t : threads) t.join();
+  for (const auto& e : errors) {
+    if (e) std::rethrow_exception(e);
+  }
+  keypoints->clear();
+  std::vector<cv::Mat> parts;
+  for (int s = 0; s < strips; ++s) {
+    keypoints->insert(keypoints->end(), strip_keypoints[s].begin(), strip_keypoints[s].end());
+    if (!strip_descriptors[s].empty()) parts.push_back(strip_descriptors[s]);
+  }
+  if (parts.empty()) {
+    descriptors->create(0, Features::kDescriptorSize, CV_32F);
+  } else {
+    cv::vconcat(parts, *descriptors);
+  }
+}
+
+}  // namespace
 
 Features ExtractFeatures(const ImageView<std::uint8_t>& image, const SiftOptions& options) {
   std::string error;
@@ -265,15 +352,14 @@ Features ExtractFeatures(const ImageView<std::uint8_t>& image, const SiftOptions
   // nothing to detect (and OpenCV fails), so the answer is no features.
   constexpr int kMinSidePx = 16;
   if (grey.rows < kMinSidePx || grey.cols < kMinSidePx) return Features();
-  // One pass: the pyramid is built once for detection and description.
-  // OpenCV's own cut (nfeatures) keeps every keypoint at least as strong as
-  // the max_features-th, ties included, so the cut below takes the same set
-  // as sorting all of them would.
-  auto sift = cv::SIFT::create(options.max_features, options.num_octave_layers, options.contrast_threshold,
-                               options.edge_threshold, options.sigma);
   std::vector<cv::KeyPoint> detected;
   cv::Mat all_descriptors;
-  sift->detectAndCompute(grey, cv::noArray(), detected, all_descriptors);
+  const int strips = SiftStrips(grey, options);
+  if (strips <= 1) {
+    DetectAndDescribe(grey, options, &detected, &all_descriptors);
+  } else {
+    DetectAndDescribeInStrips(grey, options, strips, &detected, &all_descriptors);
+  }
   // OpenCV detects in parallel and its order follows the threads: sort for a
   // deterministic result, strongest first, then keep the strongest.
   std::vector<int> order(detected.size());

@@ -85,6 +85,52 @@ TEST(Features, OnePassEqualsDetectingSortingAndDescribing) {
   }
 }
 
+// Strips in two threads: deterministic, and away from the cut the same
+// keypoints and descriptors as the one pass.
+TEST(Features, StripsInThreadsGiveTheOnePassKeypoints) {
+  const auto pixels = Texture(640, 480, 11);
+  const auto view = ImageView<std::uint8_t>::Packed(pixels.data(), 480, 640, 1);
+  SiftOptions one_pass;
+  one_pass.max_features = 0;
+  SiftOptions strips = one_pass;
+  strips.num_threads = 2;
+  const Features a = ExtractFeatures(view, one_pass);
+  const Features b = ExtractFeatures(view, strips);
+  const Features c = ExtractFeatures(view, strips);
+  EXPECT_EQ(b.xy, c.xy);
+  EXPECT_EQ(b.descriptors, c.descriptors);
+  ASSERT_GT(a.size(), 200);
+  // Keypoints further than 3 descriptor radii (about 32 scale units) from the cut at x = 320.
+  int far = 0, found = 0;
+  for (int i = 0; i < a.size(); ++i) {
+    if (std::abs(a.xy[2 * i] - 320.0f) < 32.0f * a.scale[i] + 8.0f) continue;
+    ++far;
+    for (int j = 0; j < b.size(); ++j) {
+      if (std::abs(b.xy[2 * j] - a.xy[2 * i]) > 0.01f || std::abs(b.xy[2 * j + 1] - a.xy[2 * i + 1]) > 0.01f ||
+          std::abs(b.scale[j] - a.scale[i]) > 0.01f * a.scale[i]) {
+        continue;
+      }
+      double d2 = 0.0, n2 = 0.0;
+      for (int k = 0; k < 128; ++k) {
+        const double x = a.descriptors[static_cast<size_t>(i) * 128 + k];
+        const double y = b.descriptors[static_cast<size_t>(j) * 128 + k];
+        d2 += (x - y) * (x - y);
+        n2 += x * x;
+      }
+      if (d2 <= 0.01 * n2) {  // within 10 % of the descriptor's norm
+        ++found;
+        break;
+      }
+    }
+  }
+  ASSERT_GT(far, 100);
+  EXPECT_GE(found, 0.98 * far) << found << " of " << far;
+  EXPECT_NEAR(b.size(), a.size(), 0.05 * a.size());
+  SiftOptions bad;
+  bad.num_threads = -1;
+  EXPECT_FALSE(bad.Check(nullptr));
+}
+
 TEST(Features, MatchingIsDeterministicForASeedAndFindsTheShift) {
   // The same texture shifted by (7, 3) px: every true match has that offset.
   const int w = 320, h = 240;

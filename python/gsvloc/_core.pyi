@@ -333,6 +333,14 @@ class SiftOptions:
     def num_octave_layers(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
+    def num_threads(self) -> int:
+        """
+        1: the whole image in one pass (OpenCV's keypoints exactly). More, or 0 (OpenMP's default): the image cut into that many strips across its longer side, one thread each, each reading tile_overlap_px beyond its own part; keypoints near a cut may differ from the one pass'.
+        """
+    @num_threads.setter
+    def num_threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
     def root_sift(self) -> bool:
         """
         RootSIFT descriptors (L1-normalised, square-rooted; unit L2 norm), which match more reliably under L2 (Arandjelovic and Zisserman, CVPR 2012).
@@ -347,6 +355,14 @@ class SiftOptions:
         """
     @sigma.setter
     def sigma(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def tile_overlap_px(self) -> int:
+        """
+        Pixels each strip reads beyond its own part when num_threads > 1 (96).
+        """
+    @tile_overlap_px.setter
+    def tile_overlap_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class MatchOptions:
     """

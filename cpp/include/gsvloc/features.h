@@ -46,6 +46,13 @@ struct SiftOptions {
   // L1-normalised and square-rooted, so that L2 matching compares them with
   // the Hellinger kernel. Descriptors are then unit-norm.
   bool root_sift = false;
+  // 1: the whole image in one pass, OpenCV's keypoints exactly. More (0: the
+  // OpenMP default): the image is cut into that many strips across its longer
+  // side, each run in its own thread and reading tile_overlap_px beyond its
+  // own part; a keypoint comes from the strip it lies in. Keypoints within
+  // about their descriptor's radius of a cut can differ from the one pass'.
+  int num_threads = 1;
+  int tile_overlap_px = 96;
   // OpenCV's SIFT always doubles the image first (first octave -1).
   bool Check(std::string* error) const;
 };
