@@ -32,6 +32,12 @@
 
 6. the camera centre converted from the local ENU frame to WGS-84.
 
+Steps 2 and 3 run for several panoramas at once, in ``LocalizeOptions.panorama_workers``
+threads (by default as many as ``num_threads`` stands for), with the frame's SIFT
+beside the first views, and each panorama's native calls on one thread; the caches
+(in memory and the store's) are read and written in the calling thread. The result
+is the same as with one panorama after another (``panorama_workers=1``), bit for bit.
+
 A failure at any stage is a :class:`FrameResult` with a ``status`` other than
 ``"ok"`` and a ``message``, never an exception and never a made-up pose. Bad
 arguments (wrong types, shapes, dtypes, NaN) raise ``ValueError``/``TypeError``.
@@ -46,7 +52,9 @@ Convention:
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
@@ -147,17 +155,31 @@ def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequen
                 "gsvloc.estimate_pano_headings or PanoramaStore.estimate_headings)") if nearby.num_headingless else ""
         return failed("no_panorama_in_range", f"no panorama within {nearby.radius_m:g} m of the prior{note}")
 
-    # 2. The frame's features.
-    t0 = time.perf_counter()
-    frame_features = FrameFeatures.extract(grey, options)
-    timings["frame_features"] = (time.perf_counter() - t0) * 1e3
-    if len(frame_features.features) < options.min_matches:
-        return failed("too_few_matches", f"the frame has only {len(frame_features.features)} features "
-                      f"(need {options.min_matches})", nearby.origin)
+    # 2-3. The frame's features; each panorama's view, matched and filtered. With several panorama workers the
+    # frame's features are extracted in the pool while the first views are rendered, and checked afterwards.
+    def too_few_features(features: FrameFeatures) -> list[FrameResult] | None:
+        timings["frame_features"] = features.extract_ms
+        count = len(features.features)
+        return None if count >= options.min_matches else failed(
+            "too_few_matches", f"the frame has only {count} features (need {options.min_matches})", nearby.origin)
 
-    # 3. Each panorama's view, matched and filtered.
-    matcher = ViewMatcher(source, camera, frame_features, options, timings)
-    matched = match_panoramas(matcher, nearby, options)
+    workers = options.panorama_worker_count()
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="gsvloc-panorama") if workers > 1 else None
+    try:
+        frame_features: FrameFeatures | Future[FrameFeatures]
+        if pool is None:
+            frame_features = FrameFeatures.extract(grey, options)
+            if (failure := too_few_features(frame_features)) is not None:
+                return failure
+        else:
+            frame_features = pool.submit(FrameFeatures.extract, grey, dataclasses.replace(options, num_threads=1))
+        matcher = ViewMatcher(source, camera, frame_features, options, timings, pool)
+        matched = match_panoramas(matcher, nearby, options)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    if pool is not None and (failure := too_few_features(matcher.frame)) is not None:
+        return failure
 
     # 4. Tracks.
     tracks = build_tracks(matched, nearby, matcher, options, t_start)

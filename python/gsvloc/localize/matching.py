@@ -3,9 +3,12 @@ optional pair check, and the tracks these matches form."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -14,8 +17,8 @@ from gsvloc import _core
 from gsvloc.io import InputError
 from gsvloc.localize.options import LocalizeOptions, PanoramaLike
 from gsvloc.localize.result import PanoramaUse
-from gsvloc.localize.views import (Nearby, PanoramaSource, View, first_of_each_location, heading_of, view_heading,
-                                   view_window)
+from gsvloc.localize.views import (Nearby, PanoramaSource, View, ViewLookup, first_of_each_location, heading_of,
+                                   view_heading, view_window)
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,12 +28,14 @@ class FrameFeatures:
     features: _core.Features
     pyramid: _core.KvldPyramid
     first_of_location: np.ndarray  # see first_of_each_location
+    extract_ms: float = 0.0  # how long extract took
 
     @classmethod
     def extract(cls, grey: np.ndarray, options: LocalizeOptions) -> "FrameFeatures":
+        t = time.perf_counter()
         features = _core.extract_features(grey, options.sift)
-        return cls(features, _core.KvldPyramid(grey, num_threads=options.num_threads),
-                   first_of_each_location(features.xy))
+        pyramid = _core.KvldPyramid(grey, num_threads=options.num_threads)
+        return cls(features, pyramid, first_of_each_location(features.xy), (time.perf_counter() - t) * 1e3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,37 +47,139 @@ class ViewMatch:
     kept: np.ndarray  # (K, 2) int64 (frame feature, view feature) pairs that K-VLD kept
 
 
-class ViewMatcher:
-    """Matches the frame against one panorama's view at a time, adding to ``timings``."""
+# A view to match: (panorama, view heading in degrees, window in degrees off the view's axis).
+ViewRequest = tuple[PanoramaLike, float, tuple[float, float]]
 
-    def __init__(self, source: PanoramaSource, camera: _core.Camera, frame: FrameFeatures,
-                 options: LocalizeOptions, timings: dict[str, float]) -> None:
-        self.source, self.camera, self.frame, self.options, self.timings = source, camera, frame, options, timings
+
+@dataclass(frozen=True, eq=False)
+class _Outcome:
+    """What one panorama's work (:meth:`ViewMatcher._work`) gives back to the calling thread."""
+
+    match: ViewMatch
+    rendered: View | None  # a view rendered here, for the caches
+    unreadable: str | None  # why the panorama's image could not be used
+    timings: dict[str, float]  # ms of this panorama's "views", "matching" and "kvld"
+
+
+class ViewMatcher:
+    """Matches the frame against panoramas' views, adding each stage's milliseconds to ``timings``.
+
+    Without a ``pool`` the panoramas are handled one after another. With one (a
+    ``ThreadPoolExecutor``), each panorama's view (rendered where no cache holds it),
+    its FLANN matching and its K-VLD run in the pool's threads, every native call on
+    one thread (``num_threads=1``), so that the panoramas, rather than the loops of one,
+    share the cores; ``frame`` may then be a future whose features are still being
+    extracted. The caches are read when a panorama is queued and written when its
+    result is collected, both in the calling thread and in panorama order (a
+    :class:`~gsvloc.PanoramaStore` is one SQLite connection, for the thread that opened
+    it). The matches are the same with and without a pool, bit for bit: matching and
+    K-VLD are deterministic whatever their thread count.
+
+    ``timings`` holds the sum of the panoramas' times per stage, which with a pool
+    exceeds the wall time they took.
+    """
+
+    def __init__(self, source: PanoramaSource, camera: _core.Camera, frame: FrameFeatures | Future[FrameFeatures],
+                 options: LocalizeOptions, timings: dict[str, float], pool: Executor | None = None) -> None:
+        self.source, self.camera, self.options, self.timings, self.pool = source, camera, options, timings, pool
+        self._frame = frame
         self.matching_options, self.kvld_options = options.matching_options(), options.kvld_options()
+        # The options of each panorama's native calls: one thread each when the panoramas run in parallel.
+        self.job_options = options if pool is None else dataclasses.replace(options, num_threads=1)
+        self._job_matching, self._job_kvld = self.job_options.matching_options(), self.job_options.kvld_options()
         self.unreadable: dict[str, str] = {}  # pano_id -> why its image could not be used
 
+    @property
+    def frame(self) -> FrameFeatures:
+        """The frame's features (waiting for them while they are extracted in the pool)."""
+        return self._frame.result() if isinstance(self._frame, Future) else self._frame
+
     def __call__(self, pano: PanoramaLike, heading_deg: float, window_deg: tuple[float, float]) -> ViewMatch:
-        options, none = self.options, np.zeros((0, 2), np.int64)
-        t = time.perf_counter()
+        """The frame matched with one panorama's view, in the calling thread."""
+        found, lookup_ms = self._lookup(pano, heading_deg, window_deg)
+        return self._collect(pano, found, lookup_ms, self._work(pano, heading_deg, window_deg, found))
+
+    def match_all(self, requests: Sequence[ViewRequest]) -> list[ViewMatch]:
+        """The frame matched with each requested view, in order; in the pool's threads where there is one.
+
+        An exception in a panorama's work is raised here, as without a pool, once the
+        panoramas before it are collected; the panoramas not yet started are cancelled.
+        """
+        if self.pool is None:
+            return [self(*request) for request in requests]
+        queued: list[tuple[PanoramaLike, ViewLookup | str, float, Future[_Outcome]]] = []
         try:
-            view = self.source.view(pano, self.camera, heading_deg, window_deg, options)
-        except (InputError, ValueError) as exc:  # a missing or corrupt image: the panorama is skipped
-            self.unreadable[pano.pano_id] = str(exc)
-            return ViewMatch(None, 0, none)
-        finally:
-            self.timings["views"] += (time.perf_counter() - t) * 1e3
-        if len(view.features) < 2:
-            return ViewMatch(view, 0, none)
+            for pano, heading_deg, window_deg in requests:
+                found, lookup_ms = self._lookup(pano, heading_deg, window_deg)
+                queued.append((pano, found, lookup_ms,
+                               self.pool.submit(self._work, pano, heading_deg, window_deg, found)))
+            return [self._collect(pano, found, lookup_ms, future.result())
+                    for pano, found, lookup_ms, future in queued]
+        except BaseException:
+            for *_, future in queued:
+                future.cancel()
+            raise
+
+    def _lookup(self, pano: PanoramaLike, heading_deg: float, window_deg: tuple[float, float]
+                ) -> tuple[ViewLookup | str, float]:
+        """In the calling thread: the caches' answer for a view, or why the panorama cannot be used; and its ms."""
         t = time.perf_counter()
-        matches = _core.match_features(self.frame.features, view.features, self.matching_options)
-        self.timings["matching"] += (time.perf_counter() - t) * 1e3
+        found: ViewLookup | str
+        try:
+            found = self.source.lookup(pano, self.camera, heading_deg, window_deg, self.options)
+        except (InputError, ValueError) as exc:  # a store that cannot be read: the panorama is skipped
+            found = str(exc)
+        return found, (time.perf_counter() - t) * 1e3
+
+    def _work(self, pano: PanoramaLike, heading_deg: float, window_deg: tuple[float, float],
+              found: ViewLookup | str) -> _Outcome:
+        """One panorama's view (rendered unless ``found`` holds it), matching and K-VLD; in any thread."""
+        options, none = self.job_options, np.zeros((0, 2), np.int64)
+        timings = {"views": 0.0, "matching": 0.0, "kvld": 0.0}
+        if isinstance(found, str):
+            return _Outcome(ViewMatch(None, 0, none), None, found, timings)
+        view, rendered = found.view, None
+        if view is None:
+            t = time.perf_counter()
+            try:
+                view = rendered = self.source.render(pano, self.camera, heading_deg, window_deg, options)
+            except (InputError, ValueError) as exc:  # a missing or corrupt image: the panorama is skipped
+                return _Outcome(ViewMatch(None, 0, none), None, str(exc), timings)
+            finally:
+                timings["views"] += (time.perf_counter() - t) * 1e3
+        frame = self.frame
+        # (A frame with too few features is not matched: localize_frame reports it.)
+        if len(view.features) < 2 or len(frame.features) < options.min_matches:
+            return _Outcome(ViewMatch(view, 0, none), rendered, None, timings)
+        t = time.perf_counter()
+        matches = _core.match_features(frame.features, view.features, self._job_matching)
+        timings["matching"] += (time.perf_counter() - t) * 1e3
         if len(matches) < options.min_matches:
-            return ViewMatch(view, len(matches), none)
+            return _Outcome(ViewMatch(view, len(matches), none), rendered, None, timings)
         t = time.perf_counter()
-        kept = _core.kvld_filter(self.frame.pyramid, view.kvld_pyramid(options.num_threads), self.frame.features,
-                                 view.features, matches, self.kvld_options).kept
-        self.timings["kvld"] += (time.perf_counter() - t) * 1e3
-        return ViewMatch(view, len(matches), matches.indices[kept])
+        kept = _core.kvld_filter(frame.pyramid, view.kvld_pyramid(options.num_threads), frame.features,
+                                 view.features, matches, self._job_kvld).kept
+        timings["kvld"] += (time.perf_counter() - t) * 1e3
+        return _Outcome(ViewMatch(view, len(matches), matches.indices[kept]), rendered, None, timings)
+
+    def _collect(self, pano: PanoramaLike, found: ViewLookup | str, lookup_ms: float, outcome: _Outcome) -> ViewMatch:
+        """In the calling thread: a panorama's outcome into the caches, ``timings`` and ``unreadable``."""
+        for stage, ms in outcome.timings.items():
+            self.timings[stage] += ms
+        self.timings["views"] += lookup_ms
+        if outcome.unreadable is not None:
+            self.unreadable[pano.pano_id] = outcome.unreadable
+            return outcome.match
+        if outcome.rendered is not None and isinstance(found, ViewLookup):
+            t = time.perf_counter()
+            try:
+                self.source.keep(pano, found, outcome.rendered)
+            except (InputError, ValueError) as exc:  # a store that cannot be written: the panorama is skipped
+                self.unreadable[pano.pano_id] = str(exc)
+                return ViewMatch(None, 0, np.zeros((0, 2), np.int64))
+            finally:
+                self.timings["views"] += (time.perf_counter() - t) * 1e3
+        return outcome.match
 
     def between_views(self, a: View, b: View) -> np.ndarray:
         """(K, 2) int64 (feature of ``a``, feature of ``b``) matches that K-VLD kept between two views.
@@ -116,16 +223,14 @@ def match_panoramas(matcher: ViewMatcher, nearby: Nearby, options: LocalizeOptio
     if heading is None or prior.heading_sigma_deg > options.max_heading_sigma_deg:
         # Unknown heading: try views of the nearest panorama all around, keep the best.
         window = view_window(camera, None, 0.0, options)
-        for h in np.arange(0.0, 360.0, options.heading_search_step_deg):
-            searched[float(h)] = matcher(nearby.panoramas[0][0], float(h), window)
+        headings = [float(h) for h in np.arange(0.0, 360.0, options.heading_search_step_deg)]
+        searched = dict(zip(headings, matcher.match_all([(nearby.panoramas[0][0], h, window) for h in headings])))
         heading = max(searched, key=lambda h: len(searched[h].kept))  # the first of equals
     rounded = view_heading(heading, options)
-    matches = []
-    for i, (pano, _) in enumerate(nearby.panoramas):
-        if i == 0 and rounded in searched:
-            matches.append(searched[rounded])
-        else:
-            matches.append(matcher(pano, rounded, view_window(camera, nearby.centers_enu[i], rounded, options)))
+    reused = rounded in searched  # the nearest panorama's view at this heading was matched by the search
+    rest = list(enumerate(nearby.panoramas))[1 if reused else 0:]
+    matches = ([searched[rounded]] if reused else []) + matcher.match_all(
+        [(pano, rounded, view_window(camera, nearby.centers_enu[i], rounded, options)) for i, (pano, _) in rest])
     return PanoramaMatches(float(heading), bool(searched), rounded, matches)
 
 

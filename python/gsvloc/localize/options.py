@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Protocol
@@ -110,9 +111,12 @@ def _matching_defaults() -> _core.MatchOptions:
 
 def _bundle_defaults() -> _core.BundleOptions:
     # Tuned for phone frames against views of real panoramas: a panorama prior (Street View headings are a few
-    # degrees off), wider rotation bounds, 1.5 px observations, a first Tukey stage at 3 c and stricter acceptance.
+    # degrees off), its position part robust (a Cauchy loss at 1 sigma: a panorama whose metadata is metres off
+    # goes where its rays put it instead of dragging the phone), wider rotation bounds, 1.5 px observations, a
+    # first Tukey stage at 3 c and stricter acceptance.
     return _core.BundleOptions(rotation_bound_deg=10.0, pano_position_sigma_m=1.0, pano_heading_sigma_deg=3.0,
-                               pixel_sigma_px=1.5, initial_scale=3.0, min_inliers=8, max_position_sigma_m=3.0)
+                               pano_position_cauchy_sigmas=1.0, pixel_sigma_px=1.5, initial_scale=3.0, min_inliers=8,
+                               max_position_sigma_m=3.0)
 
 
 # The core's options nested in LocalizeOptions: field -> (class, the defaults localize_frame starts from).
@@ -142,9 +146,11 @@ class LocalizeOptions(Options):
     over the defaults below), e.g. ``LocalizeOptions(bundle={"tukey_c": 4.0})``. The
     defaults of ``sift``, ``matching`` and ``bundle`` differ from the classes' own (which
     are Lowe's and the paper's): RootSIFT; ratio 0.9 with the mutual check;
-    ``rotation_bound_deg`` 10, ``pano_position_sigma_m`` 1, ``pano_heading_sigma_deg`` 3,
+    ``rotation_bound_deg`` 10, ``pano_position_sigma_m`` 1 under a Cauchy loss
+    (``pano_position_cauchy_sigmas`` 1), ``pano_heading_sigma_deg`` 3,
     ``pixel_sigma_px`` 1.5, ``initial_scale`` 3, ``min_inliers`` 8 and
-    ``max_position_sigma_m`` 3.
+    ``max_position_sigma_m`` 3. ``sift.num_threads`` (1) stays the user's: more
+    threads cut the frame into strips, whose keypoints near a cut differ.
 
     Set per frame, and so refused in the nested options when they differ from the class
     defaults: ``num_threads`` and ``seed`` of matching and K-VLD (this class's
@@ -218,6 +224,11 @@ class LocalizeOptions(Options):
     competing_min_separation: float = 3.0
     max_rms_reprojection_px: float = 6.0  # px, a worse fit is not a pose
     num_threads: int = 0  # threads of the views, matching and K-VLD; 0: OpenMP's default
+    # Panoramas whose views, matching and K-VLD run at once, in threads (the frame's SIFT beside them), each
+    # panorama's native calls on one thread; the results are the same whatever the count. 0: as many as
+    # num_threads stands for (num_threads, else OMP_NUM_THREADS, else the CPUs this process may use); 1: one
+    # panorama after another, each on num_threads threads.
+    panorama_workers: int = 0
     seed: int = 0  # RANSAC and FLANN seed; results are deterministic
     cache_views: bool = True  # keep views and features in memory (and in a store's feature cache)
 
@@ -284,6 +295,7 @@ class LocalizeOptions(Options):
         check_number(self, "competing_min_separation", low=0.0)
         check_number(self, "max_rms_reprojection_px", low=0.0, low_open=True)
         check_number(self, "num_threads", low=0, high=256, integer=True)
+        check_number(self, "panorama_workers", low=0, high=256, integer=True)
         check_number(self, "seed", low=0, high=2**31 - 1, integer=True)
         for name in STAGE_OPTIONS:
             try:
@@ -301,6 +313,14 @@ class LocalizeOptions(Options):
             if getattr(getattr(self, name), key) != default:
                 fail(self, name, f"sets {key}, which localize_frame sets per frame (from "
                      f"{'method' if key == 'fix_panoramas' else 'bundle.pixel_sigma_px' if key == 'bearing_sigma_rad' else key})")
+
+    def panorama_worker_count(self) -> int:
+        """The threads that :attr:`panorama_workers` stands for (>= 1; 1: the panoramas one after another)."""
+        if self.panorama_workers:
+            return self.panorama_workers
+        if self.num_threads:
+            return self.num_threads
+        return openmp_default_threads()
 
     def matching_options(self) -> _core.MatchOptions:
         """A copy of ``matching`` with this call's threads and seed."""
@@ -327,7 +347,19 @@ MATCHING_FIELDS = ("num_panoramas", "search_radius_m", "heading_step_deg", "view
                    "view_hfov_deg", "max_view_off_axis_deg", "max_view_width_px", "view_focal_scale",
                    "heading_search_step_deg", "max_heading_sigma_deg", "sift", "matching", "kvld", "min_matches",
                    "pair_check", "pano_tracks", "pair_threshold_px", "pair_keep_px", "pair_max_rotation_deg",
-                   "num_threads", "seed", "cache_views")
+                   "num_threads", "panorama_workers", "seed", "cache_views")
+
+
+def openmp_default_threads() -> int:
+    """The threads OpenMP's loops get by default: the first count in ``OMP_NUM_THREADS``, else the CPUs this
+    process may run on."""
+    first = os.environ.get("OMP_NUM_THREADS", "").split(",")[0].strip()
+    if first.isdigit() and int(first) > 0:
+        return int(first)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def check_real(owner: str, name: str, value, low: float, high: float, low_open: bool = False) -> float:

@@ -57,7 +57,10 @@ class FrameResult:
         num_tracks, num_inliers: tracks in the geometry and inliers of the pose.
         rms_reprojection_px: phone-frame RMS reprojection error of the inliers.
         timings_ms: per stage ("panoramas", "views", "frame_features", "matching",
-            "kvld", "geometry", "total").
+            "kvld", "geometry", "total"), milliseconds. "views", "matching" and "kvld"
+            are sums over the panoramas; where they run in parallel
+            (``LocalizeOptions.panorama_workers``), these and "frame_features" overlap,
+            and their sum may exceed "total", which is always the call's wall time.
         skipped_panoramas: pano_id -> why, for each nearby panorama whose image could not
             be read or used (missing, undecodable, truncated, too small); it was left out.
         competing_center_enu: (3,) the centre of a second pose that the tracks this pose

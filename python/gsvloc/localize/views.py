@@ -16,7 +16,7 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc.geo import LocalFrame, wrap_deg
-from gsvloc.io import check_panorama_size, grey_image, read_image
+from gsvloc.io import InputError, check_panorama_size, grey_image, read_image
 from gsvloc.localize.options import LocalizeOptions, PanoramaLike, Prior, check_real
 
 if TYPE_CHECKING:
@@ -39,15 +39,18 @@ class View:
     first_of_location: np.ndarray = field(init=False, repr=False)  # see first_of_each_location
     # K-VLD matches with other views, by id(other view): (other view, (K, 2) int64 matches)
     pair_matches: dict[int, tuple[Any, np.ndarray]] = field(init=False, repr=False, default_factory=dict)
+    # Cached views are shared by the threads of a process: the pyramid is built once.
+    _pyramid_lock: threading.Lock = field(init=False, repr=False, compare=False, default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
         self.xy = self.features.xy.astype(np.float64)
         self.first_of_location = first_of_each_location(self.xy)
 
     def kvld_pyramid(self, num_threads: int) -> _core.KvldPyramid:
-        if self.pyramid is None:
-            self.pyramid = _core.KvldPyramid(self.image, num_threads=num_threads)
-        return self.pyramid
+        with self._pyramid_lock:
+            if self.pyramid is None:
+                self.pyramid = _core.KvldPyramid(self.image, num_threads=num_threads)
+            return self.pyramid
 
 
 class ViewCache:
@@ -80,7 +83,14 @@ class ViewCache:
 VIEWS = ViewCache()
 
 # Where this process's views came from: "memory" (the LRU above), "store" (a store's cache) or "rendered".
+# Views are rendered in several threads at once (LocalizeOptions.panorama_workers): count under the lock.
 VIEW_COUNTS: Counter[str] = Counter()
+_VIEW_COUNTS_LOCK = threading.Lock()
+
+
+def _count_view(origin: str) -> None:
+    with _VIEW_COUNTS_LOCK:
+        VIEW_COUNTS[origin] += 1
 
 
 def clear_view_cache() -> None:
@@ -91,7 +101,8 @@ def clear_view_cache() -> None:
 def view_counts() -> dict[str, int]:
     """How many views this process took from memory, from a store's cache and rendered (with their
     features extracted), since it started: ``{"memory": m, "store": s, "rendered": r}``."""
-    return {name: VIEW_COUNTS[name] for name in ("memory", "store", "rendered")}
+    with _VIEW_COUNTS_LOCK:
+        return {name: VIEW_COUNTS[name] for name in ("memory", "store", "rendered")}
 
 
 def _view_key(camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float], pano_heading_deg: float,
@@ -247,9 +258,16 @@ class PanoramaSource:
         return usable[:k], len(found) - len(usable)
 
     def image(self, pano: PanoramaLike) -> np.ndarray:
-        """The panorama's pixels; InputError where they cannot be read or are too small to use."""
+        """The panorama's pixels; InputError where they cannot be read or are too small to use.
+
+        A store's panorama is read from the ``image_path`` its query returned, so that
+        this touches no SQLite connection and may run in any thread.
+        """
         if self.store is not None:
-            image = self.store.image(pano.pano_id)
+            try:
+                image = read_image(getattr(pano, "image_path"))
+            except InputError as exc:  # as PanoramaStore.image says it
+                raise InputError(f"PanoramaStore.image: panorama {pano.pano_id!r}: {exc}") from None
         elif getattr(pano, "image", None) is not None:
             return np.asarray(getattr(pano, "image"))  # checked by __init__
         else:
@@ -259,26 +277,60 @@ class PanoramaSource:
 
     def view(self, pano: PanoramaLike, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
              options: LocalizeOptions) -> View:
+        """The panorama's view: :meth:`lookup`, then :meth:`render` and :meth:`keep` where no cache held it."""
+        found = self.lookup(pano, camera, heading_deg, window_deg, options)
+        if found.view is not None:
+            return found.view
+        view = self.render(pano, camera, heading_deg, window_deg, options)
+        self.keep(pano, found, view)
+        return view
+
+    def lookup(self, pano: PanoramaLike, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
+               options: LocalizeOptions) -> ViewLookup:
+        """The view from the memory cache, or else from the store's cache (counted in :func:`view_counts`).
+
+        Reads the store: call it from the thread that opened the store (a
+        :class:`~gsvloc.PanoramaStore` is one SQLite connection, for that thread).
+        """
         key = _view_key(camera, heading_deg, window_deg, heading_of(pano), options)
         # The pixels' digest is only worth its cost when the view may be cached.
         memory_key = (*self.tag, pano.pano_id, image_identity(pano), key) if options.cache_views else None
         if memory_key is not None:
             view = VIEWS.get(memory_key)
             if view is not None:
-                VIEW_COUNTS["memory"] += 1
-                return view
+                _count_view("memory")
+                return ViewLookup(key, memory_key, view)
             if self.store is not None:
                 view = view_from_arrays(self.store.get_cached(pano.pano_id, key), heading_deg)
                 if view is not None:
-                    VIEW_COUNTS["store"] += 1
+                    _count_view("store")
                     VIEWS.put(memory_key, view)
-                    return view
-        view = render_view(self.image(pano), camera, heading_deg, window_deg, heading_of(pano), options)
-        if memory_key is not None:
-            VIEWS.put(memory_key, view)
-            if self.store is not None:  # skipped (and counted) while another connection keeps it locked
-                self.store.try_put_cached(pano.pano_id, key, view_arrays(view))
-        return view
+                    return ViewLookup(key, memory_key, view)
+        return ViewLookup(key, memory_key, None)
+
+    def render(self, pano: PanoramaLike, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
+               options: LocalizeOptions) -> View:
+        """The view rendered from the panorama's image (see :func:`render_view`); touches no store, so any
+        thread may call it. InputError/ValueError where the image cannot be used."""
+        return render_view(self.image(pano), camera, heading_deg, window_deg, heading_of(pano), options)
+
+    def keep(self, pano: PanoramaLike, found: ViewLookup, view: View) -> None:
+        """Cache a view that :meth:`render` made for ``found``, in memory and in the store (from the store's
+        thread, as :meth:`lookup`)."""
+        if found.memory_key is None:
+            return
+        VIEWS.put(found.memory_key, view)
+        if self.store is not None:  # skipped (and counted) while another connection keeps it locked
+            self.store.try_put_cached(pano.pano_id, found.key, view_arrays(view))
+
+
+@dataclass(frozen=True, eq=False)
+class ViewLookup:
+    """What :meth:`PanoramaSource.lookup` found of a view: its cache keys, and the view where a cache held it."""
+
+    key: str  # the store's key (see _view_key)
+    memory_key: tuple | None  # the memory cache's key; None when views are not cached
+    view: View | None  # None: to be rendered
 
 
 def render_view(pano_image: np.ndarray, camera: _core.Camera, heading_deg: float, window_deg: tuple[float, float],
@@ -295,7 +347,7 @@ def render_view(pano_image: np.ndarray, camera: _core.Camera, heading_deg: float
                                  num_threads=options.num_threads)
     grey = grey_image(rendered)
     features = _core.extract_features(grey, options.sift)
-    VIEW_COUNTS["rendered"] += 1
+    _count_view("rendered")
     return View(heading_deg, cam, grey, features)
 
 
