@@ -10,18 +10,26 @@ compares the strategies over "min common panoramas" n = 1..4 with exact and
 with noisy (default simulator) panorama metadata, as the paper's Table II
 does for its strategies.
 
-    python bench/bench_localize.py [--frames N] [--threads T] [--accuracy]
+With --panorama-workers 1,2 it runs the frames under each count of panoramas
+matched at once (LocalizeOptions.panorama_workers), frame by frame in turn,
+each count with its own view cache, and puts them in one table.
+
+    python bench/bench_localize.py [--frames N] [--threads T] [--panorama-workers 1,2]
+                                   [--methods fixed bundle previous] [--accuracy]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 import gsvloc
+from gsvloc.localize import views
+from gsvloc.localize.views import ViewCache
 from gsvloc.sim.simulate import SimulationOptions, simulate
 from gsvloc.sim.trajectory import RouteOptions
 
@@ -84,30 +92,71 @@ def localize_frames(ds, frames, panoramas, options, stages=STAGES) -> tuple[dict
     return timings, errors
 
 
+def localize_frames_interleaved(ds, frames, panoramas, configs: dict[str, dict], caches: dict[str, ViewCache],
+                                stages=STAGES) -> dict[str, tuple[dict[str, list[float]], list[float]]]:
+    """:func:`localize_frames` under each of ``configs`` (label -> options), frame by frame in turn (the order
+    alternating), each config with its own in-memory view cache: per config, the milliseconds of each of
+    ``stages`` per frame and the horizontal errors (m) of the frames that are ok."""
+    out: dict[str, tuple[dict[str, list[float]], list[float]]] = {
+        label: ({s: [] for s in stages}, []) for label in configs}
+    saved = views.VIEWS
+    try:
+        for k, (i, (e, prior)) in enumerate(zip(frames, frame_priors(ds, frames))):
+            image = ds.frame_image(i)
+            for label in (list(configs) if k % 2 == 0 else list(configs)[::-1]):
+                views.VIEWS = caches[label]
+                r = gsvloc.localize_frame(image, panoramas, ds.camera, prior, configs[label])
+                timings, errors = out[label]
+                for s in stages:
+                    timings[s].append(r.timings_ms[s])
+                error = position_error_m(ds, e, r)
+                if error is not None:
+                    errors.append(error)
+    finally:
+        views.VIEWS = saved
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=24, help="frames to localize")
     parser.add_argument("--threads", type=int, default=0, help="threads (0: OpenMP's default)")
+    parser.add_argument("--panorama-workers", default=None,
+                        help="comma-separated LocalizeOptions.panorama_workers to compare, frame by frame in turn "
+                             "(e.g. 1,2); default: the option's default alone")
+    parser.add_argument("--methods", nargs="+", choices=("fixed", "bundle", "previous"),
+                        default=["fixed", "bundle", "previous"], help="the rows (previous: \"bundle, previous\")")
     parser.add_argument("--accuracy", action="store_true", help="also the strategies over n = 1..4")
     parser.add_argument("--shared", type=Path, default=SHARED_DATA,
                         help="folder of the real photographs used for the simulator's textures")
     args = parser.parse_args()
+    workers = [int(w) for w in args.panorama_workers.split(",")] if args.panorama_workers else [None]
+    rows = [(m, e) for m, e in (("fixed", {}), ("bundle", {}), ("bundle, previous", PREVIOUS))
+            if m.split(", ")[-1] in args.methods]
     with tempfile.TemporaryDirectory() as tmp:
         ds = simulate_drive(Path(tmp) / "drive", args.shared)
         panoramas = [gsvloc.Panorama(r.pano_id, r.lat_deg, r.lon_deg, r.heading_deg, r.alt_m,
                                      image_path=ds.panorama_path(r.pano_id)) for r in ds.panoramas]
         frames = list(range(min(args.frames, ds.num_frames)))
         print(f"{len(frames)} frames {ds.camera.width}x{ds.camera.height}, 4 panoramas of 4096x2048 per frame, "
-              f"threads={args.threads or 'default'}\n")
-        print("| method | caches | ok | " + " | ".join(f"{s} ms" for s in STAGES) + " | median error m |")
-        print("|---|---|---|" + "---|" * len(STAGES) + "---|")
-        for method, extra in (("fixed", {}), ("bundle", {}), ("bundle, previous", PREVIOUS)):
-            gsvloc.clear_view_cache()
-            for caches in ("cold", "warm"):
-                options = {"method": method.split(",")[0], "num_threads": args.threads, **extra}
-                timings, errors = localize_frames(ds, frames, panoramas, options)
-                print(f"| {method} | {caches} | {len(errors)}/{len(frames)} | {stage_cells(timings)} | "
-                      f"{f'{np.median(errors):.2f}' if errors else '-'} |")
+              f"threads={args.threads or 'default'}, {os.cpu_count()} CPUs, "
+              f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+        print("| method | caches | panorama workers | ok | " + " | ".join(f"{s} ms" for s in STAGES) +
+              " | total / first | median error m |")
+        print("|---|---|---|---|" + "---|" * len(STAGES) + "---|---|")
+        for method, extra in rows:
+            base = {"method": method.split(",")[0], "num_threads": args.threads, **extra}
+            configs = {str(w): base if w is None else {**base, "panorama_workers": w} for w in workers}
+            caches = {label: ViewCache() for label in configs}  # each config's views, cold at first
+            for cache_state in ("cold", "warm"):
+                results = localize_frames_interleaved(ds, frames, panoramas, configs, caches)
+                first_total = float(np.median(next(iter(results.values()))[0]["total"]))
+                for label, (timings, errors) in results.items():
+                    count = gsvloc.LocalizeOptions.from_dict(configs[label]).panorama_worker_count()
+                    print(f"| {method} | {cache_state} | {count} | {len(errors)}/{len(frames)} | "
+                          f"{stage_cells(timings)} | {np.median(timings['total']) / first_total:.2f} | "
+                          f"{f'{np.median(errors):.2f}' if errors else '-'} |")
+        print(f"\nload average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
         if args.accuracy:
             accuracy_table(ds, frames)
 
