@@ -70,10 +70,12 @@ def assert_same_optimum(ceres, scipy):
     np.testing.assert_allclose(scipy.pano_deltas, ceres.pano_deltas, atol=1e-3)
 
 
-def test_objective_is_the_ceres_objective(street):
-    """The Python cost at Ceres' initial and final values is Ceres' initial_cost and final_cost."""
+@pytest.mark.parametrize("cauchy", [0.0, 1.0])
+def test_objective_is_the_ceres_objective(street, cauchy):
+    """The Python cost at Ceres' initial and final values is Ceres' initial_cost and final_cost
+    (the panorama position prior Gaussian, and under a Cauchy loss)."""
     synthetic, _, init = street
-    options, ceres, _ = solve_both(street, PRIOR)
+    options, ceres, _ = solve_both(street, dict(PRIOR, pano_position_cauchy_sigmas=cauchy))
     at_start = bl.local_bundle_cost(synthetic.problem, init.enu_from_cam, init.center_enu, np.zeros((4, 6)),
                                     init.points_enu, ceres.used, options)
     at_end = bl.local_bundle_cost(synthetic.problem, ceres.enu_from_cam, ceres.center_enu, ceres.pano_deltas,
@@ -83,10 +85,10 @@ def test_objective_is_the_ceres_objective(street):
     assert ceres.final_cost < 0.1 * ceres.initial_cost  # the solve did something
 
 
-@pytest.mark.parametrize("num_stages", [1, 3])
-def test_same_optimum_with_a_pano_prior(street, num_stages):
+@pytest.mark.parametrize("num_stages, cauchy", [(1, 0.0), (3, 0.0), (1, 1.0)])
+def test_same_optimum_with_a_pano_prior(street, num_stages, cauchy):
     synthetic, _, _ = street
-    _, ceres, scipy = solve_both(street, dict(PRIOR, num_stages=num_stages))
+    _, ceres, scipy = solve_both(street, dict(PRIOR, num_stages=num_stages, pano_position_cauchy_sigmas=cauchy))
     assert_same_optimum(ceres, scipy)
     assert np.linalg.norm(ceres.center_enu - synthetic.center_enu) < 0.5
 

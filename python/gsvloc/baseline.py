@@ -167,9 +167,6 @@ def _options(options, fn: str) -> _core.BundleOptions:
         options.check()
     except ValueError as exc:
         raise ValueError(f"{fn}: {exc}") from None
-    if options.pano_position_cauchy_sigmas > 0.0:
-        raise ValueError(f"{fn}: the SciPy reference has Gaussian panorama priors only "
-                         f"(pano_position_cauchy_sigmas must be 0, got {options.pano_position_cauchy_sigmas:g})")
     return options
 
 
@@ -217,6 +214,13 @@ def _tukey_weight(s: np.ndarray, a: float) -> np.ndarray:
     x = s / (a * a)
     # rho(s)/s = 1 - x + x^2/3 inside (exact, no 0/0 at s = 0); a^2 / (3 s) beyond.
     return np.sqrt(np.where(x <= 1.0, 1.0 - x + x * x / 3.0, 1.0 / (3.0 * np.maximum(x, 1.0))))
+
+
+def _cauchy_weight(s: np.ndarray, a: float) -> np.ndarray:
+    """sqrt(rho(s) / s) of Ceres' CauchyLoss(a), rho(s) = a^2 log(1 + s / a^2); 1 at s = 0."""
+    x = s / (a * a)
+    safe = np.where(x > 1e-12, x, 1.0)
+    return np.sqrt(np.where(x > 1e-12, np.log1p(safe) / safe, 1.0 - 0.5 * x))
 
 
 class _Objective:
@@ -276,6 +280,8 @@ class _Objective:
             if options.pano_position_sigma_m > 0.0:
                 self.prior_weights[3:] = 1.0 / options.pano_position_sigma_m
         self.prior_mask = free & (self.prior_weights > 0.0)
+        # The position prior's Cauchy loss (PanoPriorCost's position block under CauchyLoss), 0: Gaussian.
+        self.cauchy = options.pano_position_cauchy_sigmas if options.pano_position_sigma_m > 0.0 else 0.0
         self.phone_prior_sigma = problem.prior_position_sigma_m
         self.phone_prior = problem.prior_center_enu - self.origin
         self.pixel_sigma = options.pixel_sigma_px
@@ -312,7 +318,11 @@ class _Objective:
         v = points[self.obs_slot] - (self.pano_centers + deltas[:, 3:])[self.obs_pano]
         directions = np.einsum("kij,kj->ki", pano_from_enu[self.obs_pano], v)
         pano = angular_residual(directions, self.bearings, self.tangents) / self.bearing_sigma
-        priors = [(deltas * self.prior_weights)[self.prior_mask]]
+        weighted = deltas * self.prior_weights
+        if self.cauchy > 0.0:
+            position = np.where(self.prior_mask[:, 3:], weighted[:, 3:], 0.0)
+            weighted[:, 3:] *= _cauchy_weight(np.sum(position * position, axis=1), self.cauchy)[:, None]
+        priors = [weighted[self.prior_mask]]
         if self.phone_prior_sigma > 0.0:
             priors.append((center[:2] - self.phone_prior[:2]) / self.phone_prior_sigma)
         return phone, pano, np.concatenate(priors)
@@ -356,11 +366,20 @@ class _Objective:
             keep = own.ravel() >= 0
             rows.append(rr[keep])
             cols.append(own.ravel()[keep])
-        # Priors: one coordinate each.
+        # Priors: one coordinate each; under the Cauchy loss a position coordinate's row depends on the
+        # panorama's whole position block.
         start = 2 * u + 2 * k
         prior_cols = pano_cols[self.prior_mask]
-        rows.append(start + np.arange(len(prior_cols)))
-        cols.append(prior_cols)
+        if self.cauchy > 0.0:
+            row = start
+            for p, c in zip(*np.nonzero(self.prior_mask)):
+                own_cols = pano_cols[p, 3:][self.prior_mask[p, 3:]] if c >= 3 else np.array([pano_cols[p, c]])
+                rows.append(np.full(len(own_cols), row))
+                cols.append(own_cols)
+                row += 1
+        else:
+            rows.append(start + np.arange(len(prior_cols)))
+            cols.append(prior_cols)
         if self.phone_prior_sigma > 0.0:
             rows.append(start + len(prior_cols) + np.arange(2))
             cols.append(np.array([3, 4]))
