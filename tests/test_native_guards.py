@@ -121,8 +121,12 @@ def test_kvld_bounds_the_matches_each_feature_takes_part_in():
                            gsvloc.KvldOptions(max_matches_per_feature=0))
 
 
+# The child starts with Python's own Ctrl-C handling whatever it inherits: a parent (a test runner that ran Ray
+# or a batch) may have left SIGINT ignored or blocked, which exec passes on.
 _INTERRUPTED = textwrap.dedent("""
     import os, signal, threading, numpy as np, cv2, gsvloc
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
     rng = np.random.default_rng(0)
     image = cv2.GaussianBlur((rng.random((480, 640)) * 255).astype(np.uint8), (0, 0), 2)
     features = gsvloc.extract_features(image)
