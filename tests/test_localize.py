@@ -324,3 +324,37 @@ def test_view_cache_knows_an_image_by_its_pixels_not_its_address(tmp_path):
     first = image_identity(on_disk)
     path.write_bytes(b"22")  # rewritten: another size
     assert image_identity(on_disk) != first
+
+
+def test_pano_center_sensitivity_is_how_the_fix_follows_a_panoramas_metadata(drive, exact_results):
+    """Each panorama's (3, 3) d centre / d metadata: the fix moves by it when that panorama's metadata moves."""
+    oks = [(i, r) for i, r in exact_results["bundle"] if r.ok]
+    assert oks
+    for _, r in oks:
+        j = r.pano_center_sensitivity
+        assert j.shape == (len(r.panoramas), 3, 3) and np.all(np.isfinite(j))
+        for use, ji in zip(r.panoramas, j):
+            if use.num_tracks == 0:
+                assert not np.any(ji), use  # a panorama the pose did not see does not move it
+        # The panoramas together hold the fix: moving them all moves it with them.
+        assert np.abs(j.sum(axis=0)[:2, :2] - np.eye(2)).max() < 0.15, j.sum(axis=0)
+    for _, r in exact_results["fixed"]:
+        assert r.pano_center_sensitivity.shape == (0, 3, 3)  # held panoramas: no prior to follow
+
+    # Move the panorama that weighs most in one fix 0.5 m east and localize the frame again.
+    i, r = oks[0]
+    k = int(np.argmax([abs(ji[0, 0]) for ji in r.pano_center_sensitivity]))
+    panoramas = panoramas_of(drive, truth=True)
+    moved = panoramas[[p.pano_id for p in panoramas].index(r.panoramas[k].pano_id)]
+    east = drive.enu_origin.to_enu(moved.lat_deg, moved.lon_deg, moved.alt_m) + np.array([0.5, 0.0, 0.0])
+    lat, lon, _ = drive.enu_origin.to_geodetic(east)
+    panoramas[panoramas.index(moved)] = dataclasses.replace(moved, lat_deg=float(lat), lon_deg=float(lon))
+    prior = gps_prior(drive, i, np.random.default_rng(0))
+    again = gsvloc.localize_frame(drive.frame_image(i), panoramas, drive.camera, prior, {"method": "bundle"})
+    base = gsvloc.localize_frame(drive.frame_image(i), panoramas_of(drive, truth=True), drive.camera, prior,
+                                 {"method": "bundle"})
+    assert again.ok and base.ok
+    shift = (r.enu_origin.to_enu(again.lat_deg, again.lon_deg, again.alt_m)
+             - r.enu_origin.to_enu(base.lat_deg, base.lon_deg, base.alt_m))[:2]
+    predicted = (base.pano_center_sensitivity[k] @ np.array([0.5, 0.0, 0.0]))[:2]
+    assert np.linalg.norm(shift - predicted) < 0.25 * np.linalg.norm(predicted) + 0.02, (shift, predicted)

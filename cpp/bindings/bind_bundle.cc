@@ -333,6 +333,9 @@ Convention:
     conditional on the panoramas unless a pano prior is on).
     pano_centers_enu (P, 3), enu_from_pano (P, 3, 3): adjusted panoramas;
     pano_deltas (P, 6): [ENU rotation vector (rad), centre change (m)].
+    pano_center_sensitivity (P, 3, 3): d center_enu / d each panorama's
+    metadata centre, linearised at the solution (zero for a panorama with no
+    observation; NaN unless covariance_ok with a pano position prior).
     points_enu (M, 3); used, inlier (M,) bool; pano_inliers (P,) int.
     rms_reprojection_px over the inlier tracks' phone observations;
     initial_cost, final_cost of the last stage (Ceres' 1/2 sum rho);
@@ -347,6 +350,17 @@ Convention:
         std::vector<Eigen::Vector3d> c;
         for (const auto& p : r.panoramas) c.push_back(p.center_enu);
         return PointsArray(c);
+      })
+      .def_property_readonly("pano_center_sensitivity", [](const gsvloc::BundleResult& r) {
+        const auto& m = r.pano_center_sensitivity;
+        py::array_t<double> out({static_cast<py::ssize_t>(m.size()), py::ssize_t{3}, py::ssize_t{3}});
+        auto o = out.mutable_unchecked<3>();
+        for (size_t i = 0; i < m.size(); ++i) {
+          for (int a = 0; a < 3; ++a) {
+            for (int b = 0; b < 3; ++b) o(i, a, b) = m[i](a, b);
+          }
+        }
+        return out;
       })
       .def_property_readonly("enu_from_pano", [](const gsvloc::BundleResult& r) {
         py::array_t<double> out({static_cast<py::ssize_t>(r.panoramas.size()), py::ssize_t{3}, py::ssize_t{3}});

@@ -467,15 +467,30 @@ void ComputeCenterCovariance(const BundleOptions& options, LocalProblem* lp, Bun
     }
   }
   const double* center = lp->center.data();
-  const std::vector<std::pair<const double*, const double*>> blocks = {{center, center}};
+  std::vector<std::pair<const double*, const double*>> blocks = {{center, center}};
+  // The panoramas whose centre the phone's depends on through their prior.
+  const bool sensitive = !options.fix_panoramas && options.pano_position_sigma_m > 0.0;
+  std::vector<int> prior_panos;
+  for (int p = 0; sensitive && p < num_panos; ++p) {
+    if (!lp->observed[p]) continue;
+    prior_panos.push_back(p);
+    blocks.emplace_back(center, lp->deltas[p].data());
+  }
   Eigen::Matrix<double, 3, 3, Eigen::RowMajor> cov;
+  std::vector<Eigen::Matrix<double, 3, 6, Eigen::RowMajor>> cross(prior_panos.size());
   auto compute = [&]() {
     ceres::Covariance::Options cov_options;
     cov_options.algorithm_type = ceres::SPARSE_QR;
     cov_options.num_threads = ResolveThreads(options.num_threads);
     ceres::Covariance covariance(cov_options);
-    return covariance.Compute(blocks, &problem) && covariance.GetCovarianceBlock(center, center, cov.data()) &&
-           cov.allFinite();
+    if (!covariance.Compute(blocks, &problem) || !covariance.GetCovarianceBlock(center, center, cov.data()) ||
+        !cov.allFinite()) {
+      return false;
+    }
+    for (size_t k = 0; k < prior_panos.size(); ++k) {
+      if (!covariance.GetCovarianceBlock(center, lp->deltas[prior_panos[k]].data(), cross[k].data())) return false;
+    }
+    return true;
   };
   bool have = compute();
   if (!have) {
@@ -496,6 +511,23 @@ void ComputeCenterCovariance(const BundleOptions& options, LocalProblem* lp, Bun
   if (have) {
     result->center_covariance = cov;
     result->covariance_ok = true;
+    if (sensitive) {
+      // d centre / d metadata = Sigma[centre, delta_centre] * W, W the prior's
+      // information on the centre as the Hessian holds it: 1 / sigma^2, times
+      // rho'(s) = 1 / (1 + s / a^2) under the Cauchy loss (Ceres' corrector
+      // only rescales by sqrt(rho') there, as rho'' < 0).
+      const double info = 1.0 / (options.pano_position_sigma_m * options.pano_position_sigma_m);
+      result->pano_center_sensitivity.assign(num_panos, Eigen::Matrix3d::Zero());
+      for (size_t k = 0; k < prior_panos.size(); ++k) {
+        double weight = info;
+        if (options.pano_position_cauchy_sigmas > 0.0) {
+          const double s = lp->deltas[prior_panos[k]].tail<3>().squaredNorm() * info;
+          const double a2 = options.pano_position_cauchy_sigmas * options.pano_position_cauchy_sigmas;
+          weight *= 1.0 / (1.0 + s / a2);
+        }
+        result->pano_center_sensitivity[prior_panos[k]] = cross[k].rightCols<3>() * weight;
+      }
+    }
     const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues()[2];
     if (!(std::sqrt(std::max(largest, 0.0)) <= options.max_position_sigma_m)) {
       result->status = BundleStatus::kDegenerateGeometry;
@@ -629,6 +661,7 @@ BundleResult SolveLocalBundle(const BundleInput& input, const Eigen::Matrix3d& e
   result.used.assign(num_tracks, false);
   result.inlier.assign(num_tracks, false);
   result.pano_inliers.assign(num_panos, 0);
+  result.pano_center_sensitivity.assign(num_panos, Eigen::Matrix3d::Constant(std::nan("")));
   result.enu_from_cam = enu_from_cam;
   result.center_enu = center_enu;
 

@@ -615,6 +615,64 @@ TEST(LocalBundle, CauchyPanoramaPriorLetsAnOutlierPanoramaGo) {
   }
 }
 
+// The sensitivity of the phone centre to each panorama's metadata centre is
+// the derivative of the solution: moving one panorama's metadata (by 0.5 m,
+// 0.1 m under the Cauchy prior) and solving again from the same start moves
+// the phone by J times that. Under
+// the Cauchy prior J is the Gauss-Newton one (rho' only, as the covariance),
+// the exact derivative where the metadata errors are well within the loss'
+// scale. Moving every panorama moves the phone with them: the J sum to about
+// the identity.
+TEST(LocalBundle, PanoCenterSensitivityIsTheSolutionsDerivative) {
+  const BundleScene truth = MakeBundleScene(120, 0.0, 31);
+  const std::vector<Eigen::Vector3d> errors = {{0.4, -0.3, 0.0}, {-0.6, 0.2, 0.1}, {0.1, 0.7, 0.0}, {-0.2, -0.5, -0.1}};
+  ASSERT_EQ(truth.input.panoramas.size(), errors.size());
+  for (const double cauchy : {0.0, 1.0}) {
+    // Metadata errors of the order of the prior (Gaussian), or well inside the Cauchy loss' scale.
+    const double scale = cauchy > 0.0 ? 0.2 : 1.0;
+    BundleInput input = truth.input;
+    for (size_t p = 0; p < errors.size(); ++p) input.panoramas[p].center_enu += scale * errors[p];
+    BundleOptions options = FreePanoramasWithPrior();
+    options.pano_position_cauchy_sigmas = cauchy;
+    options.max_iterations = 200;
+    const BundleInit init = InitializeLocalBundle(input, options);
+    ASSERT_EQ(init.status, BundleStatus::kOk);
+    const auto solve = [&](const BundleInput& in) {
+      return SolveLocalBundle(in, init.enu_from_cam, init.center_enu, init.points_enu, init.valid, options,
+                              init.observation_used);
+    };
+    const BundleResult base = solve(input);
+    ASSERT_EQ(base.status, BundleStatus::kOk) << ToString(base.status);
+    ASSERT_TRUE(base.covariance_ok);
+    ASSERT_EQ(base.pano_center_sensitivity.size(), input.panoramas.size());
+    Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
+    for (size_t p = 0; p < input.panoramas.size(); ++p) {
+      const Eigen::Matrix3d& j = base.pano_center_sensitivity[p];
+      sum += j;
+      for (int axis = 0; axis < 2; ++axis) {
+        BundleInput moved = input;
+        const Eigen::Vector3d step = (cauchy > 0.0 ? 0.1 : 0.5) * Eigen::Vector3d::Unit(axis);
+        moved.panoramas[p].center_enu += step;
+        const BundleResult r = solve(moved);
+        ASSERT_EQ(r.status, BundleStatus::kOk);
+        const Eigen::Vector3d actual = r.center_enu - base.center_enu;
+        const Eigen::Vector3d predicted = j * step;
+        EXPECT_LT((actual - predicted).norm(), 0.1 * predicted.norm() + 3e-3)  // 3 mm: where the solve stops
+            << "cauchy " << cauchy << ", panorama " << p << ", axis " << axis << ": moved " << actual.transpose()
+            << ", predicted " << predicted.transpose();
+      }
+    }
+    EXPECT_LT((sum.topLeftCorner<2, 2>() - Eigen::Matrix2d::Identity()).norm(), 0.1) << "cauchy " << cauchy << "\n"
+                                                                                      << sum;
+  }
+  // A bundle with its panoramas held has no such derivative.
+  BundleOptions fixed = FreePanoramasWithPrior();
+  fixed.fix_panoramas = true;
+  const BundleResult r = InitializeAndSolve(truth.input, fixed);
+  ASSERT_EQ(r.status, BundleStatus::kOk);
+  for (const auto& j : r.pano_center_sensitivity) EXPECT_TRUE(j.array().isNaN().all());
+}
+
 TEST(LocalBundle, TukeyLossRejectsGrossOutliers) {
   const BundleScene scene = MakeBundleScene(100, 0.25, 14);
   // The same scene without its outlier tracks.

@@ -1203,6 +1203,9 @@ class BundleResult:
         conditional on the panoramas unless a pano prior is on).
         pano_centers_enu (P, 3), enu_from_pano (P, 3, 3): adjusted panoramas;
         pano_deltas (P, 6): [ENU rotation vector (rad), centre change (m)].
+        pano_center_sensitivity (P, 3, 3): d center_enu / d each panorama's
+        metadata centre, linearised at the solution (zero for a panorama with no
+        observation; NaN unless covariance_ok with a pano position prior).
         points_enu (M, 3); used, inlier (M,) bool; pano_inliers (P,) int.
         rms_reprojection_px over the inlier tracks' phone observations;
         initial_cost, final_cost of the last stage (Ceres' 1/2 sum rho);
@@ -1247,6 +1250,9 @@ class BundleResult:
         ...
     @property
     def num_inliers(self) -> int:
+        ...
+    @property
+    def pano_center_sensitivity(self) -> numpy.typing.NDArray[numpy.float64]:
         ...
     @property
     def pano_centers_enu(self) -> numpy.typing.NDArray[numpy.float64]:

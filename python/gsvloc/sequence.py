@@ -430,9 +430,13 @@ class _Sequence:
         moved = (float(np.hypot(*(ekf.position_m[:2] - self.last_fix_m[:2]))) if self.last_fix_m is not None
                  else math.inf)
         inflation = measurements.correlation_inflation(moved, options.streetview_correlation_m)
+        # The panoramas the fix moves with: shared by the fixes around it (InsOptions.max_panorama_states).
+        used = (tuple((u.pano_id, j) for u, j in zip(result.panoramas, result.pano_center_sensitivity))
+                if len(result.pano_center_sensitivity) == len(result.panoramas) else ())
         report = ekf.update_streetview(cam_sv, result.enu_from_cam, cov, drive.cam_from_device, drive.cam_in_device,
                                        use_altitude=has_alt, heading_sigma_deg=options.streetview_heading_sigma_deg,
-                                       track_gates=options.streetview_track_gates, inflation=inflation)
+                                       track_gates=options.streetview_track_gates, inflation=inflation,
+                                       panoramas=used, pano_sigma_m=options.localize.bundle.pano_position_sigma_m)
         if report.accepted:
             self.last_fix_m = ekf.position_m.copy()
         self.poses["streetview"].append((t, cam_sv.copy(), quat_wxyz_from_rotation(result.enu_from_cam)))

@@ -179,6 +179,13 @@ struct BundleResult {
   // prior it accounts for the panoramas' uncertainty; without one (or with
   // fix_panoramas) it is conditional on the adjusted panorama poses.
   Eigen::Matrix3d center_covariance = Eigen::Matrix3d::Constant(std::nan(""));
+  // Per panorama, d(center_enu) / d(its metadata centre) at the solution (3 x
+  // 3, linearised): how far the phone moves when that panorama's metadata
+  // moves, the data held. Sigma[centre, delta] times the prior's information
+  // on the panorama centre as the solve weighed it (a Cauchy position prior:
+  // scaled by rho'). Zero for a panorama without observations or prior; NaN
+  // unless covariance_ok and the bundle has a panorama position prior.
+  std::vector<Eigen::Matrix3d> pano_center_sensitivity;
 };
 
 // Solves the local bundle from an initial phone pose and one initial point

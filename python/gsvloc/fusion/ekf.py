@@ -23,7 +23,7 @@ from gsvloc.fusion import measurements
 from gsvloc.fusion.health import divergence
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2, propagate
-from gsvloc.fusion.state import DIM, initial_covariance
+from gsvloc.fusion.state import DIM, PANORAMA_DIM, initial_covariance
 from gsvloc.fusion.update import Measurement, UpdateReport, gated_update, update_position_fix
 from gsvloc.geometry import ENU_FROM_NED, enu_from_body, quat_wxyz_from_rotation
 
@@ -37,7 +37,12 @@ class InsEkf:
         rotation: (3, 3) enu_from_body.
         position_m, velocity_m_s: (3,) ENU.
         gyro_bias_rad_s, accel_bias_m_s2: (3,) body-frame biases.
-        covariance: (15, 15) error-state covariance, laid out as :mod:`gsvloc.fusion.state` says.
+        covariance: (N, N) error-state covariance, laid out as :mod:`gsvloc.fusion.state` says:
+            the 15 INS errors, then 2 per panorama offset (N = 15 + 2 len(panorama_ids)).
+        panorama_ids: the street-view panoramas whose metadata error the state holds, in
+            the covariance's order (:meth:`update_streetview`).
+        panorama_offsets_m: (len(panorama_ids), 2) their estimated metadata errors, east
+            and north: metadata minus the true centre.
         reports: every update, accepted or rejected.
         num_imu_refused: IMU intervals the prediction refused (a sample not finite or
             beyond the plausible norms) and coasted over.
@@ -54,6 +59,9 @@ class InsEkf:
     reports: list[UpdateReport] = field(default_factory=list)
     rejections_in_a_row: dict[str, int] = field(default_factory=dict)
     num_imu_refused: int = 0
+    panorama_ids: list[str] = field(default_factory=list)
+    panorama_offsets_m: np.ndarray = field(default_factory=lambda: np.zeros((0, PANORAMA_DIM)))
+    panorama_used_s: list[float] = field(default_factory=list)  # when each last entered an update
 
     @classmethod
     def start(cls, t_s: float, position_m, velocity_m_s, heading_deg: float, accel_m_s2=None,
@@ -169,10 +177,63 @@ class InsEkf:
         """A VO velocity in device axes (:func:`gsvloc.fusion.measurements.vo_device_velocity`)."""
         return self.update(measurements.vo_velocity(self, velocity_device_m_s, sigma_m_s, sigma_fraction))
 
+    # ------------------------------------------------------------------ panorama offsets
+
+    def panorama_offset(self, pano_id: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """The state's estimate of a panorama's metadata error: ((2,) east/north m, (2, 2) m^2), or None."""
+        if pano_id not in self.panorama_ids:
+            return None
+        i = self.panorama_ids.index(pano_id)
+        block = slice(DIM + PANORAMA_DIM * i, DIM + PANORAMA_DIM * (i + 1))
+        return self.panorama_offsets_m[i].copy(), self.covariance[block, block].copy()
+
+    def _add_panoramas(self, pano_ids, sigma_m: float) -> list[str]:
+        """Add the offsets of the panoramas not yet in the state (prior ``sigma_m`` per axis); returns those added."""
+        new = [p for p in dict.fromkeys(pano_ids) if p not in self.panorama_ids]
+        n = len(new)
+        if n:
+            size = self.covariance.shape[0]
+            grown = np.zeros((size + PANORAMA_DIM * n, size + PANORAMA_DIM * n))
+            grown[:size, :size] = self.covariance
+            grown[size:, size:] = np.eye(PANORAMA_DIM * n) * float(sigma_m) ** 2
+            self.covariance = grown
+            self.panorama_ids = [*self.panorama_ids, *new]
+            self.panorama_offsets_m = np.vstack([self.panorama_offsets_m, np.zeros((n, PANORAMA_DIM))])
+            self.panorama_used_s = [*self.panorama_used_s, *([self.t_s] * n)]
+        return new
+
+    def _limit_panoramas(self) -> None:
+        """Beyond ``options.max_panorama_states``, marginalise out the panoramas used longest ago."""
+        excess = len(self.panorama_ids) - self.options.max_panorama_states
+        if excess > 0:
+            oldest = sorted(zip(self.panorama_used_s, range(len(self.panorama_ids))))[:excess]
+            self._drop_panoramas([self.panorama_ids[i] for _, i in oldest])
+
+    def _drop_panoramas(self, pano_ids) -> None:
+        """Marginalise these panoramas' offsets out of the state."""
+        drop = set(pano_ids)
+        keep = [i for i, p in enumerate(self.panorama_ids) if p not in drop]
+        if len(keep) == len(self.panorama_ids):
+            return
+        rows = np.concatenate([np.arange(DIM), *[DIM + PANORAMA_DIM * i + np.arange(PANORAMA_DIM) for i in keep]])
+        self.covariance = self.covariance[np.ix_(rows, rows)]
+        self.panorama_ids = [self.panorama_ids[i] for i in keep]
+        self.panorama_offsets_m = self.panorama_offsets_m[keep].reshape(-1, PANORAMA_DIM)
+        self.panorama_used_s = [self.panorama_used_s[i] for i in keep]
+
     def update_streetview(self, camera_enu, enu_from_cam, covariance_m2, cam_from_device, cam_in_device, *,
                           use_altitude: bool = True, heading_sigma_deg: float = 0.0,
-                          track_gates: bool = False, inflation: float = 1.0) -> UpdateReport:
+                          track_gates: bool = False, inflation: float = 1.0,
+                          panoramas=(), pano_sigma_m: float = 0.0) -> UpdateReport:
         """A street-view fix of the camera: the device's position and, once that is accepted, its heading.
+
+        Fixes that share a panorama share its metadata error: with ``panoramas`` (and
+        ``options.max_panorama_states`` > 0) each panorama's offset is a state, added
+        at its first fix with the bundle's prior ``pano_sigma_m``, and the fix is
+        modelled as ``z = p + sum_i J_i b_i + v``: ``J_i`` the horizontal columns of
+        its sensitivity, ``v`` what of the covariance the offsets do not explain.
+        Later fixes through the same panorama are then weighed as the correlated
+        measurements they are, and the offsets are estimated along the drive.
 
         Args:
             camera_enu: (3,) the fix's camera centre, ENU.
@@ -186,14 +247,31 @@ class InsEkf:
                 (:func:`gsvloc.fusion.measurements.streetview_position`).
             inflation: the factor of the noise the gain weighs with, for errors that correlate
                 with earlier fixes' (:func:`gsvloc.fusion.measurements.correlation_inflation`).
+            panoramas: (pano_id, (3, 3) d centre / d that panorama's metadata centre) of each
+                panorama the fix used (:attr:`gsvloc.FrameResult.pano_center_sensitivity`).
+            pano_sigma_m: the panoramas' metadata 1-sigma per axis, as the bundle's prior had it.
 
         Returns:
             The report of the position update.
         """
         device, enu_from_device = measurements.device_pose_of_camera(camera_enu, enu_from_cam, cam_from_device,
                                                                     cam_in_device)
+        used = [(p, np.asarray(j, float)) for p, j in panoramas] if self.options.max_panorama_states > 0 else []
+        used = [(p, j) for p, j in used if j.shape == (3, 3) and np.all(np.isfinite(j)) and np.any(j != 0)]
+        if used and not (math.isfinite(pano_sigma_m) and pano_sigma_m > 0):
+            raise ValueError(f"InsEkf.update_streetview: pano_sigma_m must be finite and > 0 with panoramas "
+                             f"(got {pano_sigma_m!r})")
+        used = used[:self.options.max_panorama_states]
+        added = self._add_panoramas([p for p, _ in used], pano_sigma_m)
+        columns = [(DIM + PANORAMA_DIM * self.panorama_ids.index(p), j) for p, j in used]
         report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude, track_gates,
-                                                              inflation), position_fix=True)
+                                                              inflation, columns, pano_sigma_m), position_fix=True)
+        if report.accepted:
+            for p, _ in used:
+                self.panorama_used_s[self.panorama_ids.index(p)] = self.t_s
+            self._limit_panoramas()
+        else:
+            self._drop_panoramas(added)  # nothing learnt about them
         if report.accepted and heading_sigma_deg > 0:
             self.update(measurements.streetview_heading(self, enu_from_device, heading_sigma_deg))
         return report

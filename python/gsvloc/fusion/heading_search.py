@@ -530,7 +530,13 @@ class HeadingSearch:
         return self._each("update_vo_velocity", velocity_device_m_s, sigma_m_s, sigma_fraction)
 
     def update_streetview(self, *args, **kwargs) -> UpdateReport:
-        """:meth:`InsEkf.update_streetview` (the same arguments) for every hypothesis."""
+        """:meth:`InsEkf.update_streetview` (the same arguments) for every hypothesis.
+
+        While the search is live, the bank's filters hold no panorama offsets (their
+        covariances are propagated together): its fixes are taken as independent.
+        """
+        if self.result is None:
+            kwargs.pop("panoramas", None)
         return self._each("update_streetview", *args, **kwargs)
 
 

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from gsvloc.fusion.state import ATTITUDE, DIM, VELOCITY, position_slice
+from gsvloc.fusion.state import ATTITUDE, DIM, PANORAMA_DIM, VELOCITY, position_slice
 from gsvloc.fusion.update import Measurement
 from gsvloc.geometry import exp_so3, heading_deg_of, log_so3, skew
 
@@ -205,8 +205,12 @@ def correlation_inflation(distance_m: float, correlation_m: float) -> float:
     return (1.0 + rho) / (1.0 - rho)
 
 
+MIN_NOISE_M2 = 1e-6  # the smallest variance left of a fix's covariance once its panoramas' part is taken out
+
+
 def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, use_altitude: bool,
-                        track_gates: bool = False, inflation: float = 1.0) -> Measurement:
+                        track_gates: bool = False, inflation: float = 1.0, panoramas=(),
+                        pano_sigma_m: float = 0.0) -> Measurement:
     """A street-view fix of the device's position: 3D, or east/north only when the fix has no altitude.
 
     With ``track_gates`` the fix is also gated along and across the track
@@ -214,14 +218,36 @@ def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, 
     can pass a joint gate whose other axes it fits. ``inflation`` multiplies the
     noise the gain weighs with (:func:`correlation_inflation`); the gates test the
     fix's own covariance.
+
+    ``panoramas``: (column, (3, 3) J) of each panorama offset in the state that the
+    fix depends on (J: d centre / d metadata centre; its east/north columns enter
+    ``H`` at ``column``). The prediction adds ``J b`` of the offsets' estimates, and
+    the noise keeps what of ``covariance_m2`` their prior (``pano_sigma_m`` per axis)
+    does not explain: ``C - sum_i J_i sigma^2 J_i^T`` (eigenvalues floored at
+    :data:`MIN_NOISE_M2`). On a panorama's first fix, the innovation covariance is
+    then the one without the offsets.
     """
     n = 3 if use_altitude else 2
     m = position(ekf, device_enu[:n], covariance_m2[:n, :n], "streetview")
+    residual, jacobian, noise = m.residual, m.jacobian, m.noise
+    if len(panoramas):
+        jacobian = np.zeros((n, ekf.covariance.shape[0]))
+        jacobian[:, :DIM] = m.jacobian
+        explained = np.zeros((n, n))
+        residual = residual.copy()
+        for column, j in panoramas:
+            jh = np.asarray(j, float)[:n, :PANORAMA_DIM]
+            jacobian[:, column:column + PANORAMA_DIM] = jh
+            offset = ekf.panorama_offsets_m[(column - DIM) // PANORAMA_DIM]
+            residual -= jh @ offset
+            explained += pano_sigma_m ** 2 * (jh @ jh.T)
+        w, v = np.linalg.eigh(0.5 * ((noise - explained) + (noise - explained).T))
+        noise = (v * np.maximum(w, MIN_NOISE_M2)) @ v.T
     gates: tuple = ()
     if track_gates:
         along, cross = (np.concatenate([u, np.zeros(n - 2)]) for u in track_axes(ekf))
         gates = (("along-track", along), ("cross-track", cross))
-    return Measurement(m.kind, m.residual, m.jacobian, m.noise * float(inflation), gates, gate_noise=m.noise)
+    return Measurement(m.kind, residual, jacobian, noise * float(inflation), gates, gate_noise=noise)
 
 
 def streetview_heading(ekf, enu_from_device_fix: np.ndarray, sigma_deg: float) -> Measurement:

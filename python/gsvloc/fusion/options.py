@@ -40,6 +40,10 @@ class InsOptions(Options):
     max_rejections: int = 3  # after this many position fixes of one kind rejected with no position fix of any
     # kind accepted in between, the next one resets: the position and velocity covariance is inflated by its
     # innovation first (0: never)
+    # Street-view fixes that share a panorama share its metadata error: each panorama's offset is a state
+    # (InsEkf.update_streetview), at most this many, those used longest ago marginalised out (0: none, every fix
+    # is independent of the others)
+    max_panorama_states: int = 30
     max_dt_s: float = 0.1  # a larger gap between IMU samples is bridged in steps no longer than this
     # Physical plausibility of an IMU sample (norms; consumer IMU full scales): a sample beyond either is
     # refused by the reader, the cleaning and the prediction, which coasts over it (0: no limit)
@@ -73,6 +77,7 @@ class InsOptions(Options):
         check_number(self, "max_update_rate_hz", low=0.0, low_open=True)
         check_number(self, "gate_probability", low=0.0, high=1.0, low_open=True)
         check_number(self, "max_rejections", low=0, integer=True)
+        check_number(self, "max_panorama_states", low=0, integer=True)
         for name in ("max_accel_m_s2", "max_gyro_rad_s"):
             check_number(self, name, low=0.0)
         for name in ("max_speed_m_s", "max_position_sigma_m", "divergence_innovation_m"):

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from gsvloc.fusion.health import plausible_imu_sample
-from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY
+from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY, propagate_covariance
 from gsvloc.geometry import exp_so3, nearest_rotation, skew
 
 GRAVITY_M_S2 = 9.80665
@@ -107,8 +107,7 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
         ekf.rotation = r1
         phi = transition(r_mid, r_mid @ (d_vel / dt), dt)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged covariance: the health check says so
-            ekf.covariance = phi @ ekf.covariance @ phi.T + q
-            ekf.covariance = 0.5 * (ekf.covariance + ekf.covariance.T)
+            ekf.covariance = propagate_covariance(ekf.covariance, phi, q)
     ekf.t_s = float(t_s)
     return used
 

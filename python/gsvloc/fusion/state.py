@@ -25,7 +25,10 @@ POSITION = slice(3, 6)
 VELOCITY = slice(6, 9)
 GYRO_BIAS = slice(9, 12)
 ACCEL_BIAS = slice(12, 15)
-DIM = 15  # the size of the error state
+DIM = 15  # the size of the INS error state
+# Street-view panoramas' metadata errors may follow it (InsEkf.panorama_ids): each an (east, north) offset,
+# metadata minus the true centre, a random constant, at DIM + PANORAMA_DIM * i.
+PANORAMA_DIM = 2
 ATTITUDE_UP = ATTITUDE.start + 2  # the attitude error about ENU up (minus the heading error)
 
 
@@ -52,12 +55,37 @@ def initial_covariance(options, tilt_sigma_rad: float) -> np.ndarray:
 
 
 def inject(ekf, dx: np.ndarray) -> None:
-    """Apply an estimated error ``dx`` (DIM,) to the nominal state of ``ekf`` (the rotation re-orthonormalised)."""
+    """Apply an estimated error ``dx`` to the nominal state of ``ekf`` (the rotation re-orthonormalised).
+
+    ``dx`` is (DIM,), or longer by the panorama offsets the state holds
+    (``ekf.panorama_offsets_m``, PANORAMA_DIM each).
+    """
     ekf.rotation = nearest_rotation(exp_so3(dx[ATTITUDE]) @ ekf.rotation)
     ekf.position_m = ekf.position_m + dx[POSITION]
     ekf.velocity_m_s = ekf.velocity_m_s + dx[VELOCITY]
     ekf.gyro_bias_rad_s = ekf.gyro_bias_rad_s + dx[GYRO_BIAS]
     ekf.accel_bias_m_s2 = ekf.accel_bias_m_s2 + dx[ACCEL_BIAS]
+    if len(dx) > DIM:
+        ekf.panorama_offsets_m = ekf.panorama_offsets_m + dx[DIM:].reshape(-1, PANORAMA_DIM)
+
+
+def propagate_covariance(covariance: np.ndarray, phi: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``phi P phi^T + q`` over the INS block, symmetrised; panorama offsets (random constants) keep theirs.
+
+    Args:
+        covariance: (N, N), N >= DIM: the INS error state first, then any panorama offsets.
+        phi, q: (DIM, DIM) the step's transition and process noise.
+    """
+    p = covariance
+    if p.shape[0] == DIM:
+        out = phi @ p @ phi.T + q
+        return 0.5 * (out + out.T)
+    out = p.copy()
+    ins = phi @ p[:DIM, :DIM] @ phi.T + q
+    out[:DIM, :DIM] = 0.5 * (ins + ins.T)
+    out[:DIM, DIM:] = phi @ p[:DIM, DIM:]
+    out[DIM:, :DIM] = out[:DIM, DIM:].T
+    return out
 
 
 def horizontal_sigma_m(position_covariance_m2: np.ndarray) -> float:
@@ -76,6 +104,6 @@ def heading_sigma_deg(covariance: np.ndarray) -> float:
     return math.degrees(math.sqrt(covariance[ATTITUDE_UP, ATTITUDE_UP]))
 
 
-__all__ = ["ACCEL_BIAS", "ATTITUDE", "ATTITUDE_UP", "DIM", "GYRO_BIAS", "POSITION", "VELOCITY",
+__all__ = ["ACCEL_BIAS", "ATTITUDE", "ATTITUDE_UP", "DIM", "GYRO_BIAS", "PANORAMA_DIM", "POSITION", "VELOCITY",
            "heading_sigma_deg", "horizontal_sigma_m", "initial_covariance", "inject", "position_covariance",
-           "position_slice"]
+           "position_slice", "propagate_covariance"]

@@ -26,7 +26,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from gsvloc.fusion.state import DIM, VELOCITY, inject, position_slice
+from gsvloc.fusion.state import VELOCITY, inject, position_slice
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,8 @@ class Measurement:
     Attributes:
         kind: its name in the reports ("gps", "speed", "vo", ...).
         residual: (m,) the innovation ``y``.
-        jacobian: (m, DIM) ``H``.
+        jacobian: (m, N) ``H``, N from DIM to the state's size: columns beyond it are zero
+            (the panorama offsets a measurement does not involve).
         noise: (m, m) ``R``.
     """
 
@@ -84,6 +85,9 @@ def gated_update(ekf, measurement: Measurement) -> UpdateReport:
     """
     kind, y, h, r = measurement.kind, measurement.residual, measurement.jacobian, measurement.noise
     dof = len(y)
+    size = ekf.covariance.shape[0]
+    if h.shape[1] < size:  # no panorama offsets in this model
+        h = np.hstack([h, np.zeros((dof, size - h.shape[1]))])
 
     def refused(nis: float, reason: str) -> UpdateReport:
         report = UpdateReport(ekf.t_s, kind, nis, False, dof=dof, reason=reason)
@@ -115,7 +119,7 @@ def gated_update(ekf, measurement: Measurement) -> UpdateReport:
     with np.errstate(over="ignore", invalid="ignore"):
         k = ekf.covariance @ h.T @ s_inv
         dx = k @ y
-        i_kh = np.eye(DIM) - k @ h
+        i_kh = np.eye(size) - k @ h
         covariance = i_kh @ ekf.covariance @ i_kh.T + k @ r @ k.T  # Joseph form
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(covariance))):
         return refused(math.inf, "not finite")

@@ -122,10 +122,18 @@ def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "", co
         position_covariance=solved.center_covariance.copy(), enu_origin=origin, method=options.method,
         min_common_panoramas=n_min, panoramas=tuple(uses), num_tracks=len(frame_ids),
         num_inliers=int(solved.num_inliers), rms_reprojection_px=float(solved.rms_reprojection_px),
-        timings_ms=dict(timings))
+        timings_ms=dict(timings), pano_center_sensitivity=_sensitivity(solved, len(uses)))
     if not (compete and options.competing_pose):
         return result
     return _with_competitor(m, options, n_min, result, frame_ids[~np.asarray(solved.inlier, bool)])
+
+
+def _sensitivity(solved, num_panoramas: int) -> np.ndarray:
+    """The solve's (P, 3, 3) ``pano_center_sensitivity`` when it has a finite one for every panorama, else (0, 3, 3)."""
+    j = np.asarray(getattr(solved, "pano_center_sensitivity", np.zeros((0, 3, 3))), np.float64)
+    if j.shape != (num_panoramas, 3, 3) or not np.all(np.isfinite(j)):
+        return np.zeros((0, 3, 3))
+    return j.copy()
 
 
 def _with_competitor(m: Tracks, options: LocalizeOptions, n_min: int, result: FrameResult,

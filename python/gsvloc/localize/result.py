@@ -67,6 +67,13 @@ class FrameResult:
             left out support, in ``enu_origin`` (NaN when there is none): an ambiguity, such
             as repeated facades one bay apart (``LocalizeOptions.competing_pose``).
         competing_num_inliers: that pose's inliers (0 when there is none).
+        pano_center_sensitivity: (P, 3, 3), one per entry of ``panoramas``: how the centre
+            moves with that panorama's metadata centre, ``d center_enu / d metadata``,
+            linearised at the solution (zero for a panorama the pose did not use). Empty
+            (0, 3, 3) when it was not computed: no position prior on the panoramas
+            (``method="fixed"``), the SciPy solver, no covariance, or a failed frame.
+            Fixes that share a panorama share its metadata error through it
+            (:meth:`gsvloc.InsEkf.update_streetview`).
     """
 
     status: str
@@ -91,6 +98,7 @@ class FrameResult:
     skipped_panoramas: dict[str, str] = dataclasses.field(default_factory=dict)
     competing_center_enu: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, np.nan))
     competing_num_inliers: int = 0
+    pano_center_sensitivity: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3, 3)))
 
     @property
     def ok(self) -> bool:
@@ -168,7 +176,7 @@ class FrameResult:
             ValueError: a field is missing or unknown, or an array has the wrong shape.
         """
         names = [f.name for f in dataclasses.fields(cls)]
-        optional = {"skipped_panoramas", "competing_center_enu", "competing_num_inliers"}
+        optional = {"skipped_panoramas", "competing_center_enu", "competing_num_inliers", "pano_center_sensitivity"}
         missing, unknown = set(names) - set(values) - optional, set(values) - set(names)
         if missing or unknown:
             raise ValueError(f"FrameResult.from_dict: missing fields {sorted(missing)}, unknown {sorted(unknown)}")
@@ -184,6 +192,12 @@ class FrameResult:
             if array.shape != shape:
                 raise ValueError(f"FrameResult.from_dict: {name} must have shape {shape} (got {array.shape})")
             out[name] = array
+        if "pano_center_sensitivity" in out:
+            sensitivity = np.array(out["pano_center_sensitivity"], dtype=np.float64).reshape(-1, 3, 3)
+            if len(sensitivity) not in (0, len(out["panoramas"])):
+                raise ValueError(f"FrameResult.from_dict: pano_center_sensitivity needs one (3, 3) per panorama "
+                                 f"or none (got {len(sensitivity)} for {len(out['panoramas'])})")
+            out["pano_center_sensitivity"] = sensitivity
         origin = out["enu_origin"]
         out["enu_origin"] = None if origin is None else LocalFrame(origin["lat_deg"], origin["lon_deg"], origin["alt_m"])
         out["panoramas"] = tuple(PanoramaUse(**use) for use in out["panoramas"])
