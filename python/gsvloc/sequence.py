@@ -89,6 +89,10 @@ class SequenceOptions(Options):
     # NEES consistent on the demo drive (95 % quantile: 91 % of frames, against 81 %) but costs accuracy (APE
     # 0.65 m against 0.53 m), so 0: fixes are taken as independent.
     streetview_correlation_m: float = 0.0
+    # The 1-sigma per axis of a panorama's metadata centre, as the filter's prior on that panorama's offset
+    # state (InsOptions.max_panorama_states): the error that every fix through it shares. The bundle's own prior
+    # (localize.bundle.pano_position_sigma_m, 1 m) is wider on purpose: a solver's robust prior.
+    streetview_pano_sigma_m: float = 0.5
     prior_min_sigma_m: float = 2.0  # the prior given to localize_frame is at least this uncertain
     start_from_streetview: bool = True  # before the course gives a heading, start from a street-view heading search
     start_min_inliers: int = 20  # inliers that fix needs
@@ -132,6 +136,7 @@ class SequenceOptions(Options):
         check_number(self, "streetview_min_sigma_m", low=0.0, low_open=True)
         check_number(self, "streetview_heading_sigma_deg", low=0.0)
         check_number(self, "streetview_correlation_m", low=0.0)
+        check_number(self, "streetview_pano_sigma_m", low=0.0, low_open=True)
         check_number(self, "prior_min_sigma_m", low=0.0, low_open=True)
         check_number(self, "prior_min_heading_sigma_deg", low=0.0, low_open=True)
         for name, kind in (("localize", LocalizeOptions), ("ins", InsOptions), ("vo", VoOptions)):
@@ -436,7 +441,7 @@ class _Sequence:
         report = ekf.update_streetview(cam_sv, result.enu_from_cam, cov, drive.cam_from_device, drive.cam_in_device,
                                        use_altitude=has_alt, heading_sigma_deg=options.streetview_heading_sigma_deg,
                                        track_gates=options.streetview_track_gates, inflation=inflation,
-                                       panoramas=used, pano_sigma_m=options.localize.bundle.pano_position_sigma_m)
+                                       panoramas=used, pano_sigma_m=options.streetview_pano_sigma_m)
         if report.accepted:
             self.last_fix_m = ekf.position_m.copy()
         self.poses["streetview"].append((t, cam_sv.copy(), quat_wxyz_from_rotation(result.enu_from_cam)))
