@@ -90,9 +90,15 @@ def test_the_oldest_panoramas_leave_the_state_beyond_its_limit_and_a_rejected_fi
     report = fix(ekf, np.array([50.0, 0.0, 0.0]), np.zeros((2, 2)), rng, ids=("far1", "far2"))
     assert not report.accepted and ekf.panorama_ids == ["p3", "p4", "p5"]
     # And bad input is refused with a reason.
-    with pytest.raises(ValueError, match="pano_sigma_m"):
-        ekf.update_streetview(np.zeros(3), np.eye(3), np.eye(3), np.eye(3), np.zeros(3), use_altitude=False,
-                              panoramas=(("q", J[0]),), pano_sigma_m=float("nan"))
+    cases = [((("q", J[0]),), float("nan"), "pano_sigma_m"),
+             ((("q", np.eye(2)),), SIGMA_M, r"finite \(3, 3\)"),
+             ((("q", np.full((3, 3), np.nan)),), SIGMA_M, r"finite \(3, 3\)"),
+             ((("q", J[0]), ("q", J[1])), SIGMA_M, "twice")]
+    for panoramas, sigma, match in cases:
+        with pytest.raises(ValueError, match=match):
+            ekf.update_streetview(np.zeros(3), np.eye(3), np.eye(3), np.eye(3), np.zeros(3), use_altitude=False,
+                                  panoramas=panoramas, pano_sigma_m=sigma)
+    assert ekf.panorama_ids == ["p3", "p4", "p5"]
 
 
 def test_the_heading_search_takes_its_fixes_as_independent():

@@ -81,6 +81,31 @@ def test_fused_track_is_sub_half_metre_along_and_across_the_track(drive_run):
     assert nees["fused"]["count"] == fused["error"]["count"] and nees["fused"]["in_95_fraction"] >= 0.6
 
 
+def test_the_filter_estimates_the_panoramas_metadata_errors(drive_run, drive_path):
+    """Fixes share their panoramas' metadata errors: the filter holds them as states and learns them a little."""
+    offsets = drive_run.summary["panorama_offsets"]
+    dataset = gsvloc.Dataset.open(drive_path)
+    truth, o = dataset.panoramas_truth, dataset.enu_origin
+    meta = {r.pano_id: r for r in dataset.panoramas}
+    sigma = SequenceOptions().streetview_pano_sigma_m
+    errors, estimates, sigmas = [], [], []
+    for record, outlier in zip(truth.records, truth.outlier):
+        if record.pano_id not in offsets or outlier:  # an outlier's metres are the bundle's Cauchy prior's to absorb
+            continue
+        m = meta[record.pano_id]
+        errors.append((o.to_enu(m.lat_deg, m.lon_deg, 0.0) - o.to_enu(record.lat_deg, record.lon_deg, 0.0))[:2])
+        estimates.append(offsets[record.pano_id]["offset_m"])
+        sigmas.append(offsets[record.pano_id]["sigma_m"])
+    errors, estimates, sigmas = np.array(errors), np.array(estimates), np.array(sigmas)
+    assert len(errors) >= 15
+    assert np.all(sigmas <= sigma + 1e-9)  # the prior's, less what the fixes told
+    before, after = np.sqrt(np.mean(errors ** 2)), np.sqrt(np.mean((errors - estimates) ** 2))
+    print(f"panorama metadata error per axis: {before:.3f} m, after the filter's estimate {after:.3f} m "
+          f"(sigma {np.mean(sigmas):.3f} m, {len(errors)} panoramas)")
+    assert after < before
+    assert np.mean(((errors - estimates) / sigmas) ** 2) < 2.0  # consistent with the sigmas it gives
+
+
 def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path):
     dataset = gsvloc.Dataset.open(drive_path)
     fused = drive_run.of("fused")

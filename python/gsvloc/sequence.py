@@ -42,7 +42,7 @@ import numpy as np
 from gsvloc._options import Options, check_number, fail
 from gsvloc.drive import APE_MAX_DT_S, Drive, drive_ape, open_drive
 from gsvloc.evaluate import distance_to_polyline
-from gsvloc.fusion import InsOptions, InsRunner, measurements
+from gsvloc.fusion import InsEkf, InsOptions, InsRunner, measurements
 from gsvloc.fusion.runner import REINIT_VELOCITY_SIGMA_M_S
 from gsvloc.fusion.state import heading_sigma_deg, horizontal_sigma_m, position_covariance
 from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
@@ -537,6 +537,12 @@ class _Sequence:
             self.cache_failures_before
         summary["consistency"]["nees_horizontal"] = {source: nees_summary(values)
                                                      for source, values in self.nees.items() if values}
+        # The filter's estimate of each panorama's metadata error (metadata minus the true centre), east/north.
+        ekf = runner.ekf if runner is not None else None
+        estimates = ekf.panorama_estimates() if isinstance(ekf, InsEkf) else {}
+        summary["panorama_offsets"] = {
+            pano_id: {"offset_m": offset.tolist(), "sigma_m": np.sqrt(np.diag(cov)).tolist()}
+            for pano_id, (offset, cov) in sorted(estimates.items())}
         return summary
 
     def filter_health(self) -> dict:

@@ -62,6 +62,8 @@ class InsEkf:
     panorama_ids: list[str] = field(default_factory=list)
     panorama_offsets_m: np.ndarray = field(default_factory=lambda: np.zeros((0, PANORAMA_DIM)))
     panorama_used_s: list[float] = field(default_factory=list)  # when each last entered an update
+    # The last estimate (offset, (2, 2) covariance) of each panorama that has left the state.
+    panorama_history: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @classmethod
     def start(cls, t_s: float, position_m, velocity_m_s, heading_deg: float, accel_m_s2=None,
@@ -187,6 +189,19 @@ class InsEkf:
         block = slice(DIM + PANORAMA_DIM * i, DIM + PANORAMA_DIM * (i + 1))
         return self.panorama_offsets_m[i].copy(), self.covariance[block, block].copy()
 
+    def panorama_estimates(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Every panorama offset estimated so far: pano_id -> ((2,) east/north m, (2, 2) m^2).
+
+        Those in the state now, and the last estimate of those marginalised out
+        (:attr:`panorama_history`).
+        """
+        out = dict(self.panorama_history)
+        for p in self.panorama_ids:
+            estimate = self.panorama_offset(p)
+            assert estimate is not None
+            out[p] = estimate
+        return out
+
     def _add_panoramas(self, pano_ids, sigma_m: float) -> list[str]:
         """Add the offsets of the panoramas not yet in the state (prior ``sigma_m`` per axis); returns those added."""
         new = [p for p in dict.fromkeys(pano_ids) if p not in self.panorama_ids]
@@ -215,6 +230,10 @@ class InsEkf:
         keep = [i for i, p in enumerate(self.panorama_ids) if p not in drop]
         if len(keep) == len(self.panorama_ids):
             return
+        for p in drop & set(self.panorama_ids):
+            estimate = self.panorama_offset(p)
+            assert estimate is not None
+            self.panorama_history[p] = estimate
         rows = np.concatenate([np.arange(DIM), *[DIM + PANORAMA_DIM * i + np.arange(PANORAMA_DIM) for i in keep]])
         self.covariance = self.covariance[np.ix_(rows, rows)]
         self.panorama_ids = [self.panorama_ids[i] for i in keep]
@@ -229,7 +248,7 @@ class InsEkf:
 
         Fixes that share a panorama share its metadata error: with ``panoramas`` (and
         ``options.max_panorama_states`` > 0) each panorama's offset is a state, added
-        at its first fix with the bundle's prior ``pano_sigma_m``, and the fix is
+        at its first fix with the prior ``pano_sigma_m``, and the fix is
         modelled as ``z = p + sum_i J_i b_i + v``: ``J_i`` the horizontal columns of
         its sensitivity, ``v`` what of the covariance the offsets do not explain.
         Later fixes through the same panorama are then weighed as the correlated
@@ -249,7 +268,11 @@ class InsEkf:
                 with earlier fixes' (:func:`gsvloc.fusion.measurements.correlation_inflation`).
             panoramas: (pano_id, (3, 3) d centre / d that panorama's metadata centre) of each
                 panorama the fix used (:attr:`gsvloc.FrameResult.pano_center_sensitivity`).
-            pano_sigma_m: the panoramas' metadata 1-sigma per axis, as the bundle's prior had it.
+            pano_sigma_m: the panoramas' metadata 1-sigma per axis: the prior of a new offset state.
+
+        Raises:
+            ValueError: a sensitivity that is not a finite (3, 3), a panorama named twice, or
+                panoramas without a finite positive ``pano_sigma_m``.
 
         Returns:
             The report of the position update.
@@ -257,7 +280,13 @@ class InsEkf:
         device, enu_from_device = measurements.device_pose_of_camera(camera_enu, enu_from_cam, cam_from_device,
                                                                     cam_in_device)
         used = [(p, np.asarray(j, float)) for p, j in panoramas] if self.options.max_panorama_states > 0 else []
-        used = [(p, j) for p, j in used if j.shape == (3, 3) and np.all(np.isfinite(j)) and np.any(j != 0)]
+        for p, j in used:
+            if j.shape != (3, 3) or not np.all(np.isfinite(j)):
+                raise ValueError(f"InsEkf.update_streetview: panorama {p!r} needs a finite (3, 3) sensitivity "
+                                 f"(got shape {j.shape})")
+        if len({p for p, _ in used}) != len(used):
+            raise ValueError("InsEkf.update_streetview: a panorama is named twice in panoramas")
+        used = [(p, j) for p, j in used if np.any(j != 0)]  # a panorama the pose did not use
         if used and not (math.isfinite(pano_sigma_m) and pano_sigma_m > 0):
             raise ValueError(f"InsEkf.update_streetview: pano_sigma_m must be finite and > 0 with panoramas "
                              f"(got {pano_sigma_m!r})")

@@ -346,6 +346,8 @@ class InsRunner:
         if velocity_sigma_m_s is not None:
             ekf.covariance[VELOCITY, VELOCITY] = np.eye(3) * float(velocity_sigma_m_s) ** 2
         ekf.reports, ekf.num_imu_refused = old.reports, old.num_imu_refused
+        if isinstance(old, InsEkf):  # what the old state learnt of the panoramas' metadata is kept, as an estimate
+            ekf.panorama_history = old.panorama_estimates()
         self.ekf = self._searched(ekf) if search_heading else ekf
         # The IMU at t_s: the last good sample at or before it.
         before = np.flatnonzero(self.good[:self.next_imu] & (self.imu_t[:self.next_imu] <= t_s))
