@@ -87,7 +87,8 @@ class SequenceOptions(Options):
     # a length L > 0, a fix d metres after the last accepted one is weighed with its covariance times
     # (1 + rho) / (1 - rho), rho = exp(-d / L) (the gates test its own covariance). L = 10 m makes the fused
     # NEES consistent on the demo drive (95 % quantile: 91 % of frames, against 81 %) but costs accuracy (APE
-    # 0.65 m against 0.53 m), so 0: fixes are taken as independent.
+    # 0.65 m against 0.53 m), so 0. The panorama offset states (InsOptions.max_panorama_states) model the
+    # sharing itself, panorama by panorama.
     streetview_correlation_m: float = 0.0
     # The 1-sigma per axis of a panorama's metadata centre, as the filter's prior on that panorama's offset
     # state (InsOptions.max_panorama_states): the error that every fix through it shares. The bundle's own prior
