@@ -51,6 +51,8 @@ struct SiftOptions {
   // side, each run in its own thread and reading tile_overlap_px beyond its
   // own part; a keypoint comes from the strip it lies in. Keypoints within
   // about their descriptor's radius of a cut can differ from the one pass'.
+  // Either way OpenCV's own parallel loops (its pyramid and extrema search)
+  // run inside each pass, over the cores OpenCV sees.
   int num_threads = 1;
   int tile_overlap_px = 96;
   // OpenCV's SIFT always doubles the image first (first octave -1).
