@@ -376,10 +376,11 @@ def test_table_ii_on_the_drive(drive_path, tmp_path, capsys):
     assert all(int(r["frames"]) == 8 for r in rows)  # frames 0, 60, ..., 420 of 459
     # The fixed-pose strategy needs two rays: its n = 1 is its n = 2.
     assert cells[("Ceres fixed-pose", 1)]["rmse_m"] == cells[("Ceres fixed-pose", 2)]["rmse_m"]
-    # SciPy solves the same problems from the same starts. Its trust region (finite differences) can stop at
-    # max_nfev short of Ceres' optimum from a start: on this drive's frame 180 (the P3P start) it ends with 29
-    # inlier tracks of 104 where Ceres ends with 32, and the 30 % inlier ratio then rejects its fix. It never
-    # finds more fixes than Ceres, and where both find as many their errors agree.
+    # SciPy solves the same problems from the same starts, but the Tukey objective has more than one minimum:
+    # on this drive's frame 180 (the P3P start) its sparse trust region stops at max_nfev, and converged (dense
+    # steps, 62 iterations) it still ends where 3 of the 32 tracks' phone residuals exceed c: 29 inlier tracks of
+    # 104 where Ceres keeps 32, so the 30 % inlier ratio rejects its fix. It never finds more fixes than Ceres,
+    # and where both find as many their errors agree.
     ceres, scipy_ = cells[("Ceres fixed-pose", 2)], cells[("SciPy fixed-pose", 2)]
     assert int(scipy_["ok"]) <= int(ceres["ok"])
     assert int(scipy_["ok"]) >= int(ceres["ok"]) - 1
