@@ -351,27 +351,12 @@ Convention:
         for (const auto& p : r.panoramas) c.push_back(p.center_enu);
         return PointsArray(c);
       })
-      .def_property_readonly("pano_center_sensitivity", [](const gsvloc::BundleResult& r) {
-        const auto& m = r.pano_center_sensitivity;
-        py::array_t<double> out({static_cast<py::ssize_t>(m.size()), py::ssize_t{3}, py::ssize_t{3}});
-        auto o = out.mutable_unchecked<3>();
-        for (size_t i = 0; i < m.size(); ++i) {
-          for (int a = 0; a < 3; ++a) {
-            for (int b = 0; b < 3; ++b) o(i, a, b) = m[i](a, b);
-          }
-        }
-        return out;
-      })
+      .def_property_readonly("pano_center_sensitivity",
+                             [](const gsvloc::BundleResult& r) { return MatricesArray(r.pano_center_sensitivity); })
       .def_property_readonly("enu_from_pano", [](const gsvloc::BundleResult& r) {
-        py::array_t<double> out({static_cast<py::ssize_t>(r.panoramas.size()), py::ssize_t{3}, py::ssize_t{3}});
-        auto o = out.mutable_unchecked<3>();
-        for (size_t i = 0; i < r.panoramas.size(); ++i) {
-          const Eigen::Matrix3d m = r.panoramas[i].enu_from_pano.toRotationMatrix();
-          for (int a = 0; a < 3; ++a) {
-            for (int b = 0; b < 3; ++b) o(i, a, b) = m(a, b);
-          }
-        }
-        return out;
+        std::vector<Eigen::Matrix3d> rotations;
+        for (const auto& p : r.panoramas) rotations.push_back(p.enu_from_pano.toRotationMatrix());
+        return MatricesArray(rotations);
       })
       .def_property_readonly("pano_deltas", [](const gsvloc::BundleResult& r) {
         py::array_t<double> out({static_cast<py::ssize_t>(r.pano_deltas.size()), py::ssize_t{6}});

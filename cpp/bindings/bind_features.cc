@@ -139,7 +139,8 @@ ValueError on an invalid value. OpenCV's SIFT always doubles the image first.
       .def_readwrite("num_threads", &gsvloc::SiftOptions::num_threads,
                      "1: the whole image in one pass (OpenCV's keypoints exactly). More, or 0 (OpenMP's default): "
                      "the image cut into that many strips across its longer side, one thread each, each reading "
-                     "tile_overlap_px beyond its own part; keypoints near a cut may differ from the one pass'.")
+                     "tile_overlap_px beyond its own part; keypoints near a cut may differ from the one pass'. "
+                     "Either way OpenCV's own parallel loops run inside each pass, over the cores it sees.")
       .def_readwrite("tile_overlap_px", &gsvloc::SiftOptions::tile_overlap_px,
                      "Pixels each strip reads beyond its own part when num_threads > 1 (96).");
 

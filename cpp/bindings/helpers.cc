@@ -121,6 +121,17 @@ py::array_t<double> PointsArray(const std::vector<Eigen::Vector3d>& points) {
   return out;
 }
 
+py::array_t<double> MatricesArray(const std::vector<Eigen::Matrix3d>& matrices) {
+  py::array_t<double> out({static_cast<py::ssize_t>(matrices.size()), py::ssize_t{3}, py::ssize_t{3}});
+  auto o = out.mutable_unchecked<3>();
+  for (size_t i = 0; i < matrices.size(); ++i) {
+    for (int a = 0; a < 3; ++a) {
+      for (int b = 0; b < 3; ++b) o(static_cast<py::ssize_t>(i), a, b) = matrices[i](a, b);
+    }
+  }
+  return out;
+}
+
 // Rotation i of a (N, 3, 3) array (a (3, 3) array when i < 0); throws
 // std::invalid_argument naming `what` unless it is a finite rotation matrix.
 Eigen::Matrix3d RotationAt(const RowsArray& a, py::ssize_t i, const char* fn, const std::string& what) {

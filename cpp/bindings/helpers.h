@@ -182,6 +182,9 @@ py::array_t<bool> BoolArray(const std::vector<bool>& values);
 // A (N, 3) float64 array of `points`.
 py::array_t<double> PointsArray(const std::vector<Eigen::Vector3d>& points);
 
+// A (N, 3, 3) float64 array of `matrices`, rows first.
+py::array_t<double> MatricesArray(const std::vector<Eigen::Matrix3d>& matrices);
+
 // Rotation i of a (N, 3, 3) array (a (3, 3) array when i < 0); throws
 // std::invalid_argument naming `what` unless it is a finite rotation matrix.
 Eigen::Matrix3d RotationAt(const RowsArray& a, py::ssize_t i, const char* fn, const std::string& what);

@@ -335,7 +335,7 @@ class SiftOptions:
     @property
     def num_threads(self) -> int:
         """
-        1: the whole image in one pass (OpenCV's keypoints exactly). More, or 0 (OpenMP's default): the image cut into that many strips across its longer side, one thread each, each reading tile_overlap_px beyond its own part; keypoints near a cut may differ from the one pass'.
+        1: the whole image in one pass (OpenCV's keypoints exactly). More, or 0 (OpenMP's default): the image cut into that many strips across its longer side, one thread each, each reading tile_overlap_px beyond its own part; keypoints near a cut may differ from the one pass'. Either way OpenCV's own parallel loops run inside each pass, over the cores it sees.
         """
     @num_threads.setter
     def num_threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
