@@ -23,7 +23,7 @@ from gsvloc.fusion import measurements
 from gsvloc.fusion.health import divergence
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2, propagate
-from gsvloc.fusion.state import DIM, PANORAMA_DIM, initial_covariance
+from gsvloc.fusion.state import DIM, PANORAMA_DIM, initial_covariance, panorama_slice
 from gsvloc.fusion.update import Measurement, UpdateReport, gated_update, update_position_fix
 from gsvloc.geometry import ENU_FROM_NED, enu_from_body, quat_wxyz_from_rotation
 
@@ -186,7 +186,7 @@ class InsEkf:
         if pano_id not in self.panorama_ids:
             return None
         i = self.panorama_ids.index(pano_id)
-        block = slice(DIM + PANORAMA_DIM * i, DIM + PANORAMA_DIM * (i + 1))
+        block = panorama_slice(i)
         return self.panorama_offsets_m[i].copy(), self.covariance[block, block].copy()
 
     def panorama_estimates(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -234,7 +234,7 @@ class InsEkf:
             estimate = self.panorama_offset(p)
             assert estimate is not None
             self.panorama_history[p] = estimate
-        rows = np.concatenate([np.arange(DIM), *[DIM + PANORAMA_DIM * i + np.arange(PANORAMA_DIM) for i in keep]])
+        rows = np.r_[(slice(0, DIM), *map(panorama_slice, keep))]
         self.covariance = self.covariance[np.ix_(rows, rows)]
         self.panorama_ids = [self.panorama_ids[i] for i in keep]
         self.panorama_offsets_m = self.panorama_offsets_m[keep].reshape(-1, PANORAMA_DIM)
@@ -292,9 +292,9 @@ class InsEkf:
                              f"(got {pano_sigma_m!r})")
         used = used[:self.options.max_panorama_states]
         added = self._add_panoramas([p for p, _ in used], pano_sigma_m)
-        columns = [(DIM + PANORAMA_DIM * self.panorama_ids.index(p), j) for p, j in used]
+        offsets = [(self.panorama_ids.index(p), j) for p, j in used]
         report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude, track_gates,
-                                                              inflation, columns, pano_sigma_m), position_fix=True)
+                                                              inflation, offsets, pano_sigma_m), position_fix=True)
         if report.accepted:
             for p, _ in used:
                 self.panorama_used_s[self.panorama_ids.index(p)] = self.t_s

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from gsvloc.fusion.state import ATTITUDE, DIM, PANORAMA_DIM, VELOCITY, position_slice
+from gsvloc.fusion.state import ATTITUDE, DIM, PANORAMA_DIM, VELOCITY, panorama_slice, position_slice
 from gsvloc.fusion.update import Measurement
 from gsvloc.geometry import exp_so3, heading_deg_of, log_so3, skew
 
@@ -219,9 +219,9 @@ def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, 
     noise the gain weighs with (:func:`correlation_inflation`); the gates test the
     fix's own covariance.
 
-    ``panoramas``: (column, (3, 3) J) of each panorama offset in the state that the
-    fix depends on (J: d centre / d metadata centre; its east/north columns enter
-    ``H`` at ``column``). The prediction adds ``J b`` of the offsets' estimates, and
+    ``panoramas``: (i, (3, 3) J) of each panorama offset in the state that the fix
+    depends on (i: its index in ``ekf.panorama_ids``; J: d centre / d metadata
+    centre, whose east/north columns enter ``H`` at :func:`panorama_slice` (i)). The prediction adds ``J b`` of the offsets' estimates, and
     the noise keeps what of ``covariance_m2`` their prior (``pano_sigma_m`` per axis)
     does not explain: ``C - sum_i J_i sigma^2 J_i^T`` (eigenvalues floored at
     :data:`MIN_NOISE_M2`). On a panorama's first fix, the innovation covariance is
@@ -235,11 +235,10 @@ def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, 
         jacobian[:, :DIM] = m.jacobian
         explained = np.zeros((n, n))
         residual = residual.copy()
-        for column, j in panoramas:
+        for i, j in panoramas:
             jh = np.asarray(j, float)[:n, :PANORAMA_DIM]
-            jacobian[:, column:column + PANORAMA_DIM] = jh
-            offset = ekf.panorama_offsets_m[(column - DIM) // PANORAMA_DIM]
-            residual -= jh @ offset
+            jacobian[:, panorama_slice(i)] = jh
+            residual -= jh @ ekf.panorama_offsets_m[i]
             explained += pano_sigma_m ** 2 * (jh @ jh.T)
         w, v = np.linalg.eigh(0.5 * ((noise - explained) + (noise - explained).T))
         noise = (v * np.maximum(w, MIN_NOISE_M2)) @ v.T

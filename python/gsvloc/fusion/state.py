@@ -37,6 +37,11 @@ def position_slice(n: int) -> slice:
     return slice(POSITION.start, POSITION.start + n)
 
 
+def panorama_slice(i: int) -> slice:
+    """The error-state entries of the i-th panorama offset (east, north)."""
+    return slice(DIM + PANORAMA_DIM * i, DIM + PANORAMA_DIM * (i + 1))
+
+
 def initial_covariance(options, tilt_sigma_rad: float) -> np.ndarray:
     """The (DIM, DIM) covariance of a filter's start: roll/pitch ``tilt_sigma_rad``, the rest from ``options``.
 
@@ -106,4 +111,4 @@ def heading_sigma_deg(covariance: np.ndarray) -> float:
 
 __all__ = ["ACCEL_BIAS", "ATTITUDE", "ATTITUDE_UP", "DIM", "GYRO_BIAS", "PANORAMA_DIM", "POSITION", "VELOCITY",
            "heading_sigma_deg", "horizontal_sigma_m", "initial_covariance", "inject", "position_covariance",
-           "position_slice", "propagate_covariance"]
+           "panorama_slice", "position_slice", "propagate_covariance"]
