@@ -149,7 +149,8 @@ def run_lines(summary: Mapping[str, Any], out_dir) -> list[str]:
     return lines
 
 
-_DEMO_NAMES = {"gps": "GPS alone", "streetview": "street view alone", "fused": "fused"}
+_DEMO_NAMES = {"gps": "GPS alone", "streetview": "street view alone", "fused": "fused",
+               "smoothed": "smoothed (offline)"}
 
 
 def demo_lines(report) -> list[str]:

@@ -7,7 +7,8 @@
 3. ``run/`` (``run-2/``, ... when one exists): :func:`gsvloc.localize_sequence`
    against the store, with its report (``frames.csv``, ``summary.json``, TUM,
    GeoJSON, GPX, KML, ``trajectory.png``, ``errors.png``);
-4. the headline: RMSE of GPS alone, street view alone and fused, by the paper's
+4. the headline: RMSE of GPS alone, street view alone, fused (the filter, frame
+   by frame) and smoothed (offline, given the whole drive), by the paper's
    metric (distance to the ground-truth polyline) and as time-aligned APE.
 
 An existing complete ``drive/`` made with the same options and the same
@@ -33,7 +34,7 @@ from gsvloc.sim.simulate import SimulationOptions, simulate
 from gsvloc.sim.world import texture_source
 from gsvloc.store import PanoramaStore, import_source
 
-DEMO_SOURCES = ("gps", "streetview", "fused")
+DEMO_SOURCES = ("gps", "streetview", "fused", "smoothed")
 
 
 def demo_simulation(seed: int = 0, length_m: float = 1000.0, pano_width: int = 4096) -> SimulationOptions:
@@ -56,11 +57,11 @@ class DemoReport:
     texture_source: str = "photos"  # the drive's unique facades: "photos" or "procedural"
 
     def headline(self) -> dict[str, dict[str, float | int | None]]:
-        """Per source (gps, streetview, fused): count, RMSE to the polyline, time-aligned horizontal APE (RMSE
+        """Per source (gps, streetview, fused, smoothed): count, RMSE to the polyline, time-aligned horizontal APE (RMSE
         and max), and the RMSE along and across the track."""
         out = {}
         for source in DEMO_SOURCES:
-            entry = self.result.summary["sources"][source]
+            entry = self.result.summary["sources"].get(source, {})
             error, ape = entry.get("error", {}), entry.get("ape", {}).get("horizontal", {})
             track = entry.get("track", {})
             out[source] = {"count": error.get("count", 0), "rmse_m": error.get("rmse_m"),

@@ -54,7 +54,7 @@ FUSED_STATUSES = ("ok", "coasting", "not_initialized", "diverged", "no_imu")
 MAX_LISTED_ROWS = 20  # summary.json lists at most this many dropped rows per log (it counts them all)
 # Everything a run may write into its folder; a run refuses a folder that holds any of them.
 OUTPUT_FILES = ("frames.csv", "updates.csv", "summary.json", "trajectory_fused.tum", "trajectory_streetview.tum",
-                "trajectory_gps.tum", "tracks.geojson", "tracks.gpx", "tracks.kml", "trajectory.png", "errors.png")
+                "trajectory_gps.tum", "trajectory_smoothed.tum", "tracks.geojson", "tracks.gpx", "tracks.kml", "trajectory.png", "errors.png")
 # Status of a "vo" or "streetview" row whose frame image could not be used: missing, undecodable, or
 # truncated or corrupt (gsvloc.io.read_image); its message says why. A street-view row otherwise has
 # one of gsvloc.localize.STATUSES ("store_unavailable": the panorama store could not be queried),
@@ -68,7 +68,7 @@ class SequenceRow:
 
     frame: int
     t_s: float
-    source: str  # "fused", "gps", "streetview" or "vo"
+    source: str  # "fused", "gps", "streetview", "vo" or "smoothed"
     status: str
     lat_deg: float = math.nan
     lon_deg: float = math.nan
@@ -298,7 +298,7 @@ def run_summary(drive: Drive, rows: list[SequenceRow], reports: list[UpdateRepor
                 filter_started_from: str | None, filter_start_error: str) -> dict:
     """The content of ``summary.json``: per-source counts, errors and APE, updates, cleaning, options, versions."""
     sources = {}
-    for source in ("fused", "gps", "streetview", "vo"):
+    for source in ("fused", "gps", "streetview", "vo", "smoothed"):
         of_source = [r for r in rows if r.source == source]
         counts: dict[str, int] = {}
         for r in of_source:
@@ -425,7 +425,7 @@ def write_outputs(out: Path, drive: Drive, rows: list[SequenceRow],
     elif drive.polyline_enu is not None:
         lat, lon, _ = drive.frame.to_geodetic(np.column_stack([drive.polyline_enu, np.zeros(len(drive.polyline_enu))]))
         tracks["ground_truth"] = Track(np.atleast_1d(lat), np.atleast_1d(lon))
-    for source in ("gps", "streetview", "fused"):
+    for source in ("gps", "streetview", "fused", "smoothed"):
         used = _used(rows, source)
         if not used:
             continue

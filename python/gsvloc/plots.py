@@ -19,7 +19,8 @@ import numpy as np
 from gsvloc.io import write_bytes_atomic
 
 # One colour per source, the same in every plot.
-COLORS = {"truth": "black", "gps": "tab:orange", "streetview": "tab:blue", "fused": "tab:green", "vo": "tab:purple"}
+COLORS = {"truth": "black", "gps": "tab:orange", "streetview": "tab:blue", "fused": "tab:green", "vo": "tab:purple",
+          "smoothed": "tab:red"}
 
 
 def _figure(width_in: float, height_in: float):

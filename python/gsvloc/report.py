@@ -48,7 +48,8 @@ GPX_GAP_FACTOR = 5.0
 # KML line style of each track name: (colour as RRGGBB, width in pixels). Other names take
 # KML_PALETTE's colours in turn. The colours are those of gsvloc.plots.COLORS.
 KML_STYLES = {"ground_truth": ("000000", 2.0), "truth": ("000000", 2.0), "gps": ("ff7f0e", 2.0),
-              "streetview": ("1f77b4", 3.0), "fused": ("2ca02c", 4.0), "vo": ("9467bd", 2.0)}
+              "streetview": ("1f77b4", 3.0), "fused": ("2ca02c", 4.0), "vo": ("9467bd", 2.0),
+              "smoothed": ("d62728", 3.0)}
 KML_PALETTE = ("d62728", "8c564b", "e377c2", "7f7f7f", "bcbd22", "17becf")
 _FLOAT = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _TUM_ORIGIN = re.compile(rf"^# enu_origin: lat_deg=({_FLOAT}) lon_deg=({_FLOAT}) alt_m=({_FLOAT})(?: .*)?$")

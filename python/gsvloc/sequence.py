@@ -44,6 +44,7 @@ from gsvloc.drive import APE_MAX_DT_S, Drive, drive_ape, open_drive
 from gsvloc.evaluate import distance_to_polyline
 from gsvloc.fusion import InsEkf, InsOptions, InsRunner, measurements
 from gsvloc.fusion.runner import REINIT_VELOCITY_SIGMA_M_S
+from gsvloc.fusion.smoother import RtsSmoother, SmoothedState, finite_state
 from gsvloc.fusion.state import heading_sigma_deg, horizontal_sigma_m, position_covariance
 from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
 from gsvloc.io import InputError, write_json_atomic
@@ -51,6 +52,7 @@ from gsvloc.localize import FrameResult, LocalizeOptions, Prior, localize_frame,
 from gsvloc.outputs import (BAD_IMAGE, COASTING_AFTER_S, FRAME_COLUMNS, FUSED_STATUSES, OUTPUT_FILES, UPDATE_COLUMNS,
                             RunWriter, SequenceResult, SequenceRow, nees_summary, run_summary, write_outputs)
 from gsvloc.progress import progress as show_progress
+from gsvloc.readers import USED_STATUSES
 from gsvloc.vo import VisualOdometry, VoOptions, translation_norm_between
 
 
@@ -98,6 +100,10 @@ class SequenceOptions(Options):
     start_from_streetview: bool = True  # before the course gives a heading, start from a street-view heading search
     start_min_inliers: int = 20  # inliers that fix needs
     prior_min_heading_sigma_deg: float = 2.0
+    # After the run, smooth the filter's states over the whole drive (Rauch-Tung-Striebel,
+    # gsvloc.fusion.smoother): "smoothed" rows, each frame's state given every measurement of the drive,
+    # before and after it. Offline only: the "fused" rows stay the filter's, as they were at each frame.
+    smooth: bool = True
     localize: LocalizeOptions = field(default_factory=_default_localize)
     ins: InsOptions = field(default_factory=InsOptions)
     vo: VoOptions = field(default_factory=VoOptions)
@@ -117,7 +123,7 @@ class SequenceOptions(Options):
     def check(self) -> None:
         check_number(self, "streetview_every", low=0, integer=True)
         check_number(self, "start_min_inliers", low=0, integer=True)
-        for name in ("use_vo", "use_gps", "use_speed", "start_from_streetview", "streetview_track_gates"):
+        for name in ("use_vo", "use_gps", "use_speed", "start_from_streetview", "streetview_track_gates", "smooth"):
             if not isinstance(getattr(self, name), bool):
                 fail(self, name, "must be a bool")
         if self.gnss not in ("ublox", "qcom"):
@@ -182,14 +188,21 @@ class _Sequence:
         self.last_position_update = -math.inf
         self.events_reported = 0  # the runner's events (divergences, restarts) already in a fused row
         # (t_s, camera centre ENU, quat_wxyz of enu_from_cam) per source, for the TUM files.
-        self.poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {"fused": [], "streetview": []}
+        self.poses: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {"fused": [], "streetview": [],
+                                                                              "smoothed": []}
         # Panoramas that street-view fixes skipped (unreadable images): pano_id -> [frames, first reason].
         self.skipped_panoramas: dict[str, list] = {}
         self.cache_failures_before = getattr(drive.panoramas, "cache_write_failures", 0)
         # Horizontal NEES against the ground truth, where the drive has one: the fused state at every frame,
         # and every street-view fix with the covariance the filter was given.
-        self.nees: dict[str, list[float]] = {"fused": [], "streetview": []}
+        self.nees: dict[str, list[float]] = {"fused": [], "streetview": [], "smoothed": []}
         self.last_fix_m: np.ndarray | None = None  # the device's position at the last accepted street-view fix
+        # The smoother of each filter (a restart starts another), and each fused row with where its state is
+        # in them: (smoother, epoch), or None where the filter was not recorded (the heading search's bank).
+        self.smoothers: list[RtsSmoother] = []
+        self.fused_rows: list[tuple[SequenceRow, tuple[int, int] | None]] = []
+        self.next_mark: tuple[int, int] | None = None
+        self.smoothing: dict = {}
 
     def _runner(self, heading_at: tuple[float, float] | None = None) -> InsRunner:
         drive, options = self.drive, self.options
@@ -204,6 +217,9 @@ class _Sequence:
 
     def emit(self, row: SequenceRow) -> None:
         self.writer.row(row)
+        if row.source == "fused":
+            self.fused_rows.append((row, self.next_mark))
+            self.next_mark = None
 
     def flush_updates(self) -> None:
         if self.runner is None:
@@ -354,6 +370,12 @@ class _Sequence:
         sigma = horizontal_sigma_m(position_covariance(ekf.covariance))
         self.note_nees("fused", t, cam, position_covariance(ekf.covariance))
         status = "ok" if t - self.last_position_update <= COASTING_AFTER_S else "coasting"
+        if self.options.smooth and isinstance(ekf, InsEkf):
+            smoother = ekf.smoother
+            if smoother is None:
+                smoother = RtsSmoother().attach(ekf)
+                self.smoothers.append(smoother)
+            self.next_mark = (self.smoothers.index(smoother), smoother.mark(ekf))
         self.emit(self.geodetic_row(i, t, "fused", status, cam, virtual_cam_angles(enu_from_cam)[0], sigma,
                                     message="; ".join(restarts)))
         self.poses["fused"].append((t, cam.copy(), quat_wxyz_from_rotation(enu_from_cam)))
@@ -521,6 +543,45 @@ class _Sequence:
 
     # -------------------------------------------------------------- end
 
+    def emit_smoothed(self) -> None:
+        """After the run: a "smoothed" row per fused row (:attr:`SequenceOptions.smooth`).
+
+        A frame the smoother holds gets its smoothed state; one it does not (the heading
+        search's bank was live, or the filter diverged before it) gets the fused row's
+        values, its message saying so.
+        """
+        states: list[list[SmoothedState]] = []
+        for k, smoother in enumerate(self.smoothers):
+            marked = [mark[1] for _, mark in self.fused_rows if mark is not None and mark[0] == k]
+            states.append(smoother.smooth(last=max(marked)) if marked else [])
+        drive, smoothed, copied = self.drive, 0, 0
+        for row, mark in self.fused_rows:
+            state = None
+            if mark is not None and mark[1] < len(states[mark[0]]) and finite_state(states[mark[0]][mark[1]]):
+                state = states[mark[0]][mark[1]]
+            if state is None:
+                why = "not smoothed: the filter's own state (no recorded filter at this frame)"
+                used = row.status in USED_STATUSES
+                copied += used
+                self.emit(dataclasses.replace(row, source="smoothed",
+                                              message="; ".join(m for m in (row.message, why if used else "") if m)))
+                continue
+            s = state.state
+            cam = s.position_m + s.rotation @ drive.cam_in_device
+            enu_from_cam = s.rotation @ drive.cam_from_device.T
+            cov = state.position_covariance
+            self.note_nees("smoothed", row.t_s, cam, cov)
+            self.emit(self.geodetic_row(row.frame, row.t_s, "smoothed", row.status, cam,
+                                        virtual_cam_angles(enu_from_cam)[0], horizontal_sigma_m(cov),
+                                        message=row.message))
+            self.poses["smoothed"].append((row.t_s, cam.copy(), quat_wxyz_from_rotation(enu_from_cam)))
+            smoothed += 1
+        self.smoothing = {"filters": len(self.smoothers), "epochs": sum(len(s.epochs) for s in self.smoothers),
+                          "frames_smoothed": smoothed, "frames_filtered_only": copied,
+                          "description": "Rauch-Tung-Striebel over the filter's epochs (gsvloc.fusion.smoother); "
+                                         "frames_filtered_only: rows with the filter's own state, where no "
+                                         "filter was recorded (the heading search's bank)"}
+
     def summary(self, elapsed_s: float, interrupted: bool) -> dict:
         """The content of ``summary.json`` (:func:`gsvloc.outputs.run_summary`)."""
         runner = self.runner
@@ -536,6 +597,8 @@ class _Sequence:
         # Views not written to the store's cache because another connection kept it locked.
         summary["cache_write_failures"] = getattr(self.drive.panoramas, "cache_write_failures", 0) - \
             self.cache_failures_before
+        if self.options.smooth:
+            summary["smoothing"] = self.smoothing
         summary["consistency"]["nees_horizontal"] = {source: nees_summary(values)
                                                      for source, values in self.nees.items() if values}
         # The filter's estimate of each panorama's metadata error (metadata minus the true centre), east/north.
@@ -612,6 +675,8 @@ def localize_sequence(dataset, options: SequenceOptions | Mapping[str, Any] | No
         interrupted = False
     finally:
         run.flush_updates()
+        if options.smooth:
+            run.emit_smoothed()
         run.close()
         summary = run.summary(time.perf_counter() - start, interrupted)
         summary["filter_health"] = run.filter_health()

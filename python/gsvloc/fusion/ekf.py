@@ -23,6 +23,7 @@ from gsvloc.fusion import measurements
 from gsvloc.fusion.health import divergence
 from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2, propagate
+from gsvloc.fusion.smoother import RtsSmoother
 from gsvloc.fusion.state import DIM, PANORAMA_DIM, initial_covariance, panorama_slice
 from gsvloc.fusion.update import Measurement, UpdateReport, gated_update, update_position_fix
 from gsvloc.geometry import ENU_FROM_NED, enu_from_body, quat_wxyz_from_rotation
@@ -46,6 +47,8 @@ class InsEkf:
         reports: every update, accepted or rejected.
         num_imu_refused: IMU intervals the prediction refused (a sample not finite or
             beyond the plausible norms) and coasted over.
+        smoother: the :class:`gsvloc.fusion.smoother.RtsSmoother` recording this filter, or None
+            (:meth:`gsvloc.fusion.smoother.RtsSmoother.attach`).
     """
 
     options: InsOptions
@@ -64,6 +67,7 @@ class InsEkf:
     panorama_used_s: list[float] = field(default_factory=list)  # when each last entered an update
     # The last estimate (offset, (2, 2) covariance) of each panorama that has left the state.
     panorama_history: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    smoother: RtsSmoother | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def start(cls, t_s: float, position_m, velocity_m_s, heading_deg: float, accel_m_s2=None,
@@ -207,6 +211,8 @@ class InsEkf:
         new = [p for p in dict.fromkeys(pano_ids) if p not in self.panorama_ids]
         n = len(new)
         if n:
+            if self.smoother is not None:
+                self.smoother.predicting(self)
             size = self.covariance.shape[0]
             grown = np.zeros((size + PANORAMA_DIM * n, size + PANORAMA_DIM * n))
             grown[:size, :size] = self.covariance
@@ -215,6 +221,8 @@ class InsEkf:
             self.panorama_ids = [*self.panorama_ids, *new]
             self.panorama_offsets_m = np.vstack([self.panorama_offsets_m, np.zeros((n, PANORAMA_DIM))])
             self.panorama_used_s = [*self.panorama_used_s, *([self.t_s] * n)]
+            if self.smoother is not None:
+                self.smoother.grown(PANORAMA_DIM * n)
         return new
 
     def _limit_panoramas(self) -> None:
@@ -235,6 +243,9 @@ class InsEkf:
             assert estimate is not None
             self.panorama_history[p] = estimate
         rows = np.r_[(slice(0, DIM), *map(panorama_slice, keep))]
+        if self.smoother is not None:
+            self.smoother.predicting(self)
+            self.smoother.selected(rows)
         self.covariance = self.covariance[np.ix_(rows, rows)]
         self.panorama_ids = [self.panorama_ids[i] for i in keep]
         self.panorama_offsets_m = self.panorama_offsets_m[keep].reshape(-1, PANORAMA_DIM)

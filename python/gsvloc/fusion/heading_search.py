@@ -197,6 +197,7 @@ def _copy_filter(ekf: InsEkf, kind: type[InsEkf] = InsEkf, **changes) -> InsEkf:
         if isinstance(value, (np.ndarray, list, dict)):
             value = value.copy()
         values[f.name] = value
+    values["smoother"] = None  # a smoother records one filter
     values.update(changes)
     return kind(**values)
 

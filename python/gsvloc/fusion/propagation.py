@@ -84,6 +84,9 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
     steps = max(1, math.ceil(dt_total / ekf.options.max_dt_s))
     dt = dt_total / steps
     q = process_noise(ekf.options, dt)
+    recorder = ekf.smoother
+    if recorder is not None:
+        recorder.predicting(ekf)
     g = np.array([0.0, 0.0, -GRAVITY_M_S2])
     for _ in range(steps):
         if good_a or good_b:
@@ -106,6 +109,8 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
         ekf.velocity_m_s = v1
         ekf.rotation = r1
         phi = transition(r_mid, r_mid @ (d_vel / dt), dt)
+        if recorder is not None:
+            recorder.step(phi)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged covariance: the health check says so
             ekf.covariance = propagate_covariance(ekf.covariance, phi, q)
     ekf.t_s = float(t_s)

@@ -123,6 +123,8 @@ def gated_update(ekf, measurement: Measurement) -> UpdateReport:
         covariance = i_kh @ ekf.covariance @ i_kh.T + k @ r @ k.T  # Joseph form
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(covariance))):
         return refused(math.inf, "not finite")
+    if ekf.smoother is not None:
+        ekf.smoother.updating(ekf)
     ekf.covariance = 0.5 * (covariance + covariance.T)
     inject(ekf, dx)
     report = UpdateReport(ekf.t_s, kind, nis, True, dof=dof)
@@ -144,6 +146,8 @@ def update_position_fix(ekf, measurement: Measurement) -> UpdateReport:
     if limit and ekf.rejections_in_a_row.get(kind, 0) >= limit:
         # Make room for this fix (and the velocity that led astray), then update as usual.
         pos = position_slice(len(y))
+        if ekf.smoother is not None:  # to the smoother, an inflation is process noise
+            ekf.smoother.predicting(ekf)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: the health check says so
             ekf.covariance[pos, pos] += np.outer(y, y) + c
             ekf.covariance[VELOCITY, VELOCITY] += np.eye(3) * (float(y @ y) / 4.0 + 1.0)

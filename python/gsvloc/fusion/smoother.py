@@ -1,0 +1,229 @@
+"""Fixed-interval smoothing of the error-state EKF: Rauch-Tung-Striebel over the filter's recorded epochs.
+
+A forward filter's state at time t uses the measurements up to t. After a
+recorded drive, every state can use all of them: the fixes after t tell where
+the vehicle was at t, through the motion the IMU and VO measured in between,
+and the panorama offsets estimated later tell how far off the fixes at t were.
+:class:`RtsSmoother` records what the filter did and runs the backward pass.
+
+An *epoch* is the filter's state after a group of updates. Between two epochs
+the filter only predicts: IMU steps (transition ``phi``), panorama offsets
+added (rows of zeros, their prior in the process noise) or marginalised out
+(rows dropped), and the covariance inflated by a reset. Together they are one
+linear map ``F`` from the earlier epoch's error state to the later one's, and
+the covariance just before the later epoch's first update is its prediction
+``P_p``. The backward pass, for k = N-1 ... 0, is::
+
+    C_k   = P_f(k) F^T P_p(k+1)^-1
+    ds(k) = C_k (ds(k+1) + x_f(k+1) - x_p(k+1))
+    P_s(k) = P_f(k) + C_k (P_s(k+1) - P_p(k+1)) C_k^T
+
+with ``ds`` the smoothed correction of the filtered nominal state, in error-state
+coordinates (:mod:`gsvloc.fusion.state`), and ``x_f - x_p`` what the epoch's
+updates moved its nominal by (the attitude as ``log(R_f R_p^T)``).
+
+The recorder keeps three covariances per epoch, O(N n^2) memory: an epoch per
+frame and per IMU-rate constraint update, n = 15 + 2 panorama offsets each
+(at most ``InsOptions.max_panorama_states``). One filter, one smoother: a
+restart (:meth:`gsvloc.fusion.InsRunner.reinitialize`) starts a new filter, and
+the heading search's bank (:mod:`gsvloc.fusion.heading_search`) is not recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, PANORAMA_DIM, POSITION, VELOCITY,
+                                 position_covariance)
+from gsvloc.geometry import exp_so3, log_so3, nearest_rotation
+
+
+@dataclass(frozen=True)
+class NominalState:
+    """A filter's nominal state at one instant (arrays copied)."""
+
+    t_s: float
+    rotation: np.ndarray  # (3, 3) enu_from_body
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    gyro_bias_rad_s: np.ndarray
+    accel_bias_m_s2: np.ndarray
+    panorama_offsets_m: np.ndarray  # (P, 2)
+
+    @classmethod
+    def of(cls, ekf) -> NominalState:
+        return cls(float(ekf.t_s), ekf.rotation.copy(), ekf.position_m.copy(), ekf.velocity_m_s.copy(),
+                   ekf.gyro_bias_rad_s.copy(), ekf.accel_bias_m_s2.copy(), ekf.panorama_offsets_m.copy())
+
+    def minus(self, other: NominalState) -> np.ndarray:
+        """The error-state vector that takes ``other`` to this state (the same layout): ``self - other``."""
+        d = np.zeros(DIM + self.panorama_offsets_m.size)
+        d[ATTITUDE] = log_so3(self.rotation @ other.rotation.T)
+        d[POSITION] = self.position_m - other.position_m
+        d[VELOCITY] = self.velocity_m_s - other.velocity_m_s
+        d[GYRO_BIAS] = self.gyro_bias_rad_s - other.gyro_bias_rad_s
+        d[ACCEL_BIAS] = self.accel_bias_m_s2 - other.accel_bias_m_s2
+        d[DIM:] = (self.panorama_offsets_m - other.panorama_offsets_m).ravel()
+        return d
+
+    def plus(self, dx: np.ndarray) -> NominalState:
+        """This state corrected by the error-state vector ``dx`` (as :func:`gsvloc.fusion.state.inject` does)."""
+        return NominalState(self.t_s, nearest_rotation(exp_so3(dx[ATTITUDE]) @ self.rotation),
+                            self.position_m + dx[POSITION], self.velocity_m_s + dx[VELOCITY],
+                            self.gyro_bias_rad_s + dx[GYRO_BIAS], self.accel_bias_m_s2 + dx[ACCEL_BIAS],
+                            self.panorama_offsets_m + dx[DIM:].reshape(-1, PANORAMA_DIM))
+
+
+@dataclass(frozen=True)
+class _Epoch:
+    filtered: NominalState
+    covariance: np.ndarray  # P_f, (n, n)
+    panorama_ids: tuple[str, ...]
+    # From the epoch before (None for the first): the map F (n, n_before), the predicted nominal state and P_p.
+    transition: np.ndarray | None = None
+    predicted: NominalState | None = None
+    predicted_covariance: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class SmoothedState:
+    """One epoch of the smoothed trajectory.
+
+    Attributes:
+        state: the smoothed nominal state (:class:`NominalState`).
+        covariance: (n, n) its error-state covariance (:mod:`gsvloc.fusion.state`'s layout).
+        panorama_ids: the panorama offsets the state holds, in the covariance's order.
+    """
+
+    state: NominalState
+    covariance: np.ndarray
+    panorama_ids: tuple[str, ...]
+
+    @property
+    def position_covariance(self) -> np.ndarray:
+        """The (3, 3) ENU position block."""
+        return position_covariance(self.covariance)
+
+
+class RtsSmoother:
+    """Records one :class:`gsvloc.fusion.InsEkf`'s epochs; :meth:`smooth` runs the backward pass.
+
+    Attach it to a filter (:meth:`attach`); the filter then reports every
+    prediction, structural change and accepted update to it. :meth:`mark` closes
+    the current epoch and returns its index, e.g. once per camera frame after the
+    frame's updates; :meth:`smooth` returns the smoothed state of every epoch.
+    """
+
+    def __init__(self) -> None:
+        self.epochs: list[_Epoch] = []
+        self._transition: np.ndarray | None = None  # F since the last epoch, while the filter predicts
+        self._predicted: tuple[NominalState, np.ndarray] | None = None  # before the first update since
+
+    def attach(self, ekf) -> RtsSmoother:
+        """Start recording ``ekf`` from its current state (epoch 0); returns self."""
+        if self.epochs:
+            raise ValueError("RtsSmoother.attach: this smoother already records a filter")
+        self.epochs.append(_Epoch(NominalState.of(ekf), ekf.covariance.copy(), tuple(ekf.panorama_ids)))
+        ekf.smoother = self
+        return self
+
+    # ------------------------------------------------------------------ what the filter reports
+
+    def predicting(self, ekf) -> None:
+        """The filter is about to predict or change its layout: an epoch that had updates closes first."""
+        if self._predicted is not None:
+            self._close(ekf)
+        if self._transition is None:
+            self._transition = np.eye(ekf.covariance.shape[0])
+
+    def step(self, phi: np.ndarray) -> None:
+        """One IMU step with the INS transition ``phi`` (DIM, DIM); panorama offsets are constants."""
+        assert self._transition is not None
+        self._transition[:DIM] = phi @ self._transition[:DIM]
+
+    def grown(self, count: int) -> None:
+        """``count`` error-state entries appended (new panorama offsets, independent of the rest)."""
+        assert self._transition is not None
+        self._transition = np.vstack([self._transition, np.zeros((count, self._transition.shape[1]))])
+
+    def selected(self, rows: np.ndarray) -> None:
+        """Only these error-state entries are kept (panorama offsets marginalised out)."""
+        assert self._transition is not None
+        self._transition = self._transition[rows]
+
+    def updating(self, ekf) -> None:
+        """An accepted update is about to be applied: the first since the epoch began records the prediction."""
+        if self._transition is None:
+            self._transition = np.eye(ekf.covariance.shape[0])
+        if self._predicted is None:
+            self._predicted = (NominalState.of(ekf), ekf.covariance.copy())
+
+    def mark(self, ekf) -> int:
+        """Close the current epoch at the filter's state now; returns its index into :meth:`smooth`'s list."""
+        self._close(ekf)
+        return len(self.epochs) - 1
+
+    def _close(self, ekf) -> None:
+        if self._transition is None:  # nothing happened since the last epoch
+            return
+        predicted, p_p = self._predicted if self._predicted is not None else (NominalState.of(ekf),
+                                                                             ekf.covariance.copy())
+        self.epochs.append(_Epoch(NominalState.of(ekf), ekf.covariance.copy(), tuple(ekf.panorama_ids),
+                                  self._transition, predicted, p_p))
+        self._transition, self._predicted = None, None
+
+    # ------------------------------------------------------------------ the backward pass
+
+    def smooth(self, last: int | None = None) -> list[SmoothedState]:
+        """The smoothed state of epochs 0 .. ``last`` (default: every closed epoch), from the measurements up to ``last``.
+
+        An epoch whose covariances are not finite (a filter that diverged) ends the
+        interval before it.
+        """
+        epochs = self.epochs if last is None else self.epochs[:last + 1]
+        for k, e in enumerate(epochs):
+            matrices = [e.covariance] + ([e.predicted_covariance, e.transition] if k else [])
+            if not all(m is not None and np.all(np.isfinite(m)) for m in matrices):
+                epochs = epochs[:k]
+                break
+        if not epochs:
+            return []
+        end = epochs[-1]
+        out = [SmoothedState(end.filtered, end.covariance, end.panorama_ids)]
+        correction = np.zeros(end.covariance.shape[0])
+        p_s = end.covariance
+        for k in range(len(epochs) - 2, -1, -1):
+            e, after = epochs[k], epochs[k + 1]
+            assert after.transition is not None and after.predicted is not None
+            assert after.predicted_covariance is not None
+            cross = after.transition @ e.covariance  # F P_f(k): cov(x(k+1), x(k)) before the updates
+            gain = _solve(after.predicted_covariance, cross).T  # C_k
+            correction = gain @ (correction + after.filtered.minus(after.predicted))
+            p_s = e.covariance + gain @ (p_s - after.predicted_covariance) @ gain.T
+            p_s = 0.5 * (p_s + p_s.T)
+            out.append(SmoothedState(e.filtered.plus(correction), p_s, e.panorama_ids))
+        out.reverse()
+        return out
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` for a symmetric positive (semi-)definite ``a``; least squares where it is singular."""
+    try:
+        x = np.linalg.solve(a, b)
+        if np.all(np.isfinite(x)):
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(a, b, rcond=None)[0]
+
+
+def finite_state(s: SmoothedState) -> bool:
+    """Whether a smoothed state's position and covariance are finite."""
+    return bool(np.all(np.isfinite(s.state.position_m)) and np.all(np.isfinite(s.covariance))
+                and math.isfinite(float(s.covariance[0, 0])))
+
+
+__all__ = ["NominalState", "RtsSmoother", "SmoothedState", "finite_state"]
