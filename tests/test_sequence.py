@@ -81,6 +81,22 @@ def test_fused_track_is_sub_half_metre_along_and_across_the_track(drive_run):
     assert nees["fused"]["count"] == fused["error"]["count"] and nees["fused"]["in_95_fraction"] >= 0.6
 
 
+def test_the_smoothed_track_is_closer_to_the_road_and_consistent(drive_run):
+    """Given the whole drive, each frame's state also uses the fixes after it (Rauch-Tung-Striebel)."""
+    sources = drive_run.summary["sources"]
+    fused, smoothed = sources["fused"], sources["smoothed"]
+    ape, track = smoothed["ape"]["horizontal"], smoothed["track"]
+    print(f"smoothed: polyline {smoothed['error']['rmse_m']:.2f} m, APE {ape['rmse_m']:.2f} m (max "
+          f"{ape['max_m']:.2f} m), along {track['along']['rmse_m']:.2f} m, across {track['cross']['rmse_m']:.2f} m")
+    assert smoothed["error"]["count"] == fused["error"]["count"]  # every frame the filter had a state at
+    assert smoothed["error"]["rmse_m"] < fused["error"]["rmse_m"] and smoothed["error"]["rmse_m"] <= 0.3
+    # Along the track it gains nothing here: a turn without fixes (12-14.5 s) is 0.9 m off either way.
+    assert ape["rmse_m"] <= 0.5 and ape["max_m"] <= 2.0
+    assert drive_run.summary["smoothing"]["frames_smoothed"] == fused["error"]["count"]
+    nees = drive_run.summary["consistency"]["nees_horizontal"]["smoothed"]
+    assert nees["count"] == fused["error"]["count"] and nees["in_95_fraction"] >= 0.6
+
+
 def test_the_filter_estimates_the_panoramas_metadata_errors(drive_run, drive_path):
     """Fixes share their panoramas' metadata errors: the filter holds them as states and learns them a little."""
     offsets = drive_run.summary["panorama_offsets"]
@@ -133,6 +149,11 @@ def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path
         assert (drive_run.out_dir / name).is_file(), name
     t, position, _ = gsvloc.report.read_tum(drive_run.out_dir / "trajectory_fused.tum")
     assert len(t) == sum(math.isfinite(r.lat_deg) for r in fused)
+    # After the run, a smoothed row per fused row, with its status, and its TUM file.
+    smoothed = drive_run.of("smoothed")
+    assert [(r.frame, r.t_s, r.status) for r in smoothed] == [(r.frame, r.t_s, r.status) for r in fused]
+    t_smoothed, _, _ = gsvloc.report.read_tum(drive_run.out_dir / "trajectory_smoothed.tum")
+    assert np.array_equal(t_smoothed, t)
     # The paper's metric, from the polyline: the summary's RMSE is that of the rows.
     assert summary["sources"]["fused"]["error"]["rmse_m"] == pytest.approx(drive_run.rmse_m("fused"))
     assert summary["options"]["streetview_every"] == 5
@@ -160,6 +181,8 @@ def test_an_interrupted_run_keeps_what_it_wrote(drive_path, tmp_path, monkeypatc
         localize_sequence(drive_path, {"streetview_every": 0, "use_vo": False}, out_dir=tmp_path)
     rows = read_rows(tmp_path / "frames.csv")
     assert [int(r["frame"]) for r in rows if r["source"] == "fused"] == list(range(120))
+    # What the filter recorded up to the interruption is smoothed too.
+    assert [int(r["frame"]) for r in rows if r["source"] == "smoothed"] == list(range(120))
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["interrupted"] and summary["frames_processed"] == 120
     assert not list(tmp_path.glob(".*.tmp"))  # every atomic write completed or left nothing

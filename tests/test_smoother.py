@@ -75,6 +75,26 @@ def test_the_last_epoch_is_the_filters_and_every_epoch_is_at_least_as_certain():
         assert np.linalg.eigvalsh(epoch.covariance - state.covariance).min() > -1e-9
 
 
+def test_the_recorded_prediction_is_the_filters(monkeypatch):
+    """F P_f F^T + Q, recomputed from the compact record, is the covariance the filter updated from."""
+    seen = {}
+    updating = RtsSmoother.updating
+
+    def spy(self, ekf):
+        if self._predicted is None:
+            seen[len(self.epochs)] = ekf.covariance.copy()
+        updating(self, ekf)
+
+    monkeypatch.setattr(RtsSmoother, "updating", spy)
+    rng = np.random.default_rng(4)
+    _, smoother, _, _, _ = drive(rng, duration_s=8.0, max_panorama_states=3)  # offsets added and dropped
+    sizes = {e.covariance.shape[0] for e in smoother.epochs}
+    assert len(seen) == 8 and len(sizes) >= 2  # a fix a second
+    for k, p_p in seen.items():
+        before, epoch = smoother.epochs[k - 1], smoother.epochs[k]
+        assert np.allclose(epoch.transition.predicted_covariance(before.covariance), p_p, rtol=1e-9, atol=1e-12)
+
+
 def test_a_random_constant_is_smoothed_to_its_final_estimate_at_every_epoch():
     """A panorama's offset does not change: given every fix, its estimate is the same at every epoch."""
     rng = np.random.default_rng(1)

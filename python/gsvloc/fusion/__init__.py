@@ -29,6 +29,8 @@ Modules, in the order of the filter:
 - :mod:`~gsvloc.fusion.heading_search`: :class:`HeadingSearch`, a bank of filters at heading
   offsets for a start whose heading is beyond the EKF's linear range;
 - :mod:`~gsvloc.fusion.runner`: :class:`InsRunner` and :func:`fuse_imu_gnss` over whole logs;
+- :mod:`~gsvloc.fusion.smoother`: :class:`RtsSmoother`, the Rauch-Tung-Striebel smoother over a
+  filter's recorded epochs, for a whole recorded drive;
 - :mod:`~gsvloc.fusion.cleaning`: :func:`clean_samples`.
 
 Convention:
@@ -47,9 +49,10 @@ from gsvloc.fusion.options import InsOptions
 from gsvloc.fusion.propagation import GRAVITY_M_S2
 from gsvloc.fusion.runner import (MIN_START_SPEED_M_S, FilterEvent, FusedTrack, InsRunner, course_from_fixes,
                                   fuse_imu_gnss)
+from gsvloc.fusion.smoother import RtsSmoother, SmoothedState
 from gsvloc.fusion.update import Measurement, UpdateReport, gated_update, update_position_fix
 
 __all__ = ["CleaningReport", "FilterEvent", "FusedTrack", "GRAVITY_M_S2", "HeadingSearch", "HeadingSearchResult",
            "InsEkf", "InsOptions", "InsRunner",
-           "MIN_START_SPEED_M_S", "Measurement", "UpdateReport", "clean_samples", "cleaned_gps", "cleaned_imu", "course_from_fixes",
+           "MIN_START_SPEED_M_S", "Measurement", "RtsSmoother", "SmoothedState", "UpdateReport", "clean_samples", "cleaned_gps", "cleaned_imu", "course_from_fixes",
            "fuse_imu_gnss", "gated_update", "measurements", "state", "update_position_fix"]

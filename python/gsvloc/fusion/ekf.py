@@ -222,7 +222,7 @@ class InsEkf:
             self.panorama_offsets_m = np.vstack([self.panorama_offsets_m, np.zeros((n, PANORAMA_DIM))])
             self.panorama_used_s = [*self.panorama_used_s, *([self.t_s] * n)]
             if self.smoother is not None:
-                self.smoother.grown(PANORAMA_DIM * n)
+                self.smoother.grown(PANORAMA_DIM * n, float(sigma_m) ** 2)
         return new
 
     def _limit_panoramas(self) -> None:

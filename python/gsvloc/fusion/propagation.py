@@ -110,7 +110,7 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
         ekf.rotation = r1
         phi = transition(r_mid, r_mid @ (d_vel / dt), dt)
         if recorder is not None:
-            recorder.step(phi)
+            recorder.step(phi, q)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged covariance: the health check says so
             ekf.covariance = propagate_covariance(ekf.covariance, phi, q)
     ekf.t_s = float(t_s)

@@ -22,9 +22,11 @@ with ``ds`` the smoothed correction of the filtered nominal state, in error-stat
 coordinates (:mod:`gsvloc.fusion.state`), and ``x_f - x_p`` what the epoch's
 updates moved its nominal by (the attitude as ``log(R_f R_p^T)``).
 
-The recorder keeps three covariances per epoch, O(N n^2) memory: an epoch per
+The recorder keeps one covariance per epoch, O(N n^2) memory: an epoch per
 frame and per IMU-rate constraint update, n = 15 + 2 panorama offsets each
-(at most ``InsOptions.max_panorama_states``). One filter, one smoother: a
+(at most ``InsOptions.max_panorama_states``): 45 KB at 30 offsets. The
+prediction's ``F`` is kept as the INS block's transition and noise and where
+each panorama entry comes from, and ``P_p = F P_f F^T + Q`` is recomputed. One filter, one smoother: a
 restart (:meth:`gsvloc.fusion.InsRunner.reinitialize`) starts a new filter, and
 the heading search's bank (:mod:`gsvloc.fusion.heading_search`) is not recorded.
 """
@@ -78,14 +80,43 @@ class NominalState:
 
 
 @dataclass(frozen=True)
+class _Transition:
+    """The prediction from one epoch to the next, in a compact form of ``F`` and the process noise.
+
+    The INS block goes through ``phi`` with the noise ``q``; each panorama entry after it is
+    an entry of the epoch before (``source``, its index after DIM) or a new one (-1), with
+    the prior variance ``new_variance`` (0 for kept entries).
+    """
+
+    phi: np.ndarray  # (DIM, DIM)
+    q: np.ndarray  # (DIM, DIM)
+    source: np.ndarray  # (n - DIM,) int
+    new_variance: np.ndarray  # (n - DIM,)
+
+    def apply(self, matrix: np.ndarray) -> np.ndarray:
+        """``F @ matrix`` for a matrix with the earlier epoch's rows."""
+        out = np.zeros((DIM + len(self.source), matrix.shape[1]))
+        out[:DIM] = self.phi @ matrix[:DIM]
+        kept = self.source >= 0
+        out[DIM:][kept] = matrix[DIM + self.source[kept]]
+        return out
+
+    def predicted_covariance(self, covariance: np.ndarray) -> np.ndarray:
+        """``F P F^T + Q`` of the earlier epoch's covariance ``P``."""
+        p_p = self.apply(self.apply(covariance).T)  # F (F P)^T = F P F^T, P symmetric
+        p_p[:DIM, :DIM] += self.q
+        p_p[DIM:, DIM:] += np.diag(self.new_variance)
+        return 0.5 * (p_p + p_p.T)
+
+
+@dataclass(frozen=True)
 class _Epoch:
     filtered: NominalState
     covariance: np.ndarray  # P_f, (n, n)
     panorama_ids: tuple[str, ...]
-    # From the epoch before (None for the first): the map F (n, n_before), the predicted nominal state and P_p.
-    transition: np.ndarray | None = None
+    # From the epoch before (None for the first): the prediction, and the nominal state it predicted.
+    transition: _Transition | None = None
     predicted: NominalState | None = None
-    predicted_covariance: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -115,12 +146,21 @@ class RtsSmoother:
     prediction, structural change and accepted update to it. :meth:`mark` closes
     the current epoch and returns its index, e.g. once per camera frame after the
     frame's updates; :meth:`smooth` returns the smoothed state of every epoch.
+
+    Per epoch it keeps the filtered covariance, the nominal states and the
+    prediction's INS transition and noise (15 x 15 each): the predicted covariance
+    is recomputed from them in the backward pass.
     """
 
     def __init__(self) -> None:
         self.epochs: list[_Epoch] = []
-        self._transition: np.ndarray | None = None  # F since the last epoch, while the filter predicts
-        self._predicted: tuple[NominalState, np.ndarray] | None = None  # before the first update since
+        # While the filter predicts after an epoch: the INS transition and noise so far, and where each
+        # panorama entry comes from (-1: new) with its prior variance.
+        self._phi: np.ndarray | None = None
+        self._q = np.zeros((DIM, DIM))
+        self._source = np.zeros(0, int)
+        self._new_variance = np.zeros(0)
+        self._predicted: NominalState | None = None  # the nominal state before the first update since
 
     def attach(self, ekf) -> RtsSmoother:
         """Start recording ``ekf`` from its current state (epoch 0); returns self."""
@@ -136,30 +176,44 @@ class RtsSmoother:
         """The filter is about to predict or change its layout: an epoch that had updates closes first."""
         if self._predicted is not None:
             self._close(ekf)
-        if self._transition is None:
-            self._transition = np.eye(ekf.covariance.shape[0])
+        self._open(ekf)
 
-    def step(self, phi: np.ndarray) -> None:
-        """One IMU step with the INS transition ``phi`` (DIM, DIM); panorama offsets are constants."""
-        assert self._transition is not None
-        self._transition[:DIM] = phi @ self._transition[:DIM]
+    def _open(self, ekf) -> None:
+        if self._phi is None:
+            self._phi, self._q = np.eye(DIM), np.zeros((DIM, DIM))
+            self._source = np.arange(ekf.covariance.shape[0] - DIM)
+            self._new_variance = np.zeros(len(self._source))
 
-    def grown(self, count: int) -> None:
-        """``count`` error-state entries appended (new panorama offsets, independent of the rest)."""
-        assert self._transition is not None
-        self._transition = np.vstack([self._transition, np.zeros((count, self._transition.shape[1]))])
+    def step(self, phi: np.ndarray, q: np.ndarray) -> None:
+        """One IMU step: the INS transition ``phi`` and process noise ``q`` (DIM, DIM); offsets are constants."""
+        assert self._phi is not None
+        self._phi = phi @ self._phi
+        self._q = phi @ self._q @ phi.T + q
+
+    def inflated(self, ins_noise: np.ndarray) -> None:
+        """The INS block's covariance grew by ``ins_noise`` (DIM, DIM): a reset's inflation."""
+        assert self._phi is not None
+        self._q = self._q + ins_noise
+
+    def grown(self, count: int, variance: float) -> None:
+        """``count`` independent entries appended (new panorama offsets), each of prior ``variance``."""
+        assert self._phi is not None
+        self._source = np.concatenate([self._source, np.full(count, -1)])
+        self._new_variance = np.concatenate([self._new_variance, np.full(count, float(variance))])
 
     def selected(self, rows: np.ndarray) -> None:
-        """Only these error-state entries are kept (panorama offsets marginalised out)."""
-        assert self._transition is not None
-        self._transition = self._transition[rows]
+        """Only these error-state entries are kept (the INS block and some panorama offsets)."""
+        assert self._phi is not None
+        rows = np.asarray(rows)
+        if not np.array_equal(rows[:DIM], np.arange(DIM)):
+            raise ValueError("RtsSmoother.selected: the INS block is always kept")
+        self._source, self._new_variance = self._source[rows[DIM:] - DIM], self._new_variance[rows[DIM:] - DIM]
 
     def updating(self, ekf) -> None:
         """An accepted update is about to be applied: the first since the epoch began records the prediction."""
-        if self._transition is None:
-            self._transition = np.eye(ekf.covariance.shape[0])
+        self._open(ekf)
         if self._predicted is None:
-            self._predicted = (NominalState.of(ekf), ekf.covariance.copy())
+            self._predicted = NominalState.of(ekf)
 
     def mark(self, ekf) -> int:
         """Close the current epoch at the filter's state now; returns its index into :meth:`smooth`'s list."""
@@ -167,13 +221,13 @@ class RtsSmoother:
         return len(self.epochs) - 1
 
     def _close(self, ekf) -> None:
-        if self._transition is None:  # nothing happened since the last epoch
+        if self._phi is None:  # nothing happened since the last epoch
             return
-        predicted, p_p = self._predicted if self._predicted is not None else (NominalState.of(ekf),
-                                                                             ekf.covariance.copy())
+        predicted = self._predicted if self._predicted is not None else NominalState.of(ekf)
+        transition = _Transition(self._phi, self._q, self._source, self._new_variance)
         self.epochs.append(_Epoch(NominalState.of(ekf), ekf.covariance.copy(), tuple(ekf.panorama_ids),
-                                  self._transition, predicted, p_p))
-        self._transition, self._predicted = None, None
+                                  transition, predicted))
+        self._phi, self._predicted = None, None
 
     # ------------------------------------------------------------------ the backward pass
 
@@ -185,8 +239,9 @@ class RtsSmoother:
         """
         epochs = self.epochs if last is None else self.epochs[:last + 1]
         for k, e in enumerate(epochs):
-            matrices = [e.covariance] + ([e.predicted_covariance, e.transition] if k else [])
-            if not all(m is not None and np.all(np.isfinite(m)) for m in matrices):
+            t = e.transition
+            matrices = [e.covariance] + ([t.phi, t.q] if t is not None else [])
+            if not all(np.all(np.isfinite(m)) for m in matrices):
                 epochs = epochs[:k]
                 break
         if not epochs:
@@ -198,11 +253,11 @@ class RtsSmoother:
         for k in range(len(epochs) - 2, -1, -1):
             e, after = epochs[k], epochs[k + 1]
             assert after.transition is not None and after.predicted is not None
-            assert after.predicted_covariance is not None
-            cross = after.transition @ e.covariance  # F P_f(k): cov(x(k+1), x(k)) before the updates
-            gain = _solve(after.predicted_covariance, cross).T  # C_k
+            p_p = after.transition.predicted_covariance(e.covariance)
+            cross = after.transition.apply(e.covariance)  # F P_f(k): cov(x(k+1), x(k)) before the updates
+            gain = _solve(p_p, cross).T  # C_k
             correction = gain @ (correction + after.filtered.minus(after.predicted))
-            p_s = e.covariance + gain @ (p_s - after.predicted_covariance) @ gain.T
+            p_s = e.covariance + gain @ (p_s - p_p) @ gain.T
             p_s = 0.5 * (p_s + p_s.T)
             out.append(SmoothedState(e.filtered.plus(correction), p_s, e.panorama_ids))
         out.reverse()

@@ -26,7 +26,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from gsvloc.fusion.state import VELOCITY, inject, position_slice
+from gsvloc.fusion.state import DIM, VELOCITY, inject, position_slice
 
 
 @dataclass(frozen=True)
@@ -146,11 +146,15 @@ def update_position_fix(ekf, measurement: Measurement) -> UpdateReport:
     if limit and ekf.rejections_in_a_row.get(kind, 0) >= limit:
         # Make room for this fix (and the velocity that led astray), then update as usual.
         pos = position_slice(len(y))
+        inflation = np.zeros((DIM, DIM))
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: the health check says so
+            inflation[pos, pos] = np.outer(y, y) + c
+            inflation[VELOCITY, VELOCITY] = np.eye(3) * (float(y @ y) / 4.0 + 1.0)
         if ekf.smoother is not None:  # to the smoother, an inflation is process noise
             ekf.smoother.predicting(ekf)
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: the health check says so
-            ekf.covariance[pos, pos] += np.outer(y, y) + c
-            ekf.covariance[VELOCITY, VELOCITY] += np.eye(3) * (float(y @ y) / 4.0 + 1.0)
+            ekf.smoother.inflated(inflation)
+        with np.errstate(over="ignore", invalid="ignore"):
+            ekf.covariance[:DIM, :DIM] += inflation
         report = gated_update(ekf, measurement)
         report.reset = True
     else:
