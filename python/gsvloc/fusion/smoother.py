@@ -232,7 +232,7 @@ class RtsSmoother:
     # ------------------------------------------------------------------ the backward pass
 
     def smooth(self, last: int | None = None) -> list[SmoothedState]:
-        """The smoothed state of epochs 0 .. ``last`` (default: every closed epoch), from the measurements up to ``last``.
+        """The smoothed state of epochs 0 .. ``last`` (default: every closed epoch), given the measurements up to it.
 
         An epoch whose covariances are not finite (a filter that diverged) ends the
         interval before it.
