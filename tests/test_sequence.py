@@ -292,13 +292,18 @@ def test_comma2k19_run_folder_is_georeferenced_timed_and_agrees_with_evo(segment
     for figure in ("horizontal", "3d"):
         assert ape[figure]["rmse_m"] == pytest.approx(from_files[figure]["rmse_m"], abs=1e-6)
     assert ape["3d"]["rmse_m"] > ape["horizontal"]["rmse_m"]  # the heights add to the 3-D figure
+    smoothed = summary["sources"]["smoothed"]["ape"]["horizontal"]
+    print(f"comma2k19: horizontal APE fused {ape['horizontal']['rmse_m']:.2f} m (max {ape['horizontal']['max_m']:.2f}), "
+          f"smoothed {smoothed['rmse_m']:.2f} m (max {smoothed['max_m']:.2f})")
+    assert smoothed["rmse_m"] < ape["horizontal"]["rmse_m"]  # the fixes after each frame help it too
     assert "horizontal" in summary["error_metric"] and "ape.3d" in summary["error_metric"]
 
     # GPX: UTC on every point, from the receiver's UTC column; the GNSS track splits at the outage.
     root = ET.parse(out / "tracks.gpx").getroot()
     tracks = {t.findtext(GPX + "name"): t.findall(GPX + "trkseg") for t in root.findall(GPX + "trk")}
-    assert set(tracks) == {"ground_truth", "gps", "fused"}
+    assert set(tracks) == {"ground_truth", "gps", "fused", "smoothed"}
     assert [len(s) for s in tracks["fused"]] == [len(fused)] and len(tracks["ground_truth"]) == 1
+    assert [len(s) for s in tracks["smoothed"]] == [len(fused)]
     gps_segments = tracks["gps"]
     assert len(gps_segments) == 2
 
