@@ -108,3 +108,31 @@ def test_the_heading_search_takes_its_fixes_as_independent():
                                             options=InsOptions(init_heading_sigma_deg=10.0)))
     fix(bank, np.zeros(3), np.zeros((2, 2)), rng)
     assert all(h.covariance.shape == (DIM, DIM) and not h.panorama_ids for h in bank.hypotheses)
+
+
+@pytest.mark.parametrize("solver_sigma", [None, 2.0 * SIGMA_M])
+def test_a_solver_prior_wider_than_the_metadata_error_is_taken_out_of_the_noise(solver_sigma):
+    """The bundle's covariance holds J s^2 J^T of its own prior on the panoramas (s = 1 m, wider than the
+    metadata's error): the filter takes that out, not its own prior's part, and is consistent."""
+    rng = np.random.default_rng(5)
+    s = 2.0 * SIGMA_M  # the solver's prior; the metadata errs by SIGMA_M
+    nees, nis = [], []
+    for _ in range(200):
+        ekf = at_rest()
+        offsets = rng.normal(0.0, SIGMA_M, (2, 2))
+        for _ in range(20):
+            z = sum(j[:, :2] @ b for j, b in zip(J, offsets)) + rng.normal(0.0, NOISE_M, 3)
+            cov = sum(s ** 2 * j @ j.T for j in J) + np.eye(3) * NOISE_M ** 2
+            nis.append(ekf.update_streetview(z, np.eye(3), cov, np.eye(3), np.zeros(3), use_altitude=False,
+                                             panoramas=tuple(zip("ab", J)), pano_sigma_m=SIGMA_M,
+                                             fix_pano_sigma_m=solver_sigma).nis)
+        e = ekf.position_m[:2]
+        nees.append(e @ np.linalg.solve(ekf.covariance[3:5, 3:5], e))
+    print(f"solver sigma {solver_sigma}: NIS {np.mean(nis):.2f}, NEES {np.mean(nees):.2f} (2 dof)")
+    if solver_sigma is None:  # the solver's part left in the noise: the innovations are far inside it
+        assert float(np.mean(nis)) < 0.5
+    else:
+        assert 1.8 < float(np.mean(nis)) < 2.2 and 1.6 < float(np.mean(nees)) < 2.5
+    with pytest.raises(ValueError, match="fix_pano_sigma_m"):
+        ekf.update_streetview(np.zeros(3), np.eye(3), np.eye(3), np.eye(3), np.zeros(3), use_altitude=False,
+                              panoramas=(("a", J[0]),), pano_sigma_m=SIGMA_M, fix_pano_sigma_m=float("nan"))

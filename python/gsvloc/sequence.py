@@ -94,7 +94,8 @@ class SequenceOptions(Options):
     streetview_correlation_m: float = 0.0
     # The 1-sigma per axis of a panorama's metadata centre, as the filter's prior on that panorama's offset
     # state (InsOptions.max_panorama_states): the error that every fix through it shares. The bundle's own prior
-    # (localize.bundle.pano_position_sigma_m, 1 m) is wider on purpose: a solver's robust prior.
+    # (localize.bundle.pano_position_sigma_m, 1 m) is wider on purpose: a solver's robust prior. A fix's
+    # covariance holds that prior's part, J (1 m)^2 J^T per panorama; the filter takes it out and puts in its own.
     streetview_pano_sigma_m: float = 0.5
     prior_min_sigma_m: float = 2.0  # the prior given to localize_frame is at least this uncertain
     start_from_streetview: bool = True  # before the course gives a heading, start from a street-view heading search
@@ -464,7 +465,8 @@ class _Sequence:
         report = ekf.update_streetview(cam_sv, result.enu_from_cam, cov, drive.cam_from_device, drive.cam_in_device,
                                        use_altitude=has_alt, heading_sigma_deg=options.streetview_heading_sigma_deg,
                                        track_gates=options.streetview_track_gates, inflation=inflation,
-                                       panoramas=used, pano_sigma_m=options.streetview_pano_sigma_m)
+                                       panoramas=used, pano_sigma_m=options.streetview_pano_sigma_m,
+                                       fix_pano_sigma_m=options.localize.bundle.pano_position_sigma_m)
         if report.accepted:
             self.last_fix_m = ekf.position_m.copy()
         self.poses["streetview"].append((t, cam_sv.copy(), quat_wxyz_from_rotation(result.enu_from_cam)))

@@ -254,7 +254,8 @@ class InsEkf:
     def update_streetview(self, camera_enu, enu_from_cam, covariance_m2, cam_from_device, cam_in_device, *,
                           use_altitude: bool = True, heading_sigma_deg: float = 0.0,
                           track_gates: bool = False, inflation: float = 1.0,
-                          panoramas=(), pano_sigma_m: float = 0.0) -> UpdateReport:
+                          panoramas=(), pano_sigma_m: float = 0.0,
+                          fix_pano_sigma_m: float | None = None) -> UpdateReport:
         """A street-view fix of the camera: the device's position and, once that is accepted, its heading.
 
         Fixes that share a panorama share its metadata error: with ``panoramas`` (and
@@ -280,10 +281,14 @@ class InsEkf:
             panoramas: (pano_id, (3, 3) d centre / d that panorama's metadata centre) of each
                 panorama the fix used (:attr:`gsvloc.FrameResult.pano_center_sensitivity`).
             pano_sigma_m: the panoramas' metadata 1-sigma per axis: the prior of a new offset state.
+            fix_pano_sigma_m: the 1-sigma per axis of the prior on the panoramas' centres in the
+                solver that gave ``covariance_m2`` (its part, ``J s^2 J^T`` each, is taken out of the
+                fix's noise; :func:`gsvloc.fusion.measurements.streetview_position`), or None:
+                ``pano_sigma_m``.
 
         Raises:
             ValueError: a sensitivity that is not a finite (3, 3), a panorama named twice, or
-                panoramas without a finite positive ``pano_sigma_m``.
+                panoramas without a finite positive ``pano_sigma_m`` (or ``fix_pano_sigma_m``).
 
         Returns:
             The report of the position update.
@@ -301,11 +306,15 @@ class InsEkf:
         if used and not (math.isfinite(pano_sigma_m) and pano_sigma_m > 0):
             raise ValueError(f"InsEkf.update_streetview: pano_sigma_m must be finite and > 0 with panoramas "
                              f"(got {pano_sigma_m!r})")
+        if used and fix_pano_sigma_m is not None and not (math.isfinite(fix_pano_sigma_m) and fix_pano_sigma_m > 0):
+            raise ValueError(f"InsEkf.update_streetview: fix_pano_sigma_m must be None or finite and > 0 "
+                             f"(got {fix_pano_sigma_m!r})")
         used = used[:self.options.max_panorama_states]
         added = self._add_panoramas([p for p, _ in used], pano_sigma_m)
         offsets = [(self.panorama_ids.index(p), j) for p, j in used]
         report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude, track_gates,
-                                                              inflation, offsets, pano_sigma_m), position_fix=True)
+                                                              inflation, offsets, pano_sigma_m, fix_pano_sigma_m),
+                             position_fix=True)
         if report.accepted:
             for p, _ in used:
                 self.panorama_used_s[self.panorama_ids.index(p)] = self.t_s

@@ -210,7 +210,7 @@ MIN_NOISE_M2 = 1e-6  # the smallest variance left of a fix's covariance once its
 
 def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, use_altitude: bool,
                         track_gates: bool = False, inflation: float = 1.0, panoramas=(),
-                        pano_sigma_m: float = 0.0) -> Measurement:
+                        pano_sigma_m: float = 0.0, fix_pano_sigma_m: float | None = None) -> Measurement:
     """A street-view fix of the device's position: 3D, or east/north only when the fix has no altitude.
 
     With ``track_gates`` the fix is also gated along and across the track
@@ -221,11 +221,15 @@ def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, 
 
     ``panoramas``: (i, (3, 3) J) of each panorama offset in the state that the fix
     depends on (i: its index in ``ekf.panorama_ids``; J: d centre / d metadata
-    centre, whose east/north columns enter ``H`` at :func:`panorama_slice` (i)). The prediction adds ``J b`` of the offsets' estimates, and
-    the noise keeps what of ``covariance_m2`` their prior (``pano_sigma_m`` per axis)
-    does not explain: ``C - sum_i J_i sigma^2 J_i^T`` (eigenvalues floored at
-    :data:`MIN_NOISE_M2`). On a panorama's first fix, the innovation covariance is
-    then the one without the offsets.
+    centre, whose east/north columns enter ``H`` at :func:`panorama_slice` (i)). The
+    prediction adds ``J b`` of the offsets' estimates, and the noise keeps what of
+    ``covariance_m2`` the solver's own prior on the panoramas did not put there:
+    ``C - sum_i J_i s^2 J_i^T`` (eigenvalues floored at :data:`MIN_NOISE_M2`), ``s``
+    that prior's 1-sigma per axis (``fix_pano_sigma_m``; None: ``pano_sigma_m``, the
+    offsets' prior in the filter). With ``s`` = ``pano_sigma_m``, a panorama's first
+    fix has the innovation covariance it would have without the offsets; a solver
+    whose prior is wider than the metadata's error gives a covariance that is too
+    large by ``J (s^2 - pano_sigma_m^2) J^T``, and this takes that out.
     """
     n = 3 if use_altitude else 2
     m = position(ekf, device_enu[:n], covariance_m2[:n, :n], "streetview")
@@ -234,12 +238,13 @@ def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, 
         jacobian = np.zeros((n, ekf.covariance.shape[0]))
         jacobian[:, :DIM] = m.jacobian
         explained = np.zeros((n, n))
+        solver_sigma = pano_sigma_m if fix_pano_sigma_m is None else float(fix_pano_sigma_m)
         residual = residual.copy()
         for i, j in panoramas:
             jh = np.asarray(j, float)[:n, :PANORAMA_DIM]
             jacobian[:, panorama_slice(i)] = jh
             residual -= jh @ ekf.panorama_offsets_m[i]
-            explained += pano_sigma_m ** 2 * (jh @ jh.T)
+            explained += solver_sigma ** 2 * (jh @ jh.T)
         w, v = np.linalg.eigh(0.5 * ((noise - explained) + (noise - explained).T))
         noise = (v * np.maximum(w, MIN_NOISE_M2)) @ v.T
     gates: tuple = ()
