@@ -26,9 +26,10 @@ The recorder keeps one covariance per epoch, O(N n^2) memory: an epoch per
 frame and per IMU-rate constraint update, n = 15 + 2 panorama offsets each
 (at most ``InsOptions.max_panorama_states``): 45 KB at 30 offsets. The
 prediction's ``F`` is kept as the INS block's transition and noise and where
-each panorama entry comes from, and ``P_p = F P_f F^T + Q`` is recomputed. One filter, one smoother: a
-restart (:meth:`gsvloc.fusion.InsRunner.reinitialize`) starts a new filter, and
-the heading search's bank (:mod:`gsvloc.fusion.heading_search`) is not recorded.
+each panorama entry comes from, and ``P_p = F P_f F^T + Q`` is recomputed.
+One filter, one smoother: a restart (:meth:`gsvloc.fusion.InsRunner.reinitialize`)
+starts a new filter, and the heading search's bank
+(:mod:`gsvloc.fusion.heading_search`) is not recorded.
 """
 
 from __future__ import annotations
