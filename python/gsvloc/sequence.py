@@ -283,7 +283,11 @@ class _Sequence:
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The filter's camera centre (ENU) and enu_from_cam."""
         ekf = self.live.ekf
-        return ekf.position_m + ekf.rotation @ self.drive.cam_in_device, ekf.rotation @ self.drive.cam_from_device.T
+        return self.camera_of(ekf.position_m, ekf.rotation)
+
+    def camera_of(self, device_enu: np.ndarray, enu_from_device: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The camera centre (ENU) and enu_from_cam of a device pose, through the drive's camera mount."""
+        return device_enu + enu_from_device @ self.drive.cam_in_device, enu_from_device @ self.drive.cam_from_device.T
 
     def frame(self, i: int) -> None:
         drive, options = self.drive, self.options
@@ -556,7 +560,7 @@ class _Sequence:
         for k, smoother in enumerate(self.smoothers):
             marked = [mark[1] for _, mark in self.fused_rows if mark is not None and mark[0] == k]
             states.append(smoother.smooth(last=max(marked)) if marked else [])
-        drive, smoothed, copied = self.drive, 0, 0
+        smoothed, copied = 0, 0
         for row, mark in self.fused_rows:
             state = None
             if mark is not None and mark[1] < len(states[mark[0]]) and finite_state(states[mark[0]][mark[1]]):
@@ -568,9 +572,7 @@ class _Sequence:
                 self.emit(dataclasses.replace(row, source="smoothed",
                                               message="; ".join(m for m in (row.message, why if used else "") if m)))
                 continue
-            s = state.state
-            cam = s.position_m + s.rotation @ drive.cam_in_device
-            enu_from_cam = s.rotation @ drive.cam_from_device.T
+            cam, enu_from_cam = self.camera_of(state.state.position_m, state.state.rotation)
             cov = state.position_covariance
             self.note_nees("smoothed", row.t_s, cam, cov)
             self.emit(self.geodetic_row(row.frame, row.t_s, "smoothed", row.status, cam,
