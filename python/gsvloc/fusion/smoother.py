@@ -34,19 +34,20 @@ starts a new filter, and the heading search's bank
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, PANORAMA_DIM, POSITION, VELOCITY,
+from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY, inject,
                                  position_covariance)
-from gsvloc.geometry import exp_so3, log_so3, nearest_rotation
+from gsvloc.geometry import log_so3
 
 
-@dataclass(frozen=True)
+@dataclass
 class NominalState:
-    """A filter's nominal state at one instant (arrays copied)."""
+    """A filter's nominal state at one instant (arrays copied; :func:`gsvloc.fusion.state.inject` applies to it)."""
 
     t_s: float
     rotation: np.ndarray  # (3, 3) enu_from_body
@@ -73,11 +74,10 @@ class NominalState:
         return d
 
     def plus(self, dx: np.ndarray) -> NominalState:
-        """This state corrected by the error-state vector ``dx`` (as :func:`gsvloc.fusion.state.inject` does)."""
-        return NominalState(self.t_s, nearest_rotation(exp_so3(dx[ATTITUDE]) @ self.rotation),
-                            self.position_m + dx[POSITION], self.velocity_m_s + dx[VELOCITY],
-                            self.gyro_bias_rad_s + dx[GYRO_BIAS], self.accel_bias_m_s2 + dx[ACCEL_BIAS],
-                            self.panorama_offsets_m + dx[DIM:].reshape(-1, PANORAMA_DIM))
+        """This state corrected by the error-state vector ``dx`` (:func:`gsvloc.fusion.state.inject`)."""
+        out = dataclasses.replace(self)
+        inject(out, dx)
+        return out
 
 
 @dataclass(frozen=True)
