@@ -10,7 +10,8 @@ import pytest
 import gsvloc
 from gsvloc import fusion
 from gsvloc.fusion import heading_search
-from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, ATTITUDE_UP, DIM, GYRO_BIAS, POSITION, VELOCITY, heading_sigma_deg
+from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, ATTITUDE_UP, GYRO_BIAS, POSITION, VELOCITY, VO_SCALE,
+                                 heading_sigma_deg)
 from gsvloc.geometry import exp_so3, heading_deg_of
 
 from conftest import SHARED_DATA, shared_file
@@ -106,6 +107,57 @@ def test_turning_at_constant_speed_is_integrated():
     expected = radius * np.array([1.0 - math.cos(angle), math.sin(angle)])
     assert np.linalg.norm(ekf.position_m[:2] - expected) < 0.05
     assert heading_deg_of(ekf.rotation) == pytest.approx(math.degrees(angle) % 360.0, abs=0.01)
+
+
+def _straight_drive_with_scaled_vo(scale_error: float, vo_scale_sigma: float, seed: int = 0):
+    """60 s north at 10 m/s: VO velocities ``1 + scale_error`` times the truth (10 Hz, white noise 0.1 m/s), position
+    fixes of 0.5 m each second for 50 s, then 10 s of VO alone. The scale error is a random constant (its
+    correlation distance 100 km). Returns the filter and the along-track drift of those last 10 s."""
+    rng = np.random.default_rng(seed)
+    rate, speed = 100.0, 10.0
+    options = fusion.InsOptions(vo_scale_sigma=vo_scale_sigma, vo_scale_correlation_m=1e5, nonholonomic_sigma_m_s=0.0)
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.array([0.0, speed, 0.0]), 0.0, options=options)
+    still = np.array([0.0, 0.0, -fusion.GRAVITY_M_S2])
+    error_at_last_fix = math.nan
+    for k in range(1, int(60 * rate) + 1):
+        t = k / rate
+        ekf.predict(t, np.zeros(3), np.zeros(3), still, still)
+        if k % 10 == 0:
+            vo = (1.0 + scale_error) * np.array([speed, 0.0, 0.0]) + rng.normal(0.0, 0.1, 3)
+            ekf.update_vo_velocity(vo, 0.1, 0.0)
+        if k % 100 == 0 and t <= 50.0:
+            ekf.update_position(np.array([0.0, speed * t, 0.0]) + rng.normal(0.0, 0.5, 3), np.eye(3) * 0.25)
+            error_at_last_fix = ekf.position_m[1] - speed * t
+    return ekf, abs(ekf.position_m[1] - speed * 60.0 - error_at_last_fix)
+
+
+def test_a_vo_scale_error_is_estimated_and_does_not_drag_the_dead_reckoning():
+    # VO 2 % too fast (the AR poses' scale error): with the scale in the state, it is estimated from the fixes,
+    # and 100 m on VO alone drift by less than 0.3 m; without it (a sigma of 1e-6) the filter believes VO and
+    # drifts by about 2 m.
+    ekf, drift = _straight_drive_with_scaled_vo(0.02, vo_scale_sigma=0.02)
+    scale_sigma = math.sqrt(ekf.covariance[VO_SCALE, VO_SCALE][0, 0])
+    assert scale_sigma < 0.003 and abs(ekf.vo_scale - 0.02) < 3 * scale_sigma, (ekf.vo_scale, scale_sigma)
+    assert abs(ekf.velocity_m_s[1] - 10.0) < 0.05 and drift < 0.3, (ekf.velocity_m_s, drift)
+    unmodelled, unmodelled_drift = _straight_drive_with_scaled_vo(0.02, vo_scale_sigma=1e-6)
+    assert abs(unmodelled.vo_scale) < 1e-4
+    assert abs(unmodelled.velocity_m_s[1] - 10.0) > 0.1 and unmodelled_drift > 1.5, \
+        (unmodelled.velocity_m_s, unmodelled_drift)
+    # With no scale error, the state stays near zero and costs nothing.
+    exact, exact_drift = _straight_drive_with_scaled_vo(0.0, vo_scale_sigma=0.02)
+    assert abs(exact.vo_scale) < 3 * math.sqrt(exact.covariance[VO_SCALE, VO_SCALE][0, 0]) and exact_drift < 0.3
+
+
+def test_the_vo_scale_error_is_a_gauss_markov_process_in_distance():
+    # Without VO, its variance stays at the prior's, and its estimate decays by exp(-d / L).
+    options = fusion.InsOptions(vo_scale_sigma=0.02, vo_scale_correlation_m=100.0)
+    ekf = fusion.InsEkf.start(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]), 90.0, options=options)
+    ekf.vo_scale = 0.03
+    still = np.array([0.0, 0.0, -fusion.GRAVITY_M_S2])
+    for k in range(1, 1001):  # 10 s at 10 m/s: 100 m
+        ekf.predict(k / 100.0, np.zeros(3), np.zeros(3), still, still)
+    assert ekf.vo_scale == pytest.approx(0.03 * math.exp(-1.0), rel=1e-6)
+    assert ekf.covariance[VO_SCALE, VO_SCALE][0, 0] == pytest.approx(0.02 ** 2, rel=1e-6)
 
 
 def test_gating_rejects_an_outlier_fix_and_reports_it():
@@ -208,6 +260,8 @@ def test_raw_logs_with_nan_duplicate_and_out_of_order_rows_are_cleaned(segment):
 
 
 NAVIGATION = slice(ATTITUDE.start, VELOCITY.stop)  # attitude, position and velocity
+# The strapdown states: all but the VO scale error, which a drive without VO leaves at its prior
+STRAPDOWN = slice(ATTITUDE.start, ACCEL_BIAS.stop)
 
 
 def _log_so3(r: np.ndarray) -> np.ndarray:
@@ -218,7 +272,7 @@ def _log_so3(r: np.ndarray) -> np.ndarray:
 
 
 def _monte_carlo_nees(init_heading_sigma_deg: float, search: bool, runs: int = 10) -> np.ndarray:
-    """(epochs, 5) NEES of attitude, position, velocity, navigation and full state at each GNSS update, run mean.
+    """(epochs, 5) NEES of attitude, position, velocity, navigation and strapdown state at each GNSS update, run mean.
 
     Simulated drives with the filter's noise model equal to the simulator's; each run's start error
     is drawn from the start covariance. ``search``: the filter is a :class:`fusion.HeadingSearch`
@@ -250,7 +304,8 @@ def _monte_carlo_nees(init_heading_sigma_deg: float, search: bool, runs: int = 1
         truth = drive.state_at(imu.t_s)
         rotation = trajectory.enu_from_body(truth.heading_deg)
         p0 = fusion.InsEkf.start(0.0, np.zeros(3), np.zeros(3), 0.0, options=options).covariance
-        dx = rng.multivariate_normal(np.zeros(DIM), p0)  # the start's error, drawn from its covariance
+        # the start's error, drawn from its covariance
+        dx = rng.multivariate_normal(np.zeros(STRAPDOWN.stop), p0[STRAPDOWN, STRAPDOWN])
         ekf = fusion.InsEkf(options, float(imu.t_s[0]), exp_so3(-dx[ATTITUDE]) @ rotation[0],
                             truth.position_enu[0] - dx[POSITION], truth.velocity_enu[0] - dx[VELOCITY],
                             imu_truth.gyro_bias_rad_s[0] - dx[GYRO_BIAS], imu_truth.accel_bias_m_s2[0] - dx[ACCEL_BIAS],
@@ -271,7 +326,7 @@ def _monte_carlo_nees(init_heading_sigma_deg: float, search: bool, runs: int = 1
                 c = ekf.covariance
                 run.append([e[b] @ np.linalg.solve(c[b, b], e[b]) for b in (ATTITUDE, POSITION, VELOCITY)]
                            + [e[NAVIGATION] @ np.linalg.solve(c[NAVIGATION, NAVIGATION], e[NAVIGATION]),
-                              e @ np.linalg.solve(c, e)])
+                              e @ np.linalg.solve(c[STRAPDOWN, STRAPDOWN], e)])
         if search:
             assert ekf.result is not None, "the heading search never collapsed"
         nees.append(np.array(run))
@@ -334,6 +389,7 @@ def test_predicting_hypotheses_together_equals_predicting_each():
     for heading in (0.0, 40.0, 200.0):
         ekf = fusion.InsEkf.start(0.0, rng.normal(size=3), rng.normal(size=3), heading)
         ekf.gyro_bias_rad_s, ekf.accel_bias_m_s2 = rng.normal(0.0, 1e-3, 3), rng.normal(0.0, 0.05, 3)
+        ekf.vo_scale = float(rng.normal(0.0, 0.02))
         filters.append(ekf)
     alone = [heading_search._copy_filter(f) for f in filters]
     t, used = 0.0, []
@@ -349,7 +405,7 @@ def test_predicting_hypotheses_together_equals_predicting_each():
     assert used.count(False) == 1
     for together, f in zip(filters, alone):
         assert together.t_s == f.t_s and together.num_imu_refused == f.num_imu_refused == 1
-        for name in ("rotation", "position_m", "velocity_m_s", "covariance"):
+        for name in ("rotation", "position_m", "velocity_m_s", "vo_scale", "covariance"):
             np.testing.assert_allclose(getattr(together, name), getattr(f, name), rtol=1e-10, atol=1e-10,
                                        err_msg=name)
 

@@ -77,7 +77,8 @@ class SequenceOptions(Options):
     gps_outage_s: tuple[float, float] | None = None  # (t0, t1) s from the drive's start (Drive.t_start_s): no GNSS
     max_frames: int = 0  # process at most this many frames; 0: all
     vo_sigma_m_s: float = 0.3  # 1-sigma of each axis of a VO velocity
-    vo_sigma_fraction: float = 0.05  # plus this fraction of the speed (AR scale error)
+    # plus this fraction of the speed: VO's white noise (the AR scale's drift is a state: InsOptions.vo_scale_sigma)
+    vo_sigma_fraction: float = 0.05
     vo_max_angle_deg: float = 15.0  # a VO step further than this from the device's forward axis is implausible
     standstill_speed_m_s: float = 0.3  # VO "no_motion" and the AR poses slower than this: a standstill
     zero_velocity_sigma_m_s: float = 0.05  # its zero-velocity update's sigma (at least the AR speed); 0: none

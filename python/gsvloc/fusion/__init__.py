@@ -3,9 +3,10 @@
 The nominal state is ``enu_from_body`` (kept as a rotation matrix; quaternion
 w, x, y, z on request), position and velocity in a local ENU frame, and gyroscope
 and accelerometer biases (the paper's [q0 q1 q2 q3 pN pE vN vE] plus the
-vertical channel and the biases). The error state is 15-dimensional: ENU
-attitude error (rad), position (m), velocity (m/s), gyro bias (rad/s), accel
-bias (m/s^2), with ``R_true = Exp(dtheta) R_est``.
+vertical channel and the biases), and the scale error of VO velocities. The
+error state is 16-dimensional: ENU attitude error (rad), position (m), velocity
+(m/s), gyro bias (rad/s), accel bias (m/s^2) and the VO scale error, with
+``R_true = Exp(dtheta) R_est``.
 
 Prediction runs at IMU rate from trapezoidal delta-angles and delta-velocities
 of consecutive samples. Every update is gated by its Mahalanobis distance

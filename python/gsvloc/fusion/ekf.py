@@ -38,8 +38,9 @@ class InsEkf:
         rotation: (3, 3) enu_from_body.
         position_m, velocity_m_s: (3,) ENU.
         gyro_bias_rad_s, accel_bias_m_s2: (3,) body-frame biases.
+        vo_scale: the scale error of VO velocities: they are ``1 + vo_scale`` times the true ones.
         covariance: (N, N) error-state covariance, laid out as :mod:`gsvloc.fusion.state` says:
-            the 15 INS errors, then 2 per panorama offset (N = 15 + 2 len(panorama_ids)).
+            the 16 INS errors, then 2 per panorama offset (N = 16 + 2 len(panorama_ids)).
         panorama_ids: the street-view panoramas whose metadata error the state holds, in
             the covariance's order (:meth:`update_streetview`).
         panorama_offsets_m: (len(panorama_ids), 2) their estimated metadata errors, east
@@ -67,6 +68,7 @@ class InsEkf:
     panorama_used_s: list[float] = field(default_factory=list)  # when each last entered an update
     # The last estimate (offset, (2, 2) covariance) of each panorama that has left the state.
     panorama_history: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    vo_scale: float = 0.0
     smoother: RtsSmoother | None = field(default=None, repr=False, compare=False)
 
     @classmethod
@@ -180,7 +182,8 @@ class InsEkf:
         return self.update(measurements.zero_velocity(self, sigma_m_s))
 
     def update_vo_velocity(self, velocity_device_m_s, sigma_m_s: float, sigma_fraction: float) -> UpdateReport:
-        """A VO velocity in device axes (:func:`gsvloc.fusion.measurements.vo_device_velocity`)."""
+        """A VO velocity in device axes (:func:`gsvloc.fusion.measurements.vo_device_velocity`); its scale error is
+        the state's ``vo_scale``."""
         return self.update(measurements.vo_velocity(self, velocity_device_m_s, sigma_m_s, sigma_fraction))
 
     # ------------------------------------------------------------------ panorama offsets

@@ -36,8 +36,8 @@ import numpy as np
 from gsvloc.fusion.ekf import InsEkf
 from gsvloc.fusion.health import plausible_imu_sample
 from gsvloc.fusion.options import HEADING_SEARCH_SIGMA_FRACTION, InsOptions
-from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, ATTITUDE_UP, DIM, GYRO_BIAS, POSITION, VELOCITY,
-                                 heading_sigma_deg)
+from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, ATTITUDE_UP, DIM, GYRO_BIAS, POSITION, VELOCITY, VO_SCALE,
+                                 heading_sigma_deg, scale_decay)
 from gsvloc.fusion.propagation import GRAVITY_M_S2, process_noise
 from gsvloc.fusion.update import Measurement, UpdateReport
 from gsvloc.geometry import exp_so3, heading_deg_of, log_so3, nearest_rotation, skew
@@ -103,6 +103,7 @@ def state_differences(filters: list[InsEkf], reference: InsEkf) -> np.ndarray:
     for block, name in ((POSITION, "position_m"), (VELOCITY, "velocity_m_s"), (GYRO_BIAS, "gyro_bias_rad_s"),
                         (ACCEL_BIAS, "accel_bias_m_s2")):
         d[:, block] = np.stack([getattr(f, name) for f in filters]) - getattr(reference, name)
+    d[:, VO_SCALE.start] = np.array([f.vo_scale for f in filters]) - reference.vo_scale
     return d
 
 
@@ -138,6 +139,7 @@ def predict_together(filters: list[InsEkf], t_s: float, gyro_a, gyro_b, accel_a,
     velocity = np.stack([f.velocity_m_s for f in filters])
     gyro_bias = np.stack([f.gyro_bias_rad_s for f in filters])
     accel_bias = np.stack([f.accel_bias_m_s2 for f in filters])
+    scale = np.array([f.vo_scale for f in filters])
     alone = not (math.isfinite(dt_total) and dt_total > 0.0 and all(f.t_s == first.t_s for f in filters)
                  and plausible_imu_sample(options, wa, fa) and plausible_imu_sample(options, wb, fb))
     if not alone:
@@ -145,25 +147,32 @@ def predict_together(filters: list[InsEkf], t_s: float, gyro_a, gyro_b, accel_a,
         dt = dt_total / steps
         d_theta = 0.5 * (wa + wb) * dt - gyro_bias * dt  # (K, 3), the same at every step
         d_vel = 0.5 * (fa + fb) * dt - accel_bias * dt
-        alone = not all(np.all(np.isfinite(v)) for v in (rotation, position, velocity, d_theta, d_vel))
+        alone = not all(np.all(np.isfinite(v)) for v in (rotation, position, velocity, scale, d_theta, d_vel))
     if alone:
         return [f.predict(t_s, gyro_a, gyro_b, accel_a, accel_b) for f in filters][0]
     covariance = np.stack([f.covariance for f in filters])
-    q = process_noise(options, dt)
+    q = np.repeat(process_noise(options, dt)[None], len(filters), axis=0)
     g = np.array([0.0, 0.0, -GRAVITY_M_S2])
     step, half_step = exp_so3(d_theta), exp_so3(0.5 * d_theta)
     for _ in range(steps):
         r_mid = rotation @ half_step
         v1 = velocity + np.einsum("kij,kj->ki", r_mid, d_vel) + g * dt
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged velocity: the health check says so
+            decay, q_scale = scale_decay(options, np.linalg.norm(0.5 * (velocity + v1), axis=1) * dt)
+        finite = np.isfinite(decay)
+        decay, q[:, VO_SCALE.start, VO_SCALE.start] = np.where(finite, decay, 1.0), np.where(finite, q_scale, 0.0)
         position = position + 0.5 * (velocity + v1) * dt
         velocity = v1
+        scale = decay * scale
         rotation = nearest_rotation(rotation @ step)
         phi = _transitions(r_mid, np.einsum("kij,kj->ki", r_mid, d_vel / dt), dt)
+        phi[:, VO_SCALE.start, VO_SCALE.start] = decay
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged covariance: the health check says so
             covariance = phi @ covariance @ np.swapaxes(phi, 1, 2) + q
             covariance = 0.5 * (covariance + np.swapaxes(covariance, 1, 2))
     for i, f in enumerate(filters):
         f.rotation, f.position_m, f.velocity_m_s, f.covariance = rotation[i], position[i], velocity[i], covariance[i]
+        f.vo_scale = float(scale[i])
         f.t_s = float(t_s)
     return True
 
@@ -442,6 +451,7 @@ class HeadingSearch:
     velocity_m_s = _of_best("velocity_m_s")
     gyro_bias_rad_s = _of_best("gyro_bias_rad_s")
     accel_bias_m_s2 = _of_best("accel_bias_m_s2")
+    vo_scale = _of_best("vo_scale")
 
     @property
     def covariance(self) -> np.ndarray:

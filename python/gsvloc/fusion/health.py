@@ -55,7 +55,7 @@ def divergence(ekf) -> str:
         The first failed check in words, with the value found, or "".
     """
     options = ekf.options
-    for name in ("rotation", "position_m", "velocity_m_s", "gyro_bias_rad_s", "accel_bias_m_s2"):
+    for name in ("rotation", "position_m", "velocity_m_s", "gyro_bias_rad_s", "accel_bias_m_s2", "vo_scale"):
         if not np.all(np.isfinite(getattr(ekf, name))):
             return f"the state's {name} is not finite"
     p = ekf.covariance

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from gsvloc.fusion.state import ATTITUDE, DIM, PANORAMA_DIM, VELOCITY, panorama_slice, position_slice
+from gsvloc.fusion.state import ATTITUDE, DIM, PANORAMA_DIM, VELOCITY, VO_SCALE, panorama_slice, position_slice
 from gsvloc.fusion.update import Measurement
 from gsvloc.geometry import exp_so3, heading_deg_of, log_so3, skew
 
@@ -144,9 +144,20 @@ def forward_angle_deg(velocity_body_m_s: np.ndarray) -> float:
 
 
 def vo_velocity(ekf, velocity_device_m_s: np.ndarray, sigma_m_s: float, sigma_fraction: float) -> Measurement:
-    """A VO velocity in device axes; each axis' sigma is ``hypot(sigma_m_s, sigma_fraction * speed)``."""
-    speed_m_s = float(np.linalg.norm(velocity_device_m_s))
-    return body_velocity(ekf, velocity_device_m_s, math.hypot(sigma_m_s, sigma_fraction * speed_m_s), "vo")
+    """A VO velocity in device axes, ``z = (1 + scale) R^T v``, the scale error a state (``ekf.vo_scale``).
+
+    Each axis' sigma is ``hypot(sigma_m_s, sigma_fraction * speed)``: the white part of the
+    VO velocity's error, its scale drift being the state's.
+    """
+    z = np.asarray(velocity_device_m_s, float)
+    speed_m_s = float(np.linalg.norm(z))
+    m = body_velocity(ekf, z, math.hypot(sigma_m_s, sigma_fraction * speed_m_s), "vo")
+    rows = np.isfinite(z)
+    gain = 1.0 + ekf.vo_scale
+    predicted = (ekf.rotation.T @ ekf.velocity_m_s)[rows]
+    h = m.jacobian * gain
+    h[:, VO_SCALE] = predicted[:, None]
+    return Measurement("vo", z[rows] - gain * predicted, h, m.noise)
 
 
 # ------------------------------------------------------------------ street-view fixes

@@ -35,6 +35,10 @@ class InsOptions(Options):
     vertical_sigma_factor: float = 3.0  # GNSS vertical sigma = this times the horizontal accuracy
     nonholonomic_sigma_m_s: float = 0.3  # lateral and vertical body velocity of a car; 0 disables the constraint
     speed_sigma_m_s: float = 0.5  # vehicle speed (CAN) sigma (wheel-speed scale errors included)
+    # The scale error of VO velocities (state.VO_SCALE): the AR poses that scale VO drift by about 1 % of the
+    # distance travelled, correlated over tens of metres; a first-order Gauss-Markov process in distance
+    vo_scale_sigma: float = 0.01  # its stationary 1-sigma (a fraction of the speed)
+    vo_scale_correlation_m: float = 100.0  # m, the distance over which it decorrelates
     max_update_rate_hz: float = 5.0  # speed and constraint updates at most this often: their errors are correlated
     gate_probability: float = 0.999  # chi-square quantile of the gate; 1 disables gating
     max_rejections: int = 3  # after this many position fixes of one kind rejected with no position fix of any
@@ -71,7 +75,8 @@ class InsOptions(Options):
         for name in ("gyro_noise_rad_s_sqrt_hz", "accel_noise_m_s2_sqrt_hz", "gyro_bias_walk_rad_s2_sqrt_hz",
                      "accel_bias_walk_m_s3_sqrt_hz", "init_attitude_sigma_deg", "init_heading_sigma_deg",
                      "init_position_sigma_m", "init_velocity_sigma_m_s", "init_gyro_bias_sigma_rad_s",
-                     "init_accel_bias_sigma_m_s2", "vertical_sigma_factor", "speed_sigma_m_s", "max_dt_s"):
+                     "init_accel_bias_sigma_m_s2", "vertical_sigma_factor", "speed_sigma_m_s", "max_dt_s",
+                     "vo_scale_sigma", "vo_scale_correlation_m"):
             check_number(self, name, low=0.0, low_open=True)
         check_number(self, "nonholonomic_sigma_m_s", low=0.0)
         check_number(self, "max_update_rate_hz", low=0.0, low_open=True)

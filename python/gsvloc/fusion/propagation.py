@@ -19,14 +19,18 @@ import math
 import numpy as np
 
 from gsvloc.fusion.health import plausible_imu_sample
-from gsvloc.fusion.state import ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY, propagate_covariance
+from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY, VO_SCALE,
+                                 propagate_covariance, scale_decay)
 from gsvloc.geometry import exp_so3, nearest_rotation, skew
 
 GRAVITY_M_S2 = 9.80665
 
 
 def process_noise(options, dt_s: float) -> np.ndarray:
-    """The (DIM, DIM) discrete process noise of a step of ``dt_s`` (:class:`gsvloc.fusion.InsOptions`' densities)."""
+    """The (DIM, DIM) discrete process noise of a step of ``dt_s`` (:class:`gsvloc.fusion.InsOptions`' densities).
+
+    The VO scale's entry depends on the distance travelled: :func:`gsvloc.fusion.state.scale_decay` gives it.
+    """
     q = np.zeros((DIM, DIM))
     q[ATTITUDE, ATTITUDE] = np.eye(3) * options.gyro_noise_rad_s_sqrt_hz ** 2 * dt_s
     q[VELOCITY, VELOCITY] = np.eye(3) * options.accel_noise_m_s2_sqrt_hz ** 2 * dt_s
@@ -109,6 +113,14 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
         ekf.velocity_m_s = v1
         ekf.rotation = r1
         phi = transition(r_mid, r_mid @ (d_vel / dt), dt)
+        with np.errstate(over="ignore", invalid="ignore"):
+            decay, q_scale = scale_decay(ekf.options, float(np.linalg.norm(0.5 * (v0 + v1))) * dt)
+        if not math.isfinite(decay):
+            decay, q_scale = 1.0, 0.0  # a diverged velocity: the health check says so
+        phi[VO_SCALE, VO_SCALE] = decay
+        q = q.copy()
+        q[VO_SCALE, VO_SCALE] = q_scale
+        ekf.vo_scale = float(decay * ekf.vo_scale)
         if recorder is not None:
             recorder.step(phi, q)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged covariance: the health check says so

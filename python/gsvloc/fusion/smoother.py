@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY, inject,
+from gsvloc.fusion.state import (ACCEL_BIAS, ATTITUDE, DIM, GYRO_BIAS, POSITION, VELOCITY, VO_SCALE, inject,
                                  position_covariance)
 from gsvloc.geometry import log_so3
 
@@ -56,11 +56,13 @@ class NominalState:
     gyro_bias_rad_s: np.ndarray
     accel_bias_m_s2: np.ndarray
     panorama_offsets_m: np.ndarray  # (P, 2)
+    vo_scale: float
 
     @classmethod
     def of(cls, ekf) -> NominalState:
         return cls(float(ekf.t_s), ekf.rotation.copy(), ekf.position_m.copy(), ekf.velocity_m_s.copy(),
-                   ekf.gyro_bias_rad_s.copy(), ekf.accel_bias_m_s2.copy(), ekf.panorama_offsets_m.copy())
+                   ekf.gyro_bias_rad_s.copy(), ekf.accel_bias_m_s2.copy(), ekf.panorama_offsets_m.copy(),
+                   float(ekf.vo_scale))
 
     def minus(self, other: NominalState) -> np.ndarray:
         """The error-state vector that takes ``other`` to this state (the same layout): ``self - other``."""
@@ -70,6 +72,7 @@ class NominalState:
         d[VELOCITY] = self.velocity_m_s - other.velocity_m_s
         d[GYRO_BIAS] = self.gyro_bias_rad_s - other.gyro_bias_rad_s
         d[ACCEL_BIAS] = self.accel_bias_m_s2 - other.accel_bias_m_s2
+        d[VO_SCALE] = self.vo_scale - other.vo_scale
         d[DIM:] = (self.panorama_offsets_m - other.panorama_offsets_m).ravel()
         return d
 

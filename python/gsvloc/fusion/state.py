@@ -1,15 +1,17 @@
 """The error state of the INS/EKF: its layout, its initial covariance and how an estimated error is applied.
 
 The nominal state (kept by :class:`gsvloc.fusion.InsEkf`) is ``enu_from_body``,
-ENU position and velocity and the body-frame gyroscope and accelerometer biases.
-The error state is 15-dimensional, in the order of the slices below, with
-``R_true = Exp(dtheta) R_est`` and every other block additive. Every index into
-the error state or its covariance goes through these names.
+ENU position and velocity, the body-frame gyroscope and accelerometer biases and
+the scale error of the VO velocities. The error state is 16-dimensional, in the
+order of the slices below, with ``R_true = Exp(dtheta) R_est`` and every other
+block additive. Every index into the error state or its covariance goes through
+these names.
 
 Convention:
     ATTITUDE: rad, about the ENU axes (its third element, about up, is minus the
     heading error: heading is clockwise). POSITION: m, ENU. VELOCITY: m/s, ENU.
     GYRO_BIAS: rad/s, body axes (FRD). ACCEL_BIAS: m/s^2, body axes (FRD).
+    VO_SCALE: dimensionless, a VO velocity is ``(1 + scale)`` times the true one.
 """
 
 from __future__ import annotations
@@ -25,7 +27,10 @@ POSITION = slice(3, 6)
 VELOCITY = slice(6, 9)
 GYRO_BIAS = slice(9, 12)
 ACCEL_BIAS = slice(12, 15)
-DIM = 15  # the size of the INS error state
+# The scale error of VO velocities (their metric scale from AR poses): a first-order Gauss-Markov process in the
+# distance travelled, as visual-inertial odometry's scale drifts (InsOptions.vo_scale_sigma, vo_scale_correlation_m)
+VO_SCALE = slice(15, 16)
+DIM = 16  # the size of the INS error state
 # Street-view panoramas' metadata errors may follow it (InsEkf.panorama_ids): each an (east, north) offset,
 # metadata minus the true centre, a random constant, at DIM + PANORAMA_DIM * i.
 PANORAMA_DIM = 2
@@ -56,7 +61,19 @@ def initial_covariance(options, tilt_sigma_rad: float) -> np.ndarray:
     p[VELOCITY, VELOCITY] = np.eye(3) * options.init_velocity_sigma_m_s ** 2
     p[GYRO_BIAS, GYRO_BIAS] = np.eye(3) * options.init_gyro_bias_sigma_rad_s ** 2
     p[ACCEL_BIAS, ACCEL_BIAS] = np.eye(3) * options.init_accel_bias_sigma_m_s2 ** 2
+    p[VO_SCALE, VO_SCALE] = options.vo_scale_sigma ** 2
     return p
+
+
+def scale_decay(options, distance_m):
+    """The VO scale error's transition and process noise over ``distance_m`` (scalar or array) travelled.
+
+    A first-order Gauss-Markov process in distance: ``exp(-d / L)`` and
+    ``sigma^2 (1 - exp(-2 d / L))``, L = ``options.vo_scale_correlation_m``, sigma =
+    ``options.vo_scale_sigma``, so that its variance stays at sigma^2 without measurements.
+    """
+    decay = np.exp(-np.abs(distance_m) / options.vo_scale_correlation_m)
+    return decay, options.vo_scale_sigma ** 2 * (1.0 - decay * decay)
 
 
 def inject(ekf, dx: np.ndarray) -> None:
@@ -70,6 +87,7 @@ def inject(ekf, dx: np.ndarray) -> None:
     ekf.velocity_m_s = ekf.velocity_m_s + dx[VELOCITY]
     ekf.gyro_bias_rad_s = ekf.gyro_bias_rad_s + dx[GYRO_BIAS]
     ekf.accel_bias_m_s2 = ekf.accel_bias_m_s2 + dx[ACCEL_BIAS]
+    ekf.vo_scale = float(ekf.vo_scale + dx[VO_SCALE][0])
     if len(dx) > DIM:
         ekf.panorama_offsets_m = ekf.panorama_offsets_m + dx[DIM:].reshape(-1, PANORAMA_DIM)
 
@@ -110,5 +128,5 @@ def heading_sigma_deg(covariance: np.ndarray) -> float:
 
 
 __all__ = ["ACCEL_BIAS", "ATTITUDE", "ATTITUDE_UP", "DIM", "GYRO_BIAS", "PANORAMA_DIM", "POSITION", "VELOCITY",
-           "heading_sigma_deg", "horizontal_sigma_m", "initial_covariance", "inject", "position_covariance",
-           "panorama_slice", "position_slice", "propagate_covariance"]
+           "VO_SCALE", "heading_sigma_deg", "horizontal_sigma_m", "initial_covariance", "inject",
+           "position_covariance", "panorama_slice", "position_slice", "propagate_covariance", "scale_decay"]
