@@ -2,7 +2,7 @@
 
 An EKF started with a heading error of 10 deg or more is outside its linear range:
 its corrections overshoot and its covariance claims more than it knows (the
-Monte Carlo NEES of the full state is then about 19 for 15 degrees of freedom).
+Monte Carlo NEES of the 15 strapdown states is then about 19 for 15 degrees of freedom).
 :class:`HeadingSearch` instead starts a bank of :class:`~gsvloc.fusion.InsEkf`
 hypotheses at heading offsets over ``+-heading_search_span_sigmas`` start sigmas,
 each with a heading sigma small enough to be linear. Every hypothesis is

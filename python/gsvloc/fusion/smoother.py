@@ -23,8 +23,8 @@ coordinates (:mod:`gsvloc.fusion.state`), and ``x_f - x_p`` what the epoch's
 updates moved its nominal by (the attitude as ``log(R_f R_p^T)``).
 
 The recorder keeps one covariance per epoch, O(N n^2) memory: an epoch per
-frame and per IMU-rate constraint update, n = 15 + 2 panorama offsets each
-(at most ``InsOptions.max_panorama_states``): 45 KB at 30 offsets. The
+frame and per IMU-rate constraint update, n = 16 + 2 panorama offsets each
+(at most ``InsOptions.max_panorama_states``): 46 KB at 30 offsets. The
 prediction's ``F`` is kept as the INS block's transition and noise and where
 each panorama entry comes from, and ``P_p = F P_f F^T + Q`` is recomputed.
 One filter, one smoother: a restart (:meth:`gsvloc.fusion.InsRunner.reinitialize`)
@@ -152,7 +152,7 @@ class RtsSmoother:
     frame's updates; :meth:`smooth` returns the smoothed state of every epoch.
 
     Per epoch it keeps the filtered covariance, the nominal states and the
-    prediction's INS transition and noise (15 x 15 each): the predicted covariance
+    prediction's INS transition and noise (16 x 16 each): the predicted covariance
     is recomputed from them in the backward pass.
     """
 
