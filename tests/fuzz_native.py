@@ -287,6 +287,10 @@ ENTRY_POINTS: dict[str, Callable[[Draw], Callable[[], Any]]] = {
     "estimate_camera_pose": lambda d: lambda: _core.estimate_camera_pose(
         d.value(lambda: d.rng.normal(0, 10, (12, 3))), d.value(lambda: d.rng.uniform(0, 64, (12, 2))),
         d.value(d.camera, 0.8), d.options(_core.PnpOptions)),
+    "refine_relative_motion": lambda d: lambda: _core.refine_relative_motion(
+        d.value(lambda: d.rotations(1)[0]), d.value(lambda: d.rng.normal(0, 1, 3)),
+        d.value(lambda: d.rng.uniform(0, 64, (12, 2))), d.value(lambda: d.rng.uniform(0, 64, (12, 2))),
+        d.value(d.camera, 0.8), d.value(lambda: 1.0), d.value(lambda: 10)),
     "triangulate_from_panoramas": lambda d: lambda: _core.triangulate_from_panoramas(
         d.value(lambda: d.rng.normal(0, 10, (3, 3))), d.value(lambda: d.rotations(3)),
         d.value(lambda: d.rng.normal(0, 1, (3, 3))), d.options(_core.TriangulationOptions)),

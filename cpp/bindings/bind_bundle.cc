@@ -18,6 +18,7 @@
 
 #include "gsvloc/bundle.h"
 #include "gsvloc/camera.h"
+#include "gsvloc/relative_pose.h"
 
 #include "helpers.h"
 
@@ -222,6 +223,50 @@ Args:
 
 Returns:
     gsvloc.PnpResult; bad geometry is a status, never an exception.
+)doc");
+
+  m.def("refine_relative_motion",
+        [](const py::object& rotation_obj, const py::object& translation_obj, const py::object& xy_a_obj,
+           const py::object& xy_b_obj, const Camera& camera, double max_error_px, int max_rounds) {
+          const char* fn = "refine_relative_motion";
+          const Eigen::Matrix3d r = RotationFrom(rotation_obj, fn, "rotation");
+          const Eigen::Vector3d t = Vector3From(translation_obj, fn, "translation_dir");
+          const auto a = RowsArray::ensure(xy_a_obj);
+          const auto b = RowsArray::ensure(xy_b_obj);
+          if (!a || !b || a.ndim() != 2 || a.shape(1) != 2 || b.ndim() != 2 || b.shape(1) != 2 ||
+              a.shape(0) != b.shape(0)) {
+            throw std::invalid_argument(std::string(fn) + ": xy_a and xy_b must be (N, 2) float arrays of the same N");
+          }
+          std::vector<Eigen::Vector2d> pa(a.shape(0)), pb(a.shape(0));
+          for (py::ssize_t i = 0; i < a.shape(0); ++i) {
+            pa[i] = Eigen::Vector2d(a.at(i, 0), a.at(i, 1));
+            pb[i] = Eigen::Vector2d(b.at(i, 0), b.at(i, 1));
+          }
+          gsvloc::RefinedMotion refined;
+          {
+            py::gil_scoped_release release;
+            refined = gsvloc::RefineRelativeMotion(r, t, pa, pb, camera, max_error_px, max_rounds);
+          }
+          py::array_t<bool> inliers(static_cast<py::ssize_t>(refined.inliers.size()));
+          auto flags = inliers.mutable_unchecked<1>();
+          for (py::ssize_t i = 0; i < flags.shape(0); ++i) flags(i) = refined.inliers[i];
+          return py::make_tuple(Eigen::Matrix3d(refined.rotation), Eigen::Vector3d(refined.translation), inliers);
+        },
+        py::arg("rotation"), py::arg("translation_dir"), py::arg("xy_a"), py::arg("xy_b"), py::arg("camera"),
+        py::arg("max_error_px") = 1.0, py::arg("max_rounds") = 10, R"doc(
+A relative motion refined on all its inliers: least squares on the Sampson
+distances in pixels (C++; gsvloc.vo.refine_relative_motion checks the inputs
+and documents the method).
+
+Args:
+    rotation, translation_dir: (3, 3) and (3,) the starting cam_b_from_cam_a.
+    xy_a, xy_b: (N, 2) pixels of the tracks in images a and b.
+    camera: gsvloc.Camera.
+    max_error_px: Sampson distance of an inlier, pixels (> 0).
+    max_rounds: at most this many rounds of inlier selection (>= 0).
+
+Returns:
+    (rotation (3, 3), unit translation (3,), inliers (N,) bool).
 )doc");
 
   BindOptions<gsvloc::BundleOptions>(m, "BundleOptions", R"doc(

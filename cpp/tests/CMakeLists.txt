@@ -12,6 +12,7 @@ add_executable(gsvloc_tests
   geodesy_test.cc
   interrupt_test.cc
   kvld_test.cc
+  relative_pose_test.cc
   render_test.cc
 )
 target_link_libraries(gsvloc_tests PRIVATE gsvloc_core opencv_imgcodecs GTest::gtest_main)

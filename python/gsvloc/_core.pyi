@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'MatchOptions', 'Matches', 'PnpOptions', 'PnpResult', 'Scene', 'SiftOptions', 'Triangulation', 'TriangulationOptions', 'backproject', 'build_info', 'ecef_from_geodetic', 'enu_direction_from_pano_pixel', 'enu_from_geodetic', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'geodetic_from_ecef', 'geodetic_from_enu', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'triangulate_from_panoramas']
+__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'MatchOptions', 'Matches', 'PnpOptions', 'PnpResult', 'Scene', 'SiftOptions', 'Triangulation', 'TriangulationOptions', 'backproject', 'build_info', 'ecef_from_geodetic', 'enu_direction_from_pano_pixel', 'enu_from_geodetic', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'geodetic_from_ecef', 'geodetic_from_enu', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'refine_relative_motion', 'triangulate_from_panoramas']
 class GsvlocError(RuntimeError):
     pass
 class Camera:
@@ -1535,6 +1535,22 @@ def pano_pixel_from_enu_direction(dirs_enu: typing.Any, pano_width: typing.Suppo
     
     Returns:
         (N, 2) or (2,) float64 array of (u, v).
+    """
+def refine_relative_motion(rotation: typing.Any, translation_dir: typing.Any, xy_a: typing.Any, xy_b: typing.Any, camera: Camera, max_error_px: typing.SupportsFloat | typing.SupportsIndex = 1.0, max_rounds: typing.SupportsInt | typing.SupportsIndex = 10) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"], numpy.typing.NDArray[numpy.bool]]:
+    """
+    A relative motion refined on all its inliers: least squares on the Sampson
+    distances in pixels (C++; gsvloc.vo.refine_relative_motion checks the inputs
+    and documents the method).
+    
+    Args:
+        rotation, translation_dir: (3, 3) and (3,) the starting cam_b_from_cam_a.
+        xy_a, xy_b: (N, 2) pixels of the tracks in images a and b.
+        camera: gsvloc.Camera.
+        max_error_px: Sampson distance of an inlier, pixels (> 0).
+        max_rounds: at most this many rounds of inlier selection (>= 0).
+    
+    Returns:
+        (rotation (3, 3), unit translation (3,), inliers (N,) bool).
     """
 def triangulate_from_panoramas(centers_enu: typing.Any, enu_from_pano: typing.Any, bearings: typing.Any, options: typing.Any = None) -> Triangulation:
     """

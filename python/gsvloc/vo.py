@@ -28,7 +28,7 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc._options import Options, check_number
-from gsvloc.geometry import exp_so3, quat_wxyz_from_rotation, rotation_from_quat_wxyz, skew
+from gsvloc.geometry import quat_wxyz_from_rotation, rotation_from_quat_wxyz, skew
 from gsvloc.io import grey_image
 from gsvloc.types import PoseSeries
 
@@ -150,9 +150,6 @@ def track(grey_a: np.ndarray, grey_b: np.ndarray, xy_a: np.ndarray, options: VoO
     return kept, xy_b
 
 
-_LM_MAX_ITERATIONS = 30
-
-
 def _rays(xy: np.ndarray, camera: _core.Camera) -> np.ndarray:
     """(N, 3) normalised homogeneous rays ``((x - cx) / fx, (y - cy) / fy, 1)`` of pixels."""
     return np.column_stack([(xy[:, 0] - camera.cx) / camera.fx, (xy[:, 1] - camera.cy) / camera.fy,
@@ -184,78 +181,15 @@ def sampson_distance_px(rotation: np.ndarray, translation_dir: np.ndarray, xy_a:
     return numerator / np.sqrt(denominator)
 
 
-def _tangent_basis(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors orthogonal to the unit vector ``t`` and to each other."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = np.cross(t, helper)
-    b1 /= np.linalg.norm(b1)
-    return b1, np.cross(t, b1)
-
-
-def _least_squares(rotation: np.ndarray, t: np.ndarray, rays_a: np.ndarray, rays_b: np.ndarray,
-                   inv_focal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Levenberg-Marquardt on the Sampson distances over ``R <- exp(w) R`` and ``t <- normalise(t + B d)``."""
-
-    def residuals(r: np.ndarray, t: np.ndarray) -> np.ndarray:
-        numerator, denominator, _, _ = _sampson(skew(t) @ r, rays_a, rays_b, inv_focal)
-        return numerator / np.sqrt(denominator)
-
-    outer = (rays_b[:, :, None] * rays_a[:, None, :]).reshape(-1, 9)  # rb ra^T, so that rb^T G ra = outer . G
-
-    def linearise(r: np.ndarray, t: np.ndarray):
-        numerator, denominator, ea, eb = _sampson(skew(t) @ r, rays_a, rays_b, inv_focal)
-        root = np.sqrt(denominator)
-        basis = _tangent_basis(t)
-        # dE of each parameter: [t]x [e_k]x R for the rotation, [b_j]x R for the translation.
-        generators = np.stack([skew(t) @ skew(axis) @ r for axis in np.eye(3)] + [skew(b) @ r for b in basis])
-        d_numerator = outer @ generators.reshape(5, 9).T  # (N, 5)
-        n = len(rays_a)
-        ga = (rays_a @ generators[:, :2, :].reshape(10, 3).T).reshape(n, 5, 2)  # the first two of G ra
-        gb = (rays_b @ generators[:, :, :2].transpose(1, 0, 2).reshape(3, 10)).reshape(n, 5, 2)  # of G^T rb
-        w2 = inv_focal ** 2
-        d_denominator = 2.0 * (np.sum(ga * (ea[:, None, :2] * w2), axis=2)
-                               + np.sum(gb * (eb[:, None, :2] * w2), axis=2))
-        jacobian = d_numerator / root[:, None] - 0.5 * (numerator / (denominator * root))[:, None] * d_denominator
-        return numerator / root, jacobian, basis
-
-    residual, jacobian, basis = linearise(rotation, t)
-    cost = float(residual @ residual)
-    damping = 1e-3
-    for _ in range(_LM_MAX_ITERATIONS):
-        normal = jacobian.T @ jacobian
-        gradient = jacobian.T @ residual
-        try:
-            step = -np.linalg.solve(normal + damping * np.diag(np.diag(normal) + 1e-12), gradient)
-        except np.linalg.LinAlgError:
-            break
-        r_new = exp_so3(step[:3]) @ rotation
-        t_new = t + basis[0] * step[3] + basis[1] * step[4]
-        t_new /= np.linalg.norm(t_new)
-        residual_new = residuals(r_new, t_new)
-        cost_new = float(residual_new @ residual_new)
-        if cost_new < cost:
-            converged = cost - cost_new <= 1e-10 * cost
-            rotation, t, cost = r_new, t_new, cost_new
-            damping = max(damping / 10.0, 1e-12)
-            if converged:
-                break
-            residual, jacobian, basis = linearise(rotation, t)
-        else:
-            damping *= 10.0
-            if damping > 1e12:
-                break
-    return rotation, t
-
-
 def refine_relative_motion(rotation: np.ndarray, translation_dir: np.ndarray, xy_a: np.ndarray, xy_b: np.ndarray,
                            camera: _core.Camera, max_error_px: float = 1.0, max_rounds: int = 10
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Refine a relative motion on all its inliers: least squares on the Sampson distances.
+    """Refine a relative motion on all its inliers: least squares on the Sampson distances (C++).
 
     Each round selects the tracks within ``max_error_px`` of the current motion and
     minimises the sum of their squared Sampson distances (Levenberg-Marquardt over the
-    rotation and the unit translation, 5 degrees of freedom); rounds stop when the
-    inliers no longer change. RANSAC's model comes from one minimal sample of 5 tracks:
+    rotation and the unit translation, 5 degrees of freedom, analytic Jacobians); rounds
+    stop when the inliers no longer change. RANSAC's model comes from one minimal sample of 5 tracks:
     this is the step that makes every inlier count.
 
     Args:
@@ -294,32 +228,9 @@ def refine_relative_motion(rotation: np.ndarray, translation_dir: np.ndarray, xy
     if not max_error_px > 0 or int(max_rounds) != max_rounds or max_rounds < 0:
         raise ValueError(f"refine_relative_motion: max_error_px must be > 0 and max_rounds an integer >= 0 "
                          f"(got {max_error_px!r} and {max_rounds!r})")
-    inv_focal = np.array([1.0 / camera.fx, 1.0 / camera.fy])
-    rays_a, rays_b = _rays(xy_a, camera), _rays(xy_b, camera)
-    threshold2 = max_error_px ** 2
-
-    def squared_px(r: np.ndarray, t: np.ndarray) -> np.ndarray:
-        numerator, denominator, _, _ = _sampson(skew(t) @ r, rays_a, rays_b, inv_focal)
-        return numerator ** 2 / denominator
-
-    t = t / np.linalg.norm(t)
-    start = (r, t)
-    d2 = squared_px(r, t)
-    start_score = float(np.sum(np.minimum(d2, threshold2)))
-    inliers = d2 <= threshold2
-    start_inliers = inliers
-    for _ in range(max_rounds):
-        if np.count_nonzero(inliers) < 5:
-            break
-        r, t = _least_squares(r, t, rays_a[inliers], rays_b[inliers], inv_focal)
-        d2 = squared_px(r, t)
-        selected = d2 <= threshold2
-        if np.array_equal(selected, inliers):
-            break
-        inliers = selected
-    if not float(np.sum(np.minimum(d2, threshold2))) <= start_score:
-        return start[0], start[1], start_inliers
-    return r, t, inliers
+    refined_r, refined_t, inliers = _core.refine_relative_motion(r, t, xy_a, xy_b, camera, float(max_error_px),
+                                                                 int(max_rounds))
+    return np.asarray(refined_r), np.asarray(refined_t), np.asarray(inliers, bool)
 
 
 def motion_from_tracks(xy_a: np.ndarray, xy_b: np.ndarray, camera: _core.Camera, options: VoOptions
