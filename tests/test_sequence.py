@@ -110,6 +110,14 @@ def test_the_smoothed_track_is_closer_to_the_road_than_the_filter_on_a_drive_wit
     assert sources["smoothed"]["error"]["rmse_m"] < sources["fused"]["error"]["rmse_m"]
 
 
+def test_the_filter_learns_the_vo_scale_error(drive_run):
+    """VO's AR scale drifts (1 % per axis in the simulator): the fixes make its state more certain than its prior."""
+    scale = drive_run.summary["vo_scale"]
+    prior = SequenceOptions().ins.vo_scale_sigma
+    assert 0.0 < scale["sigma"] < 0.9 * prior, scale
+    assert abs(scale["estimate"]) <= 3.0 * prior, scale
+
+
 def test_the_filter_estimates_the_panoramas_metadata_errors(drive_run, drive_path):
     """Fixes share their panoramas' metadata errors: the filter holds them as states and learns them a little."""
     offsets = drive_run.summary["panorama_offsets"]

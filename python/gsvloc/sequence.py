@@ -45,7 +45,7 @@ from gsvloc.evaluate import distance_to_polyline
 from gsvloc.fusion import InsEkf, InsOptions, InsRunner, measurements
 from gsvloc.fusion.runner import REINIT_VELOCITY_SIGMA_M_S
 from gsvloc.fusion.smoother import RtsSmoother, SmoothedState, finite_state
-from gsvloc.fusion.state import heading_sigma_deg, horizontal_sigma_m, position_covariance
+from gsvloc.fusion.state import VO_SCALE, heading_sigma_deg, horizontal_sigma_m, position_covariance
 from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
 from gsvloc.io import InputError, write_json_atomic
 from gsvloc.localize import FrameResult, LocalizeOptions, Prior, localize_frame, virtual_cam_angles
@@ -612,6 +612,9 @@ class _Sequence:
         summary["panorama_offsets"] = {
             pano_id: {"offset_m": offset.tolist(), "sigma_m": np.sqrt(np.diag(cov)).tolist()}
             for pano_id, (offset, cov) in sorted(estimates.items())}
+        # The filter's last estimate of the VO velocities' scale error (VO is 1 + estimate times the truth).
+        summary["vo_scale"] = None if ekf is None else {
+            "estimate": float(ekf.vo_scale), "sigma": float(np.sqrt(ekf.covariance[VO_SCALE, VO_SCALE][0, 0]))}
         return summary
 
     def filter_health(self) -> dict:
