@@ -158,9 +158,8 @@ def predict_together(filters: list[InsEkf], t_s: float, gyro_a, gyro_b, accel_a,
         r_mid = rotation @ half_step
         v1 = velocity + np.einsum("kij,kj->ki", r_mid, d_vel) + g * dt
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged velocity: the health check says so
-            decay, q_scale = scale_decay(options, np.linalg.norm(0.5 * (velocity + v1), axis=1) * dt)
-        finite = np.isfinite(decay)
-        decay, q[:, VO_SCALE.start, VO_SCALE.start] = np.where(finite, decay, 1.0), np.where(finite, q_scale, 0.0)
+            decay, q[:, VO_SCALE.start, VO_SCALE.start] = scale_decay(
+                options, np.linalg.norm(0.5 * (velocity + v1), axis=1) * dt)
         position = position + 0.5 * (velocity + v1) * dt
         velocity = v1
         scale = decay * scale

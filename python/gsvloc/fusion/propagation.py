@@ -113,10 +113,8 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
         ekf.velocity_m_s = v1
         ekf.rotation = r1
         phi = transition(r_mid, r_mid @ (d_vel / dt), dt)
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged velocity: the health check says so
             decay, q_scale = scale_decay(ekf.options, float(np.linalg.norm(0.5 * (v0 + v1))) * dt)
-        if not math.isfinite(decay):
-            decay, q_scale = 1.0, 0.0  # a diverged velocity: the health check says so
         phi[VO_SCALE, VO_SCALE] = decay
         q = q.copy()
         q[VO_SCALE, VO_SCALE] = q_scale

@@ -70,10 +70,14 @@ def scale_decay(options, distance_m):
 
     A first-order Gauss-Markov process in distance: ``exp(-d / L)`` and
     ``sigma^2 (1 - exp(-2 d / L))``, L = ``options.vo_scale_correlation_m``, sigma =
-    ``options.vo_scale_sigma``, so that its variance stays at sigma^2 without measurements.
+    ``options.vo_scale_sigma``, so that its variance stays at sigma^2 without measurements. A distance
+    that is not finite (a diverged velocity, which the health check reports) holds it: 1 and 0.
     """
-    decay = np.exp(-np.abs(distance_m) / options.vo_scale_correlation_m)
-    return decay, options.vo_scale_sigma ** 2 * (1.0 - decay * decay)
+    with np.errstate(over="ignore", invalid="ignore"):
+        decay = np.exp(-np.abs(distance_m) / options.vo_scale_correlation_m)
+    finite = np.isfinite(decay)
+    decay = np.where(finite, decay, 1.0)
+    return decay, np.where(finite, options.vo_scale_sigma ** 2 * (1.0 - decay * decay), 0.0)
 
 
 def inject(ekf, dx: np.ndarray) -> None:
