@@ -116,8 +116,7 @@ def propagate(ekf, t_s: float, gyro_a, gyro_b, accel_a, accel_b) -> bool:
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged velocity: the health check says so
             decay, q_scale = scale_decay(ekf.options, float(np.linalg.norm(0.5 * (v0 + v1))) * dt)
         phi[VO_SCALE, VO_SCALE] = decay
-        q = q.copy()
-        q[VO_SCALE, VO_SCALE] = q_scale
+        q[VO_SCALE, VO_SCALE] = q_scale  # q is this call's own; the recorder keeps no reference to it
         ekf.vo_scale = float(decay * ekf.vo_scale)
         if recorder is not None:
             recorder.step(phi, q)
