@@ -1,7 +1,8 @@
 """Matching stage benchmark: SIFT extraction, FLANN ratio matching and K-VLD filtering.
 
 On the Ace pair (openMVG's own K-VLD sample) and the churchill pairs 1-2, 1-3, 1-4 (ground-truth
-homographies), with 1 and 2 threads, it reports median times per stage and, for churchill, the
+homographies), with 1 and 2 threads, it reports median times per stage (matching also with the
+mutual check, bare and with both FLANN forests kept in gsvloc.MatchIndex) and, for churchill, the
 precision and recall of the kept matches beside the ratio test alone and homography RANSAC
 (cv2.findHomography). A match is correct when its image-k point lies within 5 px of H applied
 to its image-1 point. Thread counts are set per run in a subprocess (OMP_NUM_THREADS and
@@ -54,10 +55,19 @@ def run_one(repeats: int) -> list[dict]:
         a, b = cv2.imread(str(DATA / a_path)), cv2.imread(str(DATA / b_path))
         t_extract, (fa, fb) = median_time(lambda: (gsvloc.extract_features(a), gsvloc.extract_features(b)), repeats)
         t_match, matches = median_time(lambda: gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8)), repeats)
+        # The same matching with both forests kept in MatchIndex objects (built by a first call).
+        ia, ib = gsvloc.MatchIndex(fa), gsvloc.MatchIndex(fb)
+        gsvloc.match_features(ia, ib, gsvloc.MatchOptions(ratio=0.8, cross_check=True))
+        t_crossed, crossed = median_time(
+            lambda: gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.8, cross_check=True)), repeats)
+        t_indexed, indexed = median_time(
+            lambda: gsvloc.match_features(ia, ib, gsvloc.MatchOptions(ratio=0.8, cross_check=True)), repeats)
+        assert np.array_equal(indexed.indices, crossed.indices)
         t_pyramid, (pa, pb) = median_time(lambda: (gsvloc.KvldPyramid(a), gsvloc.KvldPyramid(b)), repeats)
         t_kvld, result = median_time(lambda: gsvloc.kvld_filter(pa, pb, fa, fb, matches), repeats)
         row = {"pair": name, "features": [len(fa), len(fb)], "putative": len(matches), "kept": int(result.kept.sum()),
-               "extract_ms": t_extract, "match_ms": t_match, "pyramid_ms": t_pyramid, "kvld_ms": t_kvld}
+               "extract_ms": t_extract, "match_ms": t_match,
+               "crossed_ms": t_crossed, "indexed_ms": t_indexed, "pyramid_ms": t_pyramid, "kvld_ms": t_kvld}
         if h_path is not None:
             h = np.loadtxt(DATA / h_path).reshape(3, 3)
             pa_xy = fa.xy[matches.indices[:, 0]].astype(np.float64)
@@ -88,11 +98,13 @@ def main() -> int:
                              capture_output=True, text=True, check=True)
         results[threads] = json.loads(out.stdout.strip().splitlines()[-1])
     print(f"\nmatching stage, median of {args.repeats} runs per cell (ms); 1 thread / 2 threads\n")
-    print("| pair | features | putative | kept | extract (2 images) | match | K-VLD pyramids | K-VLD filter |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    print("| pair | features | putative | kept | extract (2 images) | match | mutual | mutual, forests kept "
+          "| K-VLD pyramids | K-VLD filter |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r1, r2 in zip(results[1], results[2]):
         print(f"| {r1['pair']} | {r1['features'][0]}, {r1['features'][1]} | {r1['putative']} | {r1['kept']} | "
               f"{r1['extract_ms']:.0f} / {r2['extract_ms']:.0f} | {r1['match_ms']:.0f} / {r2['match_ms']:.0f} | "
+              f"{r1['crossed_ms']:.0f} / {r2['crossed_ms']:.0f} | {r1['indexed_ms']:.0f} / {r2['indexed_ms']:.0f} | "
               f"{r1['pyramid_ms']:.0f} / {r2['pyramid_ms']:.0f} | {r1['kvld_ms']:.0f} / {r2['kvld_ms']:.0f} |")
     print("\nprecision / recall of the kept matches (correct: within 5 px of the ground-truth homography)\n")
     print("| pair | ratio test alone | K-VLD | homography RANSAC (3 px) | RANSAC ms |")

@@ -278,6 +278,9 @@ ENTRY_POINTS: dict[str, Callable[[Draw], Callable[[], Any]]] = {
     "extract_features": lambda d: lambda: _core.extract_features(d.image(d.chance(0.7)), d.options(_core.SiftOptions)),
     "match_features": lambda d: lambda: _core.match_features(d.value(d.features, 0.8), d.value(d.features, 0.8),
                                                              d.options(_core.MatchOptions)),
+    "MatchIndex": lambda d: lambda: _core.match_features(
+        d.value(lambda: _core.MatchIndex(d.features()), 0.9), d.value(d.features, 0.8),
+        d.options(_core.MatchOptions)),
     "Features": _features_ctor,
     "Features.deserialize": _deserialize,
     "Matches": lambda d: lambda: _core.Matches(d.value(lambda: np.zeros((3, 2), np.int64)),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -128,6 +129,37 @@ def test_ratio_matching_against_ground_truth(churchill_features, k):
     stricter = gsvloc.match_features(fa, fb, gsvloc.MatchOptions(ratio=0.6))
     assert len(stricter) < len(matches)
     assert correct_mask(fa, fb, stricter, homography(k)).mean() >= correct.mean()
+
+
+def test_a_match_index_matches_as_the_bare_features_do_and_keeps_its_forests(churchill_features):
+    fa, fb = churchill_features[1], churchill_features[3]
+    ia, ib = gsvloc.MatchIndex(fa), gsvloc.MatchIndex(fb)
+    assert len(ia) == len(fa) and ia.num_forests == 0
+    np.testing.assert_array_equal(ia.features.descriptors, fa.descriptors)
+    for options in (gsvloc.MatchOptions(ratio=0.8), gsvloc.MatchOptions(ratio=0.9, cross_check=True, seed=3)):
+        bare = gsvloc.match_features(fa, fb, options)
+        assert len(bare) > 100
+        # Both sides indexed, or either one: the same matches bit for bit.
+        for a, b in ((ia, ib), (ia, fb), (fa, ib)):
+            got = gsvloc.match_features(a, b, options)
+            np.testing.assert_array_equal(got.indices, bare.indices)
+            np.testing.assert_array_equal(got.distances, bare.distances)
+    # b's forest for seeds 0 and 3; a's only for the cross check (seed 3).
+    assert ib.num_forests == 2 and ia.num_forests == 1
+    # Threads share an index (the GIL is released while they match).
+    options = gsvloc.MatchOptions(ratio=0.9, cross_check=True, seed=11, num_threads=1)
+    expected = gsvloc.match_features(fa, fb, options)
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(lambda _: gsvloc.match_features(ia, ib, options), range(8)))
+    for got in results:
+        np.testing.assert_array_equal(got.indices, expected.indices)
+    assert ib.num_forests == 3
+    # A pickled index keeps its features; its forests are built again on use.
+    again = pickle.loads(pickle.dumps(ia))
+    assert again.num_forests == 0
+    np.testing.assert_array_equal(gsvloc.match_features(again, ib, options).indices, expected.indices)
+    with pytest.raises(TypeError, match="features_b must be gsvloc.Features or gsvloc.MatchIndex"):
+        gsvloc.match_features(ia, fb.descriptors, options)
 
 
 def test_bad_inputs(churchill_features):

@@ -7,6 +7,7 @@
 #include <pybind11/stl.h>
 
 #include <cstdint>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -180,17 +181,71 @@ Returns:
     gsvloc.Features, strongest first; deterministic.
 )doc");
 
+  py::class_<gsvloc::MatchIndex>(m, "MatchIndex", R"doc(
+A feature set with the FLANN kd-tree forests that matching searches in it.
+
+match_features builds a forest over each side's descriptors on every call.
+A MatchIndex keeps them: a set matched many times (a frame against several
+panoramas' views, a cached view against many frames) pays for its forest
+once, on first use. A forest depends only on MatchOptions' num_trees and
+seed, so options that differ in either get a forest each. The matches are bit
+for bit those on the bare features. Any number of threads may match against
+one index at once. Pickling keeps the features; the forests are rebuilt on
+first use.
+
+Args:
+    features: gsvloc.Features (copied).
+)doc")
+      .def(py::init([](const gsvloc::Features& features) { return gsvloc::MatchIndex(features); }),
+           py::arg("features"))
+      .def("__len__", &gsvloc::MatchIndex::size)
+      .def_property_readonly("features", &gsvloc::MatchIndex::features, py::return_value_policy::reference_internal,
+                             "The indexed gsvloc.Features (read-only).")
+      .def_property_readonly("num_forests", &gsvloc::MatchIndex::num_forests,
+                             "How many forests were built so far: one per (num_trees, seed) matched with.")
+      .def(py::pickle([](const gsvloc::MatchIndex& index) { return py::bytes(index.features().Serialize()); },
+                      [](const py::bytes& data) {
+                        return gsvloc::MatchIndex(gsvloc::Features::Deserialize(std::string(data)));
+                      }))
+      .def("__repr__", [](const gsvloc::MatchIndex& index) {
+        return "<gsvloc.MatchIndex of " + std::to_string(index.size()) + " keypoints, " +
+               std::to_string(index.num_forests()) + " forests>";
+      });
+
   m.def("match_features",
-        [](const gsvloc::Features& a, const gsvloc::Features& b, const py::object& options_obj) {
+        [](const py::object& a_obj, const py::object& b_obj, const py::object& options_obj) {
           const auto options = OptionsFrom<gsvloc::MatchOptions>(options_obj, "match_features", "MatchOptions");
+          const auto index_of = [](const py::object& obj, const char* name) -> const gsvloc::MatchIndex* {
+            if (py::isinstance<gsvloc::MatchIndex>(obj)) return &obj.cast<const gsvloc::MatchIndex&>();
+            if (!py::isinstance<gsvloc::Features>(obj)) {
+              throw py::type_error(std::string("match_features: ") + name +
+                                   " must be gsvloc.Features or gsvloc.MatchIndex (got " +
+                                   std::string(py::str(py::type::of(obj).attr("__name__"))) + ")");
+            }
+            return nullptr;
+          };
+          const gsvloc::MatchIndex* index_a = index_of(a_obj, "features_a");
+          const gsvloc::MatchIndex* index_b = index_of(b_obj, "features_b");
+          if (index_a == nullptr && index_b == nullptr) {
+            const auto& a = a_obj.cast<const gsvloc::Features&>();
+            const auto& b = b_obj.cast<const gsvloc::Features&>();
+            py::gil_scoped_release release;
+            return gsvloc::MatchFeatures(a, b, options);
+          }
+          // One bare side: indexed for this call only, the other's forests reused.
+          std::optional<gsvloc::MatchIndex> own_a, own_b;
+          if (index_a == nullptr) index_a = &own_a.emplace(a_obj.cast<const gsvloc::Features&>());
+          if (index_b == nullptr) index_b = &own_b.emplace(b_obj.cast<const gsvloc::Features&>());
           py::gil_scoped_release release;
-          return gsvloc::MatchFeatures(a, b, options);
+          return gsvloc::MatchFeatures(*index_a, *index_b, options);
         },
         py::arg("features_a"), py::arg("features_b"), py::arg("options") = py::none(), R"doc(
 Nearest-neighbour matching with a FLANN kd-tree forest and Lowe's ratio test.
 
 Args:
-    features_a, features_b: gsvloc.Features.
+    features_a, features_b: gsvloc.Features, or gsvloc.MatchIndex to reuse
+        the forests it holds (each side's own choice; the matches are the
+        same either way).
     options: gsvloc.MatchOptions, a dict of its fields, or None (defaults:
         ratio 0.8, no cross check).
 

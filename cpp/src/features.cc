@@ -9,6 +9,8 @@
 #include <cmath>
 #include <cstring>
 #include <exception>
+#include <map>
+#include <memory>
 #include <mutex>
 #include <numeric>
 #include <random>
@@ -112,13 +114,47 @@ std::mutex& FlannMutex() {
   return mutex;
 }
 
-// Nearest and second-nearest neighbours in `base` of every row of `queries`.
+}  // namespace
+
+struct MatchIndex::Impl {
+  Features owned;            // a MatchIndex's own copy of its features
+  const Features* features;  // &owned, or the caller's for a call on bare features
+  mutable std::mutex mutex;  // guards forests
+  mutable std::map<std::pair<int, int>, std::unique_ptr<flann::Index<SeededL2>>> forests;
+
+  explicit Impl(Features f) : owned(std::move(f)), features(&owned) {}
+  explicit Impl(const Features* borrowed) : features(borrowed) {}
+
+  // The forest of (num_trees, seed) over the features (which must not be
+  // empty), built on first use. References stay valid: forests only grow.
+  const flann::Index<SeededL2>& Forest(int num_trees, int seed) const {
+    std::lock_guard<std::mutex> lock(mutex);
+    auto& forest = forests[{num_trees, seed}];
+    if (forest == nullptr) {
+      flann::Matrix<float> data(const_cast<float*>(features->descriptors.data()), features->size(),
+                                Features::kDescriptorSize);
+      auto built = std::make_unique<flann::Index<SeededL2>>(data, flann::KDTreeIndexParams(num_trees));
+      {
+        std::lock_guard<std::mutex> flann_lock(FlannMutex());
+        flann::seed_random(static_cast<unsigned int>(seed));
+        flann_forest_seed = static_cast<unsigned int>(seed);
+        built->buildIndex();
+      }
+      forest = std::move(built);
+    }
+    return *forest;
+  }
+};
+
+namespace {
+
 // The two nearest neighbours in `base` of each query descriptor (rows of
 // `queries`, or only the rows listed in `rows` when it is not null; results
 // are then in the order of `rows`).
-void Knn2(const Features& base, const Features& queries, const MatchOptions& options,
+void Knn2(const MatchIndex::Impl& base_index, const Features& queries, const MatchOptions& options,
           std::vector<int>* first, std::vector<int>* second, std::vector<float>* d1_sq,
           std::vector<float>* d2_sq, const std::vector<int>* rows = nullptr) {
+  const Features& base = *base_index.features;
   std::vector<float> gathered;
   const float* query_data = queries.descriptors.data();
   if (rows != nullptr) {
@@ -137,23 +173,16 @@ void Knn2(const Features& base, const Features& queries, const MatchOptions& opt
   d1_sq->assign(nq, INFINITY);
   d2_sq->assign(nq, INFINITY);
   if (nq == 0 || k == 0) return;
-  flann::Matrix<float> data(const_cast<float*>(base.descriptors.data()), base.size(),
-                            Features::kDescriptorSize);
   flann::Matrix<float> query(const_cast<float*>(query_data), nq, Features::kDescriptorSize);
   std::vector<int> indices(static_cast<size_t>(nq) * k);
   std::vector<float> dists(static_cast<size_t>(nq) * k);
   flann::Matrix<int> index_m(indices.data(), nq, k);
   flann::Matrix<float> dist_m(dists.data(), nq, k);
-  flann::Index<SeededL2> index(data, flann::KDTreeIndexParams(options.num_trees));
-  {
-    std::lock_guard<std::mutex> lock(FlannMutex());
-    flann::seed_random(static_cast<unsigned int>(options.seed));
-    flann_forest_seed = static_cast<unsigned int>(options.seed);
-    index.buildIndex();
-  }
+  const flann::Index<SeededL2>& forest = base_index.Forest(options.num_trees, options.seed);
   flann::SearchParams params(options.checks);
   params.cores = ResolveThreads(options.num_threads);
-  index.knnSearch(query, index_m, dist_m, k, params);
+  // knnSearch only reads the forest (FLANN's own OpenMP loop shares it between threads).
+  const_cast<flann::Index<SeededL2>&>(forest).knnSearch(query, index_m, dist_m, k, params);
   for (int i = 0; i < nq; ++i) {
     (*first)[i] = indices[static_cast<size_t>(i) * k];
     (*d1_sq)[i] = dists[static_cast<size_t>(i) * k];
@@ -414,16 +443,24 @@ bool MatchOptions::Check(std::string* error) const {
   return true;
 }
 
-Matches MatchFeatures(const Features& a, const Features& b, const MatchOptions& options) {
+namespace {
+
+// `checked`: the features were checked already (a MatchIndex checks its own when made).
+Matches MatchIndexed(const MatchIndex::Impl& index_a, const MatchIndex::Impl& index_b, const MatchOptions& options,
+                     bool checked) {
   std::string error;
   if (!options.Check(&error)) throw std::invalid_argument("match_features: " + error);
-  CheckMatchInput(a, "features_a");
-  CheckMatchInput(b, "features_b");
+  const Features& a = *index_a.features;
+  const Features& b = *index_b.features;
+  if (!checked) {
+    CheckMatchInput(a, "features_a");
+    CheckMatchInput(b, "features_b");
+  }
   Matches matches;
   if (b.size() < 2 || a.size() == 0) return matches;  // no ratio test without a second neighbour
   std::vector<int> first, second, back_first, back_second;
   std::vector<float> d1, d2, back_d1, back_d2;
-  Knn2(b, a, options, &first, &second, &d1, &d2);
+  Knn2(index_b, a, options, &first, &second, &d1, &d2);
   const float ratio_sq = static_cast<float>(options.ratio * options.ratio);
   // The mutual check needs the nearest neighbour in a of only those features of
   // b that some feature of a chose: query just those (far fewer than b.size()).
@@ -439,7 +476,7 @@ Matches MatchFeatures(const Features& a, const Features& b, const MatchOptions& 
       }
     }
     std::sort(rows.begin(), rows.end());
-    Knn2(a, b, options, &back_first, &back_second, &back_d1, &back_d2, &rows);
+    Knn2(index_a, b, options, &back_first, &back_second, &back_d1, &back_d2, &rows);
     for (size_t r = 0; r < rows.size(); ++r) back_of[rows[r]] = back_first[r];
   }
   for (int i = 0; i < a.size(); ++i) {
@@ -450,6 +487,34 @@ Matches MatchFeatures(const Features& a, const Features& b, const MatchOptions& 
     matches.distances.push_back(std::sqrt(d1[i]));
   }
   return matches;
+}
+
+}  // namespace
+
+MatchIndex::MatchIndex(Features features) {
+  std::string error;
+  if (!features.Check(&error)) throw std::invalid_argument("MatchIndex: " + error);
+  impl_ = std::make_unique<Impl>(std::move(features));
+}
+MatchIndex::~MatchIndex() = default;
+MatchIndex::MatchIndex(MatchIndex&&) noexcept = default;
+MatchIndex& MatchIndex::operator=(MatchIndex&&) noexcept = default;
+
+const Features& MatchIndex::features() const { return *impl_->features; }
+
+int MatchIndex::num_forests() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return static_cast<int>(impl_->forests.size());
+}
+
+Matches MatchFeatures(const Features& a, const Features& b, const MatchOptions& options) {
+  // Forests that live for this call only, over the caller's features.
+  const MatchIndex::Impl index_a(&a), index_b(&b);
+  return MatchIndexed(index_a, index_b, options, /*checked=*/false);
+}
+
+Matches MatchFeatures(const MatchIndex& a, const MatchIndex& b, const MatchOptions& options) {
+  return MatchIndexed(a.impl(), b.impl(), options, /*checked=*/true);
 }
 
 }  // namespace gsvloc

@@ -1,11 +1,13 @@
 #include "gsvloc/features.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <random>
 #include <stdexcept>
 #include <tuple>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -159,6 +161,53 @@ TEST(Features, MatchingIsDeterministicForASeedAndFindsTheShift) {
   EXPECT_GT(correct, 0.9 * m1.size());
   options.ratio = 2.0;
   EXPECT_THROW(MatchFeatures(a, b, options), std::invalid_argument);
+}
+
+TEST(Features, AMatchIndexKeepsItsForestsAndMatchesAsTheBareFeaturesDo) {
+  // Two overlapping windows of one texture, 11 px apart.
+  const int w = 320, h = 240;
+  const auto base = Texture(w + 11, h, 3);
+  std::vector<std::uint8_t> left(static_cast<size_t>(w) * h), right(left.size());
+  for (int y = 0; y < h; ++y) {
+    std::memcpy(&left[y * w], &base[y * (w + 11)], w);
+    std::memcpy(&right[y * w], &base[y * (w + 11) + 11], w);
+  }
+  SiftOptions sift;
+  const Features a = ExtractFeatures(ImageView<std::uint8_t>::Packed(left.data(), h, w, 1), sift);
+  const Features b = ExtractFeatures(ImageView<std::uint8_t>::Packed(right.data(), h, w, 1), sift);
+  const MatchIndex index_a(a), index_b(b);
+  EXPECT_EQ(index_a.num_forests(), 0);  // built on first use
+  for (const bool cross_check : {false, true}) {
+    for (const int seed : {0, 5}) {
+      MatchOptions options;
+      options.cross_check = cross_check;
+      options.seed = seed;
+      options.num_threads = 1;
+      const Matches bare = MatchFeatures(a, b, options);
+      const Matches indexed = MatchFeatures(index_a, index_b, options);
+      ASSERT_GT(bare.size(), 30);
+      EXPECT_EQ(indexed.indices, bare.indices);
+      EXPECT_EQ(indexed.distances, bare.distances);
+    }
+  }
+  // b's forest for seeds 0 and 5; a's only for the cross checks.
+  EXPECT_EQ(index_b.num_forests(), 2);
+  EXPECT_EQ(index_a.num_forests(), 2);
+  // Threads sharing both indices, each forest built once.
+  MatchOptions options;
+  options.cross_check = true;
+  options.seed = 9;
+  options.num_threads = 1;
+  const Matches expected = MatchFeatures(a, b, options);
+  std::vector<Matches> got(4);
+  std::vector<std::thread> threads;
+  for (auto& out : got) threads.emplace_back([&, out_ptr = &out] { *out_ptr = MatchFeatures(index_a, index_b, options); });
+  for (auto& t : threads) t.join();
+  for (const auto& m : got) EXPECT_EQ(m.indices, expected.indices);
+  EXPECT_EQ(index_b.num_forests(), 3);
+  Features bad = a;
+  bad.descriptors[0] = NAN;
+  EXPECT_THROW(MatchIndex{bad}, std::invalid_argument);
 }
 
 }  // namespace

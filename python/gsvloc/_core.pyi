@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'MatchOptions', 'Matches', 'PnpOptions', 'PnpResult', 'Scene', 'SiftOptions', 'Triangulation', 'TriangulationOptions', 'backproject', 'build_info', 'ecef_from_geodetic', 'enu_direction_from_pano_pixel', 'enu_from_geodetic', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'geodetic_from_ecef', 'geodetic_from_enu', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'refine_relative_motion', 'triangulate_from_panoramas']
+__all__: list[str] = ['BundleInit', 'BundleOptions', 'BundleResult', 'Camera', 'Features', 'GsvlocError', 'KvldOptions', 'KvldPyramid', 'KvldResult', 'LocalBundle', 'MatchIndex', 'MatchOptions', 'Matches', 'PnpOptions', 'PnpResult', 'Scene', 'SiftOptions', 'Triangulation', 'TriangulationOptions', 'backproject', 'build_info', 'ecef_from_geodetic', 'enu_direction_from_pano_pixel', 'enu_from_geodetic', 'enu_from_pano', 'enu_from_virtual_cam', 'estimate_camera_pose', 'extract_features', 'geodetic_from_ecef', 'geodetic_from_enu', 'kvld_filter', 'match_features', 'pano_pixel_from_enu_direction', 'refine_relative_motion', 'triangulate_from_panoramas']
 class GsvlocError(RuntimeError):
     pass
 class Camera:
@@ -449,6 +449,52 @@ class MatchOptions:
     @seed.setter
     def seed(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
+class MatchIndex:
+    """
+    A feature set with the FLANN kd-tree forests that matching searches in it.
+    
+    match_features builds a forest over each side's descriptors on every call.
+    A MatchIndex keeps them: a set matched many times (a frame against several
+    panoramas' views, a cached view against many frames) pays for its forest
+    once, on first use. A forest depends only on MatchOptions' num_trees and
+    seed, so options that differ in either get a forest each. The matches are bit
+    for bit those on the bare features. Any number of threads may match against
+    one index at once. Pickling keeps the features; the forests are rebuilt on
+    first use.
+    
+    Args:
+        features: gsvloc.Features (copied).
+    """
+    @staticmethod
+    def __reduce__(*args, **kwargs):
+        """
+        (self: object) -> object
+        """
+    @staticmethod
+    def __reduce_ex__(*args, **kwargs):
+        """
+        (self: object, protocol: typing.SupportsInt | typing.SupportsIndex) -> object
+        """
+    def __getstate__(self) -> bytes:
+        ...
+    def __init__(self, features: Features) -> None:
+        ...
+    def __len__(self) -> int:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: bytes) -> None:
+        ...
+    @property
+    def features(self) -> Features:
+        """
+        The indexed gsvloc.Features (read-only).
+        """
+    @property
+    def num_forests(self) -> int:
+        """
+        How many forests were built so far: one per (num_trees, seed) matched with.
+        """
 class KvldPyramid:
     """
     The gradient pyramid K-VLD samples, built once per image and reusable.
@@ -1507,12 +1553,14 @@ def kvld_filter(image_a: typing.Any, image_b: typing.Any, features_a: Features, 
     Returns:
         gsvloc.KvldResult; kept[i] says whether matches.indices[i] survives.
     """
-def match_features(features_a: Features, features_b: Features, options: typing.Any = None) -> Matches:
+def match_features(features_a: typing.Any, features_b: typing.Any, options: typing.Any = None) -> Matches:
     """
     Nearest-neighbour matching with a FLANN kd-tree forest and Lowe's ratio test.
     
     Args:
-        features_a, features_b: gsvloc.Features.
+        features_a, features_b: gsvloc.Features, or gsvloc.MatchIndex to reuse
+            the forests it holds (each side's own choice; the matches are the
+            same either way).
         options: gsvloc.MatchOptions, a dict of its fields, or None (defaults:
             ratio 0.8, no cross check).
     

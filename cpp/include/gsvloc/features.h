@@ -9,6 +9,7 @@
 #define GSVLOC_FEATURES_H_
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -81,10 +82,42 @@ struct Matches {
   int size() const { return static_cast<int>(indices.size()); }
 };
 
+// One feature set with the FLANN kd-tree forests that matching searches in
+// it, built on first use and then kept: a set matched many times (a frame
+// against several panoramas' views, a cached view against many frames) pays
+// for its forest once. A forest depends only on its number of trees and its
+// seed, so MatchOptions that differ in either get a forest each; the matches
+// are bit for bit those of MatchFeatures on the bare features. Thread-safe:
+// any number of threads may match against one index at once (a forest is
+// built by the first that asks for it while the others wait).
+class MatchIndex {
+ public:
+  explicit MatchIndex(Features features);
+  ~MatchIndex();
+  MatchIndex(MatchIndex&&) noexcept;
+  MatchIndex& operator=(MatchIndex&&) noexcept;
+
+  const Features& features() const;
+  int size() const { return features().size(); }
+  // How many forests were built so far (one per num_trees and seed asked for).
+  int num_forests() const;
+
+  struct Impl;
+  // For MatchFeatures: the forest of (num_trees, seed), built if needed.
+  const Impl& impl() const { return *impl_; }
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
 // Matches each feature of a to its nearest neighbour in b with a FLANN
-// kd-tree forest and Lowe's ratio test; optionally cross-checked. Results are
-// sorted by index into a and are deterministic for a given seed.
+// kd-tree forest and Lowe's ratio test; optionally cross-checked (which also
+// searches a forest of a). Results are sorted by index into a and are
+// deterministic for a given seed. The MatchIndex form reuses the forests the
+// indices already hold.
 Matches MatchFeatures(const Features& a, const Features& b,
+                      const MatchOptions& options);
+Matches MatchFeatures(const MatchIndex& a, const MatchIndex& b,
                       const MatchOptions& options);
 
 }  // namespace gsvloc

@@ -23,19 +23,23 @@ from gsvloc.localize.views import (Nearby, PanoramaSource, View, ViewLookup, fir
 
 @dataclass(frozen=True, eq=False)
 class FrameFeatures:
-    """The frame's SIFT features and K-VLD pyramid."""
+    """The frame's SIFT features (in the index that keeps their FLANN forests for every view) and K-VLD pyramid."""
 
-    features: _core.Features
+    index: _core.MatchIndex
     pyramid: _core.KvldPyramid
     first_of_location: np.ndarray  # see first_of_each_location
     extract_ms: float = 0.0  # how long extract took
 
+    @property
+    def features(self) -> _core.Features:
+        return self.index.features
+
     @classmethod
     def extract(cls, grey: np.ndarray, options: LocalizeOptions) -> "FrameFeatures":
         t = time.perf_counter()
-        features = _core.extract_features(grey, options.sift)
+        index = _core.MatchIndex(_core.extract_features(grey, options.sift))
         pyramid = _core.KvldPyramid(grey, num_threads=options.num_threads)
-        return cls(features, pyramid, first_of_each_location(features.xy), (time.perf_counter() - t) * 1e3)
+        return cls(index, pyramid, first_of_each_location(index.features.xy), (time.perf_counter() - t) * 1e3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,7 +156,7 @@ class ViewMatcher:
         if len(view.features) < 2 or len(frame.features) < options.min_matches:
             return _Outcome(ViewMatch(view, 0, none), rendered, None, timings)
         t = time.perf_counter()
-        matches = _core.match_features(frame.features, view.features, self._job_matching)
+        matches = _core.match_features(frame.index, view.index, self._job_matching)
         timings["matching"] += (time.perf_counter() - t) * 1e3
         if len(matches) < options.min_matches:
             return _Outcome(ViewMatch(view, len(matches), none), rendered, None, timings)
@@ -194,7 +198,7 @@ class ViewMatcher:
         none = np.zeros((0, 2), np.int64)
         kept = none
         if len(a.features) >= 2 and len(b.features) >= 2:
-            matches = _core.match_features(a.features, b.features, self.matching_options)
+            matches = _core.match_features(a.index, b.index, self.matching_options)
             if len(matches) >= self.options.min_matches:
                 kvld = _core.kvld_filter(a.kvld_pyramid(self.options.num_threads),
                                          b.kvld_pyramid(self.options.num_threads), a.features, b.features, matches,

@@ -35,6 +35,8 @@ class View:
     image: np.ndarray
     features: _core.Features
     pyramid: _core.KvldPyramid | None = None
+    # The features with the FLANN forests matching builds in them, kept while the view is cached.
+    index: _core.MatchIndex = field(init=False, repr=False)
     xy: np.ndarray = field(init=False, repr=False)  # (N, 2) float64 keypoint pixels
     first_of_location: np.ndarray = field(init=False, repr=False)  # see first_of_each_location
     # K-VLD matches with other views, by id(other view): (other view, (K, 2) int64 matches)
@@ -43,6 +45,8 @@ class View:
     _pyramid_lock: threading.Lock = field(init=False, repr=False, compare=False, default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
+        self.index = _core.MatchIndex(self.features)
+        self.features = self.index.features  # one copy of the features: the index's
         self.xy = self.features.xy.astype(np.float64)
         self.first_of_location = first_of_each_location(self.xy)
 

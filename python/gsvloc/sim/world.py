@@ -582,7 +582,7 @@ def build_world(polyline_enu: np.ndarray, rng: np.random.Generator, photos: list
             _add_dash(scene, street[0] + t * u, t, options, tex_white)
     # Buildings: before the start from the first vertex on; after the end from where the
     # route's last lots end on each side.
-    after_start = tuple(max(0.0, r - length) for r in reach_s)
+    after_start = (max(0.0, float(reach_s[0]) - length), max(0.0, float(reach_s[1]) - length))
     for street, others, stream, part, start in ((before, (poly, after), streams[0], "before_start", (0.0, 0.0)),
                                                 (after, (poly, before), streams[1], "after_end", after_start)):
         _add_buildings(scene, world, street, np.random.default_rng(stream), photos, options, tex_side, sun, part,
