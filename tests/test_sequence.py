@@ -189,6 +189,21 @@ def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path
     assert ET.parse(drive_run.out_dir / "tracks.gpx").getroot().find(f".//{{{GPX_NAMESPACE}}}time") is None
 
 
+def test_the_frames_read_ahead_give_the_same_run(drive_run, drive_path):
+    # The default reads frames and computes their VO steps 8 frames ahead on a thread; in turn, the same rows.
+    assert SequenceOptions().vo_lookahead > 0
+    count = 150
+    in_turn = localize_sequence(drive_path, {"vo_lookahead": 0, "max_frames": count, "smooth": False})
+
+    def live_rows(rows):  # every field, floats to the last bit (repr), NaN included
+        return [tuple(map(repr, dataclasses.astuple(r))) for r in rows if r.frame < count and r.source != "smoothed"]
+
+    expected = live_rows(in_turn.rows)
+    assert sum(r[2] == "'vo'" and r[3] == "'ok'" for r in expected) > 100
+    assert sum(r[2] == "'streetview'" and r[3] == "'ok'" for r in expected) > 10
+    assert live_rows(drive_run.rows) == expected
+
+
 def test_an_interrupted_run_keeps_what_it_wrote(drive_path, tmp_path, monkeypatch):
     original = sequence._Sequence.frame
 

@@ -47,13 +47,14 @@ from gsvloc.fusion.runner import REINIT_VELOCITY_SIGMA_M_S
 from gsvloc.fusion.smoother import RtsSmoother, SmoothedState, finite_state
 from gsvloc.fusion.state import VO_SCALE, heading_sigma_deg, horizontal_sigma_m, position_covariance
 from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
-from gsvloc.io import InputError, write_json_atomic
+from gsvloc.io import write_json_atomic
 from gsvloc.localize import FrameResult, LocalizeOptions, Prior, localize_frame, virtual_cam_angles
 from gsvloc.outputs import (BAD_IMAGE, COASTING_AFTER_S, FRAME_COLUMNS, FUSED_STATUSES, OUTPUT_FILES, UPDATE_COLUMNS,
                             RunWriter, SequenceResult, SequenceRow, nees_summary, run_summary, write_outputs)
 from gsvloc.progress import progress as show_progress
 from gsvloc.readers import USED_STATUSES
-from gsvloc.vo import VisualOdometry, VoOptions, translation_norm_between
+from gsvloc.lookahead import FrameInputs
+from gsvloc.vo import VisualOdometry, VoOptions, VoStep, translation_norm_between
 
 
 def _default_localize() -> LocalizeOptions:
@@ -76,6 +77,9 @@ class SequenceOptions(Options):
     gnss: str = "ublox"  # comma2k19 only: the receiver, "ublox" or "qcom"
     gps_outage_s: tuple[float, float] | None = None  # (t0, t1) s from the drive's start (Drive.t_start_s): no GNSS
     max_frames: int = 0  # process at most this many frames; 0: all
+    # Frames read and their VO steps computed this many frames ahead of the filter, on a thread
+    # (gsvloc.lookahead); the output is the same bit for bit. 0: each in turn, in the calling thread.
+    vo_lookahead: int = 8
     vo_sigma_m_s: float = 0.3  # 1-sigma of each axis of a VO velocity
     # plus this fraction of the speed: VO's white noise (the AR scale's drift is a state: InsOptions.vo_scale_sigma)
     vo_sigma_fraction: float = 0.05
@@ -137,6 +141,7 @@ class SequenceOptions(Options):
             if not ok or outage[0] > outage[1]:
                 fail(self, "gps_outage_s", "must be None or (t0, t1) with finite t0 <= t1")
         check_number(self, "max_frames", low=0, integer=True)
+        check_number(self, "vo_lookahead", low=0, high=1000, integer=True)
         check_number(self, "vo_sigma_m_s", low=0.0, low_open=True)
         check_number(self, "vo_sigma_fraction", low=0.0)
         check_number(self, "vo_max_angle_deg", low=0.0, high=180.0, low_open=True)
@@ -158,7 +163,7 @@ class SequenceOptions(Options):
 class _Sequence:
     """The state of one run of :func:`localize_sequence`."""
 
-    def __init__(self, drive: Drive, options: SequenceOptions, out_dir: Path | None) -> None:
+    def __init__(self, drive: Drive, options: SequenceOptions, out_dir: Path | None, num_frames: int) -> None:
         self.drive, self.options = drive, options
         self.writer = RunWriter(out_dir, drive.t_start_s)
         self.rows = self.writer.rows
@@ -186,6 +191,8 @@ class _Sequence:
         self.vo = None
         if options.use_vo and drive.image is not None and drive.camera is not None and drive.arkit is not None:
             self.vo = VisualOdometry(drive.camera, scale=drive.arkit, options=options.vo)
+        # Each frame's image and VO step, computed ahead of the filter (the same steps as in this thread).
+        self.inputs = FrameInputs(drive, self.vo, num_frames, options.vo_lookahead)
         self.last_vo_t: float | None = None
         self.last_position_update = -math.inf
         self.events_reported = 0  # the runner's events (divergences, restarts) already in a fused row
@@ -294,26 +301,22 @@ class _Sequence:
         drive, options = self.drive, self.options
         t = float(drive.frame_t[i])
         runner = self.runner
-        image, image_error = None, ""
-        if drive.image is not None:
-            try:
-                image = drive.image(i)
-            except (InputError, OSError, ValueError) as exc:
-                image_error = str(exc)
+        frame = self.inputs.get(i)
+        image, image_error, step = frame.image, frame.image_error, frame.vo_step
         k = options.streetview_every
         if (runner is None or t < runner.t_start) and self.can_start_from_streetview and k > 0 and i % k == 0 \
                 and image is not None and self._start_from_streetview(i, t, image):
             self.emit_gps_until(i, t)
-            if self.vo is not None:
-                self._vo_step(i, t, image, update=False)
+            if step is not None:
+                self._vo_step(i, t, step, update=False)
             self.fused_row(i, t)
             return
         if runner is None or t < runner.t_start:
             status = "not_initialized"
             message = self.start_error or "before the first GNSS fix with a course"
             self.emit_gps_until(i, t)
-            if self.vo is not None and image is not None:
-                self._vo_step(i, t, image, update=False)
+            if step is not None:
+                self._vo_step(i, t, step, update=False)
             elif image is None and drive.image is not None:
                 self._bad_image_rows(i, t, image_error)
             self.emit(SequenceRow(i, t, "fused", status, message=message))
@@ -328,8 +331,8 @@ class _Sequence:
         if image is None and drive.image is not None:
             self._bad_image_rows(i, t, image_error)
         else:
-            if self.vo is not None and image is not None:
-                self._vo_step(i, t, image, update=True)
+            if step is not None:
+                self._vo_step(i, t, step, update=True)
             streetview_frame = k > 0 and i % k == 0 and drive.panoramas is not None and drive.camera is not None
             if streetview_frame and image is not None:
                 self._streetview(i, t, image)
@@ -386,11 +389,9 @@ class _Sequence:
                                     message="; ".join(restarts)))
         self.poses["fused"].append((t, cam.copy(), quat_wxyz_from_rotation(enu_from_cam)))
 
-    def _vo_step(self, i: int, t: float, image: np.ndarray, update: bool) -> None:
+    def _vo_step(self, i: int, t: float, step: VoStep, update: bool) -> None:
+        """Frame i's VO step (computed by :attr:`inputs`) as a velocity update, or its status."""
         update = update and not (self.runner is not None and self.runner.diverged)  # no state to update
-        if self.vo is None:
-            return
-        step = self.vo.add(image, t)
         dt = math.nan if self.last_vo_t is None else t - self.last_vo_t
         self.last_vo_t = t
         if step.motion is None:
@@ -635,6 +636,7 @@ class _Sequence:
         }
 
     def close(self) -> None:
+        self.inputs.close()
         self.writer.close()
 
 
@@ -673,8 +675,8 @@ def localize_sequence(dataset, options: SequenceOptions | Mapping[str, Any] | No
     if panoramas is not None and isinstance(dataset, Drive):
         drive = dataclasses.replace(drive, panoramas=panoramas)
     out = Path(out_dir) if out_dir is not None else None
-    run = _Sequence(drive, options, out)
     count = drive.num_frames if options.max_frames == 0 else min(drive.num_frames, options.max_frames)
+    run = _Sequence(drive, options, out, count)
     start = time.perf_counter()
     interrupted = True
     try:
