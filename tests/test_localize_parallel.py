@@ -32,8 +32,8 @@ def drive(simulated_drive):
     return gsvloc.Dataset.open(simulated_drive(DRIVE))
 
 
-def localize(frame, panoramas, camera, prior, options, monkeypatch):
-    """The result and the tracks its geometry was given."""
+def localize(frame, panoramas, camera, prior, options, monkeypatch, **kwargs):
+    """The result and the tracks its geometry was given (kwargs: localize_frame's keyword arguments)."""
     seen = []
     build = gsvloc.localize.build_tracks
 
@@ -43,7 +43,7 @@ def localize(frame, panoramas, camera, prior, options, monkeypatch):
 
     with monkeypatch.context() as m:
         m.setattr(gsvloc.localize, "build_tracks", recording)
-        result = gsvloc.localize_frame(frame, panoramas, camera, prior, options)
+        result = gsvloc.localize_frame(frame, panoramas, camera, prior, options, **kwargs)
     return result, (seen[0] if seen else None)
 
 
@@ -131,6 +131,34 @@ def test_searched_heading_is_identical_in_parallel(drive, monkeypatch):
     # (The heading found rounds to one searched: the nearest panorama's view is the search's.)
     assert runs[0][0].ok, runs[0][0].message
     assert_identical(runs[0], runs[1])
+
+
+def test_features_extracted_ahead_give_the_same_result(drive, monkeypatch):
+    i = 16
+    prior = gps_prior(drive, i, np.random.default_rng(5))
+    panoramas, frame = panoramas_of(drive, truth=False), drive.frame_image(i)
+    # Extracted on one thread, as gsvloc.localize_sequence's look-ahead does.
+    features = gsvloc.extract_frame_features(frame, drive.camera, {"num_threads": 1})
+    assert len(features.features) > 100 and features.extract_ms > 0
+    runs = []
+    for options in (SEQUENTIAL, PARALLEL):
+        gsvloc.clear_view_cache()
+        runs.append(localize(frame, panoramas, drive.camera, prior, options, monkeypatch))
+        runs.append(localize(frame, panoramas, drive.camera, prior, options, monkeypatch, features=features))
+    assert runs[0][0].ok, runs[0][0].message
+    assert runs[1][0].timings_ms["frame_features"] == features.extract_ms
+    for run in runs[1:]:
+        assert_identical(runs[0], run)
+    # Features of another frame, or under other SIFT options, or of another kind: a clear error.
+    with pytest.raises(ValueError, match="extracted from another frame"):
+        gsvloc.localize_frame(drive.frame_image(i + 1), panoramas, drive.camera, prior, features=features)
+    with pytest.raises(ValueError, match="other SIFT options .*max_features"):
+        gsvloc.localize_frame(frame, panoramas, drive.camera, prior, {"sift": {"max_features": 500}},
+                              features=features)
+    with pytest.raises(TypeError, match="extract_frame_features"):
+        gsvloc.localize_frame(frame, panoramas, drive.camera, prior, features=features.features)
+    with pytest.raises(ValueError, match="frame is 320x240 but the camera is 640x480"):
+        gsvloc.extract_frame_features(frame[:240, :320], drive.camera)
 
 
 def test_a_frame_with_too_few_features_fails_alike(drive):

@@ -36,7 +36,7 @@ def fake_drive(n: int, unreadable=(), broken=()):
             raise RuntimeError(f"frame {i} broke")
         return np.full((4, 4), i, np.uint8)
 
-    return types.SimpleNamespace(image=image, frame_t=np.arange(n) * 0.1), reads
+    return types.SimpleNamespace(image=image, frame_t=np.arange(n) * 0.1, camera=None), reads
 
 
 @pytest.mark.parametrize("lookahead", [0, 1, 3, 50])

@@ -53,12 +53,14 @@ from gsvloc._core import (
 from gsvloc.dataset import Dataset, DatasetWriter  # noqa: E402
 from gsvloc.geo import LocalFrame  # noqa: E402
 from gsvloc.localize import (  # noqa: E402
+    FrameFeatures,
     FrameResult,
     LocalizeOptions,
     Panorama,
     PanoramaUse,
     Prior,
     clear_view_cache,
+    extract_frame_features,
     localize_frame,
     localize_frame_variants,
     virtual_cam_angles,
@@ -78,6 +80,7 @@ __all__ = [
     "Dataset",
     "DatasetWriter",
     "Features",
+    "FrameFeatures",
     "FrameResult",
     "GsvlocError",
     "ImportReport",
@@ -114,6 +117,7 @@ __all__ = [
     "enu_from_virtual_cam",
     "estimate_camera_pose",
     "extract_features",
+    "extract_frame_features",
     "geodetic_from_ecef",
     "geodetic_from_enu",
     "import_source",

@@ -48,7 +48,7 @@ from gsvloc.fusion.smoother import RtsSmoother, SmoothedState, finite_state
 from gsvloc.fusion.state import VO_SCALE, heading_sigma_deg, horizontal_sigma_m, position_covariance
 from gsvloc.geometry import heading_deg_of, quat_wxyz_from_rotation
 from gsvloc.io import write_json_atomic
-from gsvloc.localize import FrameResult, LocalizeOptions, Prior, localize_frame, virtual_cam_angles
+from gsvloc.localize import FrameFeatures, FrameResult, LocalizeOptions, Prior, localize_frame, virtual_cam_angles
 from gsvloc.outputs import (BAD_IMAGE, COASTING_AFTER_S, FRAME_COLUMNS, FUSED_STATUSES, OUTPUT_FILES, UPDATE_COLUMNS,
                             RunWriter, SequenceResult, SequenceRow, nees_summary, run_summary, write_outputs)
 from gsvloc.progress import progress as show_progress
@@ -77,8 +77,9 @@ class SequenceOptions(Options):
     gnss: str = "ublox"  # comma2k19 only: the receiver, "ublox" or "qcom"
     gps_outage_s: tuple[float, float] | None = None  # (t0, t1) s from the drive's start (Drive.t_start_s): no GNSS
     max_frames: int = 0  # process at most this many frames; 0: all
-    # Frames read and their VO steps computed this many frames ahead of the filter, on a thread
-    # (gsvloc.lookahead); the output is the same bit for bit. 0: each in turn, in the calling thread.
+    # Frames read, their VO steps and street-view frames' features computed this many frames ahead of the
+    # filter, on a thread (gsvloc.lookahead); the output is the same bit for bit. 0: each in turn, in the
+    # calling thread.
     vo_lookahead: int = 8
     vo_sigma_m_s: float = 0.3  # 1-sigma of each axis of a VO velocity
     # plus this fraction of the speed: VO's white noise (the AR scale's drift is a state: InsOptions.vo_scale_sigma)
@@ -192,7 +193,9 @@ class _Sequence:
         if options.use_vo and drive.image is not None and drive.camera is not None and drive.arkit is not None:
             self.vo = VisualOdometry(drive.camera, scale=drive.arkit, options=options.vo)
         # Each frame's image and VO step, computed ahead of the filter (the same steps as in this thread).
-        self.inputs = FrameInputs(drive, self.vo, num_frames, options.vo_lookahead)
+        self.frame_features: FrameFeatures | None = None  # the current frame's, when read ahead
+        self.inputs = FrameInputs(drive, self.vo, num_frames, options.vo_lookahead,
+                                  options.streetview_every if drive.panoramas is not None else 0, options.localize)
         self.last_vo_t: float | None = None
         self.last_position_update = -math.inf
         self.events_reported = 0  # the runner's events (divergences, restarts) already in a fused row
@@ -303,6 +306,7 @@ class _Sequence:
         runner = self.runner
         frame = self.inputs.get(i)
         image, image_error, step = frame.image, frame.image_error, frame.vo_step
+        self.frame_features = frame.features
         k = options.streetview_every
         if (runner is None or t < runner.t_start) and self.can_start_from_streetview and k > 0 and i % k == 0 \
                 and image is not None and self._start_from_streetview(i, t, image):
@@ -447,7 +451,8 @@ class _Sequence:
         except ValueError as exc:  # a state the health checks let through, yet no prior: a status, not an abort
             self.emit(SequenceRow(i, t, "streetview", "not_used", message=f"no prior from the filter ({exc})"))
             return
-        result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
+        result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize,
+                                features=self.frame_features)
         self.note_skipped(result)
         if not result.ok:
             self.emit(SequenceRow(i, t, "streetview", result.status, message=result.message))
@@ -497,7 +502,8 @@ class _Sequence:
         k = int(kept[-1])
         prior = Prior(float(gps.lat_deg[k]), float(gps.lon_deg[k]), None,
                       max(options.prior_min_sigma_m, float(gps.horizontal_accuracy_m[k])), 180.0)
-        result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize)
+        result = localize_frame(image, drive.panoramas, drive.camera, prior, options.localize,
+                                features=self.frame_features)
         self.note_skipped(result)
         if not result.ok or result.num_inliers < options.start_min_inliers:
             self.emit(SequenceRow(i, t, "streetview", result.status if not result.ok else "not_used",

@@ -61,7 +61,7 @@ import numpy as np
 
 from gsvloc import _core
 from gsvloc.io import InputError, grey_image
-from gsvloc.localize.matching import FrameFeatures, ViewMatcher, build_tracks, match_panoramas
+from gsvloc.localize.matching import FrameFeatures, ViewMatcher, build_tracks, frame_digest, match_panoramas
 from gsvloc.localize.options import MATCHING_FIELDS, LocalizeOptions, Panorama, PanoramaLike, Prior
 from gsvloc.localize.pose import solve
 from gsvloc.localize.result import STATUSES, FrameResult, PanoramaUse, failed_result, virtual_cam_angles, with_skipped
@@ -71,14 +71,36 @@ from gsvloc.localize.views import (PanoramaSource, clear_view_cache, find_panora
 if TYPE_CHECKING:
     from gsvloc.store import PanoramaStore
 
-__all__ = ["MATCHING_FIELDS", "STATUSES", "FrameResult", "LocalizeOptions", "Panorama", "PanoramaLike", "PanoramaUse",
-           "Prior", "clear_view_cache", "frame_view_keys", "localize_frame", "localize_frame_variants", "view_camera",
-           "view_counts", "view_window", "virtual_cam_angles"]
+__all__ = ["MATCHING_FIELDS", "STATUSES", "FrameFeatures", "FrameResult", "LocalizeOptions", "Panorama", "PanoramaLike",
+           "PanoramaUse", "Prior", "clear_view_cache", "extract_frame_features", "frame_view_keys", "localize_frame",
+           "localize_frame_variants", "view_camera", "view_counts", "view_window", "virtual_cam_angles"]
+
+
+def extract_frame_features(frame: np.ndarray, camera: _core.Camera,
+                           options: LocalizeOptions | Mapping[str, Any] | None = None) -> FrameFeatures:
+    """The frame's SIFT features and K-VLD pyramid, as :func:`localize_frame` extracts them.
+
+    Pass them to :func:`localize_frame` as ``features`` to have them extracted
+    elsewhere, e.g. on a thread ahead of the call (:func:`gsvloc.localize_sequence`
+    does so). The result is then the same bit for bit; ``timings_ms["frame_features"]``
+    is the extraction's time, wherever it ran.
+
+    Args:
+        frame, camera, options: as :func:`localize_frame` (``options.sift`` and
+            ``options.num_threads`` are used).
+
+    Raises:
+        ValueError, TypeError: as :func:`localize_frame` for the frame, camera or options.
+    """
+    if not isinstance(camera, _core.Camera):
+        raise TypeError(f"extract_frame_features: camera must be a gsvloc.Camera (got {type(camera).__name__})")
+    return FrameFeatures.extract(_check_frame(frame, camera), LocalizeOptions.coerce(options, "extract_frame_features"))
 
 
 def localize_frame(frame: np.ndarray, panoramas: PanoramaStore | Sequence[PanoramaLike], camera: _core.Camera,
                    prior: Prior | None = None,
-                   options: LocalizeOptions | Mapping[str, Any] | None = None) -> FrameResult:
+                   options: LocalizeOptions | Mapping[str, Any] | None = None, *,
+                   features: FrameFeatures | None = None) -> FrameResult:
     """Localize one phone frame against the panoramas near its prior.
 
     Args:
@@ -90,25 +112,29 @@ def localize_frame(frame: np.ndarray, panoramas: PanoramaStore | Sequence[Panora
         prior: the EKF's estimate or a GPS fix. Without one (lists only) the frame
             is localized near the panoramas given, with the heading searched.
         options: :class:`LocalizeOptions`, a dict of its fields, or None.
+        features: this frame's :func:`extract_frame_features` under these
+            options' SIFT, or None to extract them here.
 
     Returns:
         A :class:`FrameResult`; ``status`` says whether it holds a pose.
 
     Raises:
-        ValueError: a malformed frame, camera, prior or option value.
+        ValueError: a malformed frame, camera, prior or option value; ``features``
+            of another frame or other SIFT options.
         TypeError: arguments of the wrong type, an unknown option.
 
     Convention:
         See the module docstring.
     """
-    return localize_frame_variants(frame, panoramas, camera, prior, [options])[0]
+    return localize_frame_variants(frame, panoramas, camera, prior, [options], features=features)[0]
 
 
 
 
 def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequence[PanoramaLike],
                             camera: _core.Camera, prior: Prior | None,
-                            variants: Sequence[LocalizeOptions | Mapping[str, Any] | None]) -> list[FrameResult]:
+                            variants: Sequence[LocalizeOptions | Mapping[str, Any] | None], *,
+                            features: FrameFeatures | None = None) -> list[FrameResult]:
     """:func:`localize_frame` under several geometry options, with one matching stage.
 
     The panoramas, views, frame features, FLANN matches and K-VLD are computed once;
@@ -117,7 +143,7 @@ def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequen
     Table II compares strategies on the same matches.
 
     Args:
-        frame, panoramas, camera, prior: as :func:`localize_frame`.
+        frame, panoramas, camera, prior, features: as :func:`localize_frame`.
         variants: one :class:`LocalizeOptions` (or dict, or None) per result. They must
             agree on :data:`MATCHING_FIELDS`.
 
@@ -135,6 +161,8 @@ def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequen
     timings = {k: 0.0 for k in ("panoramas", "views", "frame_features", "matching", "kvld", "geometry")}
     grey, all_options, source = _check_arguments(frame, panoramas, camera, prior, variants)
     options = all_options[0]  # the matching stage's
+    if features is not None:
+        _check_features(features, grey, options)
 
     def failed(status: str, message: str, origin=None, uses=()) -> list[FrameResult]:
         return [failed_result(o, timings, t_start, status, message, origin, uses) for o in all_options]
@@ -167,8 +195,8 @@ def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequen
     pool = ThreadPoolExecutor(workers, thread_name_prefix="gsvloc-panorama") if workers > 1 else None
     try:
         frame_features: FrameFeatures | Future[FrameFeatures]
-        if pool is None:
-            frame_features = FrameFeatures.extract(grey, options)
+        if pool is None or features is not None:
+            frame_features = features if features is not None else FrameFeatures.extract(grey, options)
             if (failure := too_few_features(frame_features)) is not None:
                 return failure
         else:
@@ -178,7 +206,7 @@ def localize_frame_variants(frame: np.ndarray, panoramas: PanoramaStore | Sequen
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
-    if pool is not None and (failure := too_few_features(matcher.frame)) is not None:
+    if pool is not None and features is None and (failure := too_few_features(matcher.frame)) is not None:
         return failure
 
     # 4. Tracks.
@@ -215,6 +243,19 @@ def _check_arguments(frame, panoramas, camera, prior, variants) -> tuple[np.ndar
     if prior is None and source.store is not None:
         raise ValueError("localize_frame: a PanoramaStore needs a prior to search near")
     return grey, all_options, source
+
+
+def _check_features(features, grey: np.ndarray, options: LocalizeOptions) -> None:
+    """Raise unless ``features`` are this frame's, extracted with these SIFT options."""
+    if not isinstance(features, FrameFeatures):
+        raise TypeError(f"localize_frame: features must come from gsvloc.localize.extract_frame_features or be None "
+                        f"(got {type(features).__name__})")
+    if features.digest != frame_digest(grey):
+        raise ValueError("localize_frame: features were extracted from another frame")
+    if features.sift != options.sift.to_dict():
+        differ = sorted(k for k, v in options.sift.to_dict().items() if features.sift.get(k) != v)
+        raise ValueError(f"localize_frame: features were extracted with other SIFT options (they differ in "
+                         f"{', '.join(differ)})")
 
 
 def _matching_values(options: LocalizeOptions) -> dict[str, Any]:

@@ -4,6 +4,7 @@ optional pair check, and the tracks these matches form."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import time
 from concurrent.futures import Executor, Future
@@ -29,6 +30,8 @@ class FrameFeatures:
     pyramid: _core.KvldPyramid
     first_of_location: np.ndarray  # see first_of_each_location
     extract_ms: float = 0.0  # how long extract took
+    digest: bytes = b""  # frame_digest of the grey image they come from
+    sift: dict = field(default_factory=dict)  # the SiftOptions they were extracted with, as a dict
 
     @property
     def features(self) -> _core.Features:
@@ -39,7 +42,15 @@ class FrameFeatures:
         t = time.perf_counter()
         index = _core.MatchIndex(_core.extract_features(grey, options.sift))
         pyramid = _core.KvldPyramid(grey, num_threads=options.num_threads)
-        return cls(index, pyramid, first_of_each_location(index.features.xy), (time.perf_counter() - t) * 1e3)
+        return cls(index, pyramid, first_of_each_location(index.features.xy), (time.perf_counter() - t) * 1e3,
+                   frame_digest(grey), options.sift.to_dict())
+
+
+def frame_digest(grey: np.ndarray) -> bytes:
+    """A 128-bit digest of a grey image's shape and pixels: which frame some FrameFeatures come from."""
+    digest = hashlib.blake2b(repr(grey.shape).encode(), digest_size=16)
+    digest.update(np.ascontiguousarray(grey).data)
+    return digest.digest()
 
 
 @dataclass(frozen=True, eq=False)
