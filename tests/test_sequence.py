@@ -191,9 +191,9 @@ def test_every_frame_carries_a_status_and_rows_are_on_disk(drive_run, drive_path
 
 def test_the_frames_read_ahead_give_the_same_run(drive_run, drive_path):
     # The default reads frames and computes their VO steps 8 frames ahead on a thread; in turn, the same rows.
-    assert SequenceOptions().vo_lookahead > 0
+    assert SequenceOptions().read_ahead_frames > 0
     count = 150
-    in_turn = localize_sequence(drive_path, {"vo_lookahead": 0, "max_frames": count, "smooth": False})
+    in_turn = localize_sequence(drive_path, {"read_ahead_frames": 0, "max_frames": count, "smooth": False})
 
     def live_rows(rows):  # every field, floats to the last bit (repr), NaN included
         return [tuple(map(repr, dataclasses.astuple(r))) for r in rows if r.frame < count and r.source != "smoothed"]

@@ -80,7 +80,7 @@ class SequenceOptions(Options):
     # Frames read, their VO steps and street-view frames' features computed this many frames ahead of the
     # filter, on a thread (gsvloc.lookahead); the output is the same bit for bit. 0: each in turn, in the
     # calling thread.
-    vo_lookahead: int = 8
+    read_ahead_frames: int = 8
     vo_sigma_m_s: float = 0.3  # 1-sigma of each axis of a VO velocity
     # plus this fraction of the speed: VO's white noise (the AR scale's drift is a state: InsOptions.vo_scale_sigma)
     vo_sigma_fraction: float = 0.05
@@ -142,7 +142,7 @@ class SequenceOptions(Options):
             if not ok or outage[0] > outage[1]:
                 fail(self, "gps_outage_s", "must be None or (t0, t1) with finite t0 <= t1")
         check_number(self, "max_frames", low=0, integer=True)
-        check_number(self, "vo_lookahead", low=0, high=1000, integer=True)
+        check_number(self, "read_ahead_frames", low=0, high=1000, integer=True)
         check_number(self, "vo_sigma_m_s", low=0.0, low_open=True)
         check_number(self, "vo_sigma_fraction", low=0.0)
         check_number(self, "vo_max_angle_deg", low=0.0, high=180.0, low_open=True)
@@ -192,9 +192,9 @@ class _Sequence:
         self.vo = None
         if options.use_vo and drive.image is not None and drive.camera is not None and drive.arkit is not None:
             self.vo = VisualOdometry(drive.camera, scale=drive.arkit, options=options.vo)
-        # Each frame's image and VO step, computed ahead of the filter (the same steps as in this thread).
+        # Each frame's image, VO step and (on street-view frames) features, computed ahead of the filter.
         self.frame_features: FrameFeatures | None = None  # the current frame's, when read ahead
-        self.inputs = FrameInputs(drive, self.vo, num_frames, options.vo_lookahead,
+        self.inputs = FrameInputs(drive, self.vo, num_frames, options.read_ahead_frames,
                                   options.streetview_every if drive.panoramas is not None else 0, options.localize)
         self.last_vo_t: float | None = None
         self.last_position_update = -math.inf
