@@ -126,6 +126,29 @@ def test_covariance_is_a_position_covariance(exact_results):
         assert 1e-3 < np.sqrt(c[0, 0]) < 5.0
 
 
+def test_the_variance_factor_is_the_fits_noise_and_scales_the_image_part(drive, exact_results):
+    # The simulated frames' inliers reproject to well under the 1.5 px the solve assumes: the variance factor
+    # says how much, and the covariance that weighs the image observations by it is tighter, never wider.
+    ok = [(i, r) for i, r in exact_results["bundle"] if r.ok]
+    factors = np.array([r.variance_factor for _, r in ok])
+    assert len(ok) >= 11 and np.all(np.isfinite(factors)) and np.all(factors > 0), factors
+    # The phone's residuals alone put it lower still: the views' observations, resampled from the panoramas,
+    # are the noisier half.
+    phone = np.array([(r.rms_reprojection_px / 1.5) ** 2 for _, r in ok])
+    assert np.median(phone) < np.median(factors) < 0.5, (factors, phone)
+    rng = np.random.default_rng(0)
+    panoramas = panoramas_of(drive, truth=True)
+    for i, r in ok[:4]:
+        prior = gps_prior(drive, i, rng)
+        given = gsvloc.localize_frame(drive.frame_image(i), panoramas, drive.camera, prior,
+                                      {"bundle": {"scale_covariance": False}})
+        scaled = gsvloc.localize_frame(drive.frame_image(i), panoramas, drive.camera, prior)
+        assert given.ok and scaled.ok and np.array_equal(given.center_enu, scaled.center_enu)
+        assert given.variance_factor == scaled.variance_factor
+        if scaled.variance_factor < 1.0:
+            assert np.linalg.eigvalsh(given.position_covariance - scaled.position_covariance).min() > -1e-12
+
+
 def test_store_caches_views_and_gives_the_same_answer(drive, tmp_path):
     gsvloc.clear_view_cache()
     store = gsvloc.PanoramaStore(tmp_path / "store.sqlite")

@@ -319,6 +319,13 @@ Each field's docstring gives its units.
                      "Ceres threads.")
       .def_readwrite("compute_covariance", &gsvloc::BundleOptions::compute_covariance,
                      "Compute the phone centre's covariance (ceres::Covariance).")
+      .def_readwrite("scale_covariance", &gsvloc::BundleOptions::scale_covariance,
+                     "Weigh the image observations in the covariance with the variance of unit weight their "
+                     "residuals show (BundleResult.covariance_scale), not with pixel_sigma_px and "
+                     "bearing_sigma_rad as given; the priors keep their sigmas.")
+      .def_readwrite("variance_prior_dof", &gsvloc::BundleOptions::variance_prior_dof,
+                     "scale_covariance: the given sigmas count as this many degrees of freedom next to the "
+                     "fit's redundancy r: covariance_scale = (dof + r * variance_factor) / (dof + r).")
       .def_readwrite("min_inliers", &gsvloc::BundleOptions::min_inliers,
                      "Fewer inlier tracks is status too_few_inliers.")
       .def_readwrite("min_depth_m", &gsvloc::BundleOptions::min_depth_m,
@@ -383,6 +390,12 @@ Convention:
     observation; NaN unless covariance_ok with a pano position prior).
     points_enu (M, 3); used, inlier (M,) bool; pano_inliers (P,) int.
     rms_reprojection_px over the inlier tracks' phone observations;
+    variance_factor: the variance of unit weight of the inliers' image
+    observations (their squared whitened residuals over the redundancy,
+    corrected for Tukey's cut; 1 when the noise is as the sigmas say, NaN
+    without redundancy); redundancy: observations minus unknowns;
+    covariance_scale: the factor the image observations' variances carry in
+    center_covariance (1 unless scale_covariance);
     initial_cost, final_cost of the last stage (Ceres' 1/2 sum rho);
     iterations over all stages.
 )doc")
@@ -420,6 +433,9 @@ Convention:
       })
       .def_readonly("num_inliers", &gsvloc::BundleResult::num_inliers)
       .def_readonly("rms_reprojection_px", &gsvloc::BundleResult::rms_reprojection_px)
+      .def_readonly("variance_factor", &gsvloc::BundleResult::variance_factor)
+      .def_readonly("redundancy", &gsvloc::BundleResult::redundancy)
+      .def_readonly("covariance_scale", &gsvloc::BundleResult::covariance_scale)
       .def_readonly("initial_cost", &gsvloc::BundleResult::initial_cost)
       .def_readonly("final_cost", &gsvloc::BundleResult::final_cost)
       .def_readonly("iterations", &gsvloc::BundleResult::iterations);

@@ -353,19 +353,22 @@ bool PolishOnBounds(const BundleOptions& options, const ceres::Solver::Options& 
 // Inliers: whitened residual norms within c, at the solution. A used track is
 // an inlier when its phone observation and at least one of its used panorama
 // observations are; pano_inliers counts the inlier panorama observations of
-// the inlier tracks. Returns the inliers' sum of squared phone errors, px^2.
+// the inlier tracks. Also sets the variance factor and the redundancy.
+// Returns the inliers' sum of squared phone errors, px^2.
 double ClassifyInliers(const BundleInput& input, const BundleOptions& options,
                        const std::vector<std::vector<bool>>& observation_used, const LocalProblem& lp,
                        BundleResult* result) {
   const int num_tracks = static_cast<int>(input.tracks.size());
   const double c = options.tukey_c;
-  double sum_sq_px = 0.0;
+  double sum_sq_px = 0.0, sum_sq_whitened = 0.0;
+  int num_observations = 0;
   for (int t = 0; t < num_tracks; ++t) {
     if (!result->used[t]) continue;
     double r[2] = {0.0, 0.0};
     const bool in_front = lp.phone_costs[t](lp.q, lp.center.data(), lp.points[t].data(), r);
     const bool phone_ok = in_front && std::hypot(r[0], r[1]) <= c;
     int pano_ok = 0;
+    double pano_sq = 0.0;
     std::vector<bool> pano_in(lp.pano_costs[t].size(), false);
     for (size_t k = 0; k < lp.pano_costs[t].size(); ++k) {
       if (!ObservationUsed(observation_used, t, k)) continue;
@@ -373,13 +376,28 @@ double ClassifyInliers(const BundleInput& input, const BundleOptions& options,
       lp.pano_costs[t][k](lp.deltas[input.tracks[t].panoramas[k]].data(), lp.points[t].data(), s);
       pano_in[k] = std::hypot(s[0], s[1]) <= c;
       pano_ok += pano_in[k];
+      if (pano_in[k]) pano_sq += s[0] * s[0] + s[1] * s[1];
     }
     if (phone_ok && pano_ok > 0) {
       result->inlier[t] = true;
       ++result->num_inliers;
       sum_sq_px += (r[0] * r[0] + r[1] * r[1]) * options.pixel_sigma_px * options.pixel_sigma_px;
+      sum_sq_whitened += r[0] * r[0] + r[1] * r[1] + pano_sq;
+      num_observations += 1 + pano_ok;
       for (size_t k = 0; k < pano_in.size(); ++k) result->pano_inliers[input.tracks[t].panoramas[k]] += pano_in[k];
     }
+  }
+  int num_unknowns = 6 + (options.fix_points ? 0 : 3 * result->num_inliers);
+  if (!options.fix_panoramas) {
+    for (const int n : result->pano_inliers) num_unknowns += n > 0 ? 6 : 0;
+  }
+  result->redundancy = 2 * num_observations - num_unknowns;
+  if (result->redundancy > 0) {
+    // A 2-D Gaussian residual kept when its norm is within c has the mean
+    // square 2 * kappa, kappa = (1 - (1 + c^2 / 2) e^(-c^2 / 2)) / (1 - e^(-c^2 / 2)).
+    const double e = std::exp(-0.5 * c * c);
+    const double kappa = (1.0 - (1.0 + 0.5 * c * c) * e) / (1.0 - e);
+    result->variance_factor = sum_sq_whitened / (kappa * result->redundancy);
   }
   return sum_sq_px;
 }
@@ -453,7 +471,8 @@ bool InliersSpread(const BundleInput& input, const BundleOptions& options, const
 // max_position_sigma_m. Points without two inlier rays carry no information:
 // they are dropped so the Jacobian has full rank. Without a pano prior the
 // panoramas' gauge is set only by the bounds, so the covariance is
-// conditional on them.
+// conditional on them. With scale_covariance the image observations weigh
+// 1 / covariance_scale as much (the priors as they are).
 void ComputeCenterCovariance(const BundleOptions& options, LocalProblem* lp, BundleResult* result) {
   const int num_panos = static_cast<int>(lp->deltas.size());
   const int num_tracks = static_cast<int>(lp->points.size());
@@ -465,6 +484,16 @@ void ComputeCenterCovariance(const BundleOptions& options, LocalProblem* lp, Bun
     for (int p = 0; p < num_panos; ++p) {
       if (lp->observed[p]) problem.SetParameterBlockConstant(lp->deltas[p].data());
     }
+  }
+  if (options.scale_covariance && std::isfinite(result->variance_factor)) {
+    // The image observations' information over the scale: Tukey's rho times
+    // 1 / scale (its cut, in whitened units, stays at c).
+    const double r = result->redundancy;
+    result->covariance_scale = (options.variance_prior_dof + r * result->variance_factor) /
+                               (options.variance_prior_dof + r);
+    lp->loss.Reset(new ceres::ScaledLoss(new ceres::TukeyLoss(options.tukey_c), 1.0 / result->covariance_scale,
+                                         ceres::TAKE_OWNERSHIP),
+                   ceres::TAKE_OWNERSHIP);
   }
   const double* center = lp->center.data();
   std::vector<std::pair<const double*, const double*>> blocks = {{center, center}};
@@ -603,6 +632,7 @@ bool BundleOptions::Check(std::string* error) const {
   if (!non_negative(min_depth_m)) return fail("min_depth_m must be finite and >= 0");
   if (!(min_spread_ratio >= 0.0 && min_spread_ratio < 1.0)) return fail("min_spread_ratio must be in [0, 1)");
   if (!positive(max_position_sigma_m)) return fail("max_position_sigma_m must be finite and > 0");
+  if (!non_negative(variance_prior_dof)) return fail("variance_prior_dof must be finite and >= 0");
   if (!positive(essential_threshold_px)) return fail("essential_threshold_px must be finite and > 0");
   if (essential_iterations < 1 || essential_iterations > 100000) {
     return fail("essential_iterations must be in [1, 100000]");

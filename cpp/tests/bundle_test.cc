@@ -370,6 +370,8 @@ TEST(BundleOptions, DefaultsAreValidAndEachBadValueIsNamed) {
     add("essential_iterations", [](BundleOptions* o) { o->essential_iterations = 0; });
     add("min_pair_matches", [](BundleOptions* o) { o->min_pair_matches = 7; });
     add("max_start_prior_sigmas", [](BundleOptions* o) { o->max_start_prior_sigmas = -1.0; });
+    add("variance_prior_dof", [nan](BundleOptions* o) { o->variance_prior_dof = nan; });
+    add("variance_prior_dof", [](BundleOptions* o) { o->variance_prior_dof = -1.0; });
     return out;
   }();
   const BundleScene scene = MakeBundleScene(20, 0.0, 1);
@@ -538,6 +540,68 @@ TEST(LocalBundle, RecoversThePhoneWithFreePanoramasAndAPrior) {
         << p;
     EXPECT_GT(r.pano_inliers[p], 10) << p;
   }
+}
+
+// The scenes' noise is 0.5 px (and 0.5 / f rad) while the default sigmas
+// say 2 px: the variance factor finds (0.5 / 2)^2, and the covariance
+// scaled by it holds the errors as a chi-square of 3 dof does, where the
+// unscaled one is 16 times too wide.
+TEST(LocalBundle, VarianceFactorIsTheFitsNoiseAndScalesTheCovariance) {
+  BundleOptions options;
+  options.fix_panoramas = true;
+  BundleOptions scaled = options;
+  scaled.scale_covariance = true;
+  BundleOptions matched = options;
+  matched.pixel_sigma_px = 0.5;
+  matched.bearing_sigma_rad = 0.5 / 554.26;
+  double nees = 0.0, nees_unscaled = 0.0;
+  constexpr int kRuns = 24;
+  for (int run = 0; run < kRuns; ++run) {
+    const BundleScene scene = MakeBundleScene(120, 0.1, 300 + run);
+    const BundleResult plain = InitializeAndSolve(scene.input, options);
+    const BundleResult r = InitializeAndSolve(scene.input, scaled);
+    ASSERT_EQ(r.status, BundleStatus::kOk) << run;
+    ASSERT_TRUE(r.covariance_ok && plain.covariance_ok) << run;
+    EXPECT_GT(r.redundancy, 300) << run;
+    EXPECT_NEAR(r.variance_factor, 0.0625, 0.02) << run;
+    EXPECT_EQ(plain.covariance_scale, 1.0) << run;
+    EXPECT_EQ(plain.variance_factor, r.variance_factor) << run;
+    EXPECT_EQ(r.center_enu, plain.center_enu) << run;  // The solve is the same; only its covariance changes.
+    const double dof = scaled.variance_prior_dof;
+    EXPECT_DOUBLE_EQ(r.covariance_scale, (dof + r.redundancy * r.variance_factor) / (dof + r.redundancy)) << run;
+    // The panoramas held, every observation is an image one: the whole covariance scales.
+    EXPECT_TRUE(r.center_covariance.isApprox(r.covariance_scale * plain.center_covariance, 1e-6)) << run;
+    const BundleResult m = InitializeAndSolve(scene.input, matched);
+    ASSERT_EQ(m.status, BundleStatus::kOk) << run;
+    EXPECT_NEAR(m.variance_factor, 1.0, 0.25) << run;
+    const Eigen::Vector3d e = r.center_enu - scene.center_enu;
+    nees += e.dot(r.center_covariance.inverse() * e) / kRuns;
+    nees_unscaled += e.dot(plain.center_covariance.inverse() * e) / kRuns;
+  }
+  // chi-square(3): mean 3; the mean of 24 lies in [1.9, 4.3] with 99.9 %.
+  EXPECT_GT(nees, 1.9);
+  EXPECT_LT(nees, 4.3);
+  EXPECT_LT(nees_unscaled, 0.5);
+}
+
+// With a panorama prior only the image observations are rescaled: the
+// covariance lies between the unscaled one and the unscaled one times the
+// scale.
+TEST(LocalBundle, ScaledCovarianceKeepsThePriorsWeight) {
+  const BundleScene scene = MakeBundleScene(120, 0.1, 41);
+  BundleOptions options = FreePanoramasWithPrior();
+  const BundleResult plain = InitializeAndSolve(scene.input, options);
+  options.scale_covariance = true;
+  const BundleResult r = InitializeAndSolve(scene.input, options);
+  ASSERT_EQ(r.status, BundleStatus::kOk);
+  ASSERT_TRUE(r.covariance_ok && plain.covariance_ok);
+  ASSERT_LT(r.covariance_scale, 0.2);
+  const Eigen::Vector3d above = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(
+                                    plain.center_covariance - r.center_covariance).eigenvalues();
+  const Eigen::Vector3d below = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(
+                                    r.center_covariance - r.covariance_scale * plain.center_covariance).eigenvalues();
+  EXPECT_GT(above.minCoeff(), 0.0);
+  EXPECT_GT(below.minCoeff(), 0.0);
 }
 
 TEST(LocalBundle, PanoramaBoundsHoldAgainstLargeMetadataErrors) {

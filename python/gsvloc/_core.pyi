@@ -1177,6 +1177,14 @@ class BundleOptions:
     def rotation_bound_deg(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
+    def scale_covariance(self) -> bool:
+        """
+        Weigh the image observations in the covariance with the variance of unit weight their residuals show (BundleResult.covariance_scale), not with pixel_sigma_px and bearing_sigma_rad as given; the priors keep their sigmas.
+        """
+    @scale_covariance.setter
+    def scale_covariance(self, arg0: bool) -> None:
+        ...
+    @property
     def seed(self) -> int:
         """
         RANSAC seed; results are deterministic.
@@ -1191,6 +1199,14 @@ class BundleOptions:
         """
     @tukey_c.setter
     def tukey_c(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def variance_prior_dof(self) -> float:
+        """
+        scale_covariance: the given sigmas count as this many degrees of freedom next to the fit's redundancy r: covariance_scale = (dof + r * variance_factor) / (dof + r).
+        """
+    @variance_prior_dof.setter
+    def variance_prior_dof(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
 class BundleInit:
     """
@@ -1254,6 +1270,12 @@ class BundleResult:
         observation; NaN unless covariance_ok with a pano position prior).
         points_enu (M, 3); used, inlier (M,) bool; pano_inliers (P,) int.
         rms_reprojection_px over the inlier tracks' phone observations;
+        variance_factor: the variance of unit weight of the inliers' image
+        observations (their squared whitened residuals over the redundancy,
+        corrected for Tukey's cut; 1 when the noise is as the sigmas say, NaN
+        without redundancy); redundancy: observations minus unknowns;
+        covariance_scale: the factor the image observations' variances carry in
+        center_covariance (1 unless scale_covariance);
         initial_cost, final_cost of the last stage (Ceres' 1/2 sum rho);
         iterations over all stages.
     """
@@ -1275,6 +1297,9 @@ class BundleResult:
         ...
     @property
     def covariance_ok(self) -> bool:
+        ...
+    @property
+    def covariance_scale(self) -> float:
         ...
     @property
     def enu_from_cam(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
@@ -1313,6 +1338,9 @@ class BundleResult:
     def points_enu(self) -> numpy.typing.NDArray[numpy.float64]:
         ...
     @property
+    def redundancy(self) -> int:
+        ...
+    @property
     def rms_reprojection_px(self) -> float:
         ...
     @property
@@ -1320,6 +1348,9 @@ class BundleResult:
         ...
     @property
     def used(self) -> numpy.typing.NDArray[numpy.bool]:
+        ...
+    @property
+    def variance_factor(self) -> float:
         ...
 class LocalBundle:
     """

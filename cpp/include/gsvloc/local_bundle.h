@@ -93,6 +93,16 @@ struct BundleOptions {
   int max_iterations = 50;             // Ceres iterations per stage.
   int num_threads = 1;                 // Ceres threads.
   bool compute_covariance = true;      // Phone centre covariance (ceres::Covariance).
+  // Weigh the image observations in the covariance with the variance of
+  // unit weight the residuals show (BundleResult::covariance_scale) rather
+  // than with pixel_sigma_px and bearing_sigma_rad as given: a covariance
+  // that matches the fit's noise (a-posteriori, as in photogrammetry); the
+  // priors keep their sigmas.
+  bool scale_covariance = false;
+  // The a-priori sigmas count as this many degrees of freedom next to the
+  // fit's redundancy: covariance_scale = (dof + r * variance_factor) / (dof + r),
+  // so a fit with little redundancy stays near the sigmas as given.
+  double variance_prior_dof = 20.0;
   int min_inliers = 6;                 // Fewer inlier tracks is a failure.
   double min_depth_m = 0.2;            // m, points closer to (or behind) the phone are dropped.
   // Degeneracy: the inliers' second principal spread (pixels in the frame,
@@ -171,6 +181,19 @@ struct BundleResult {
   std::vector<int> pano_inliers;            // Inlier panorama observations per panorama.
   int num_inliers = 0;
   double rms_reprojection_px = 0.0;         // Phone observations of the inlier tracks.
+  // The variance of unit weight of the image observations: the inliers'
+  // squared whitened residuals (phone and inlier panorama observations) over
+  // the redundancy, corrected for Tukey's cut at c (a Gaussian's residuals
+  // within c have less spread). 1 when the noise is as pixel_sigma_px and
+  // bearing_sigma_rad say; NaN without redundancy. redundancy: observations
+  // (2 per inlier observation) minus unknowns (6 for the phone, 3 per inlier
+  // point, 6 per panorama with an inlier observation unless they are held).
+  double variance_factor = std::nan("");
+  int redundancy = 0;
+  // The factor the image observations' variances carry in center_covariance:
+  // 1, or with scale_covariance the variance factor shrunk towards 1
+  // (BundleOptions::variance_prior_dof).
+  double covariance_scale = 1.0;
   double initial_cost = 0.0;                // Ceres cost at the start and end of the last stage.
   double final_cost = 0.0;
   int iterations = 0;                       // Over all stages.

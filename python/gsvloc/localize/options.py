@@ -113,10 +113,11 @@ def _bundle_defaults() -> _core.BundleOptions:
     # Tuned for phone frames against views of real panoramas: a panorama prior (Street View headings are a few
     # degrees off), its position part robust (a Cauchy loss at 1 sigma: a panorama whose metadata is metres off
     # goes where its rays put it instead of dragging the phone), wider rotation bounds, 1.5 px observations, a
-    # first Tukey stage at 3 c and stricter acceptance.
+    # first Tukey stage at 3 c and stricter acceptance. The covariance takes the image noise from the fit: 1.5 px
+    # is a conservative sigma for the solve's weights and Tukey cut, and the inliers' residuals are often half that.
     return _core.BundleOptions(rotation_bound_deg=10.0, pano_position_sigma_m=1.0, pano_heading_sigma_deg=3.0,
                                pano_position_cauchy_sigmas=1.0, pixel_sigma_px=1.5, initial_scale=3.0, min_inliers=8,
-                               max_position_sigma_m=3.0)
+                               max_position_sigma_m=3.0, scale_covariance=True)
 
 
 # The core's options nested in LocalizeOptions: field -> (class, the defaults localize_frame starts from).
@@ -148,8 +149,10 @@ class LocalizeOptions(Options):
     are Lowe's and the paper's): RootSIFT; ratio 0.9 with the mutual check;
     ``rotation_bound_deg`` 10, ``pano_position_sigma_m`` 1 under a Cauchy loss
     (``pano_position_cauchy_sigmas`` 1), ``pano_heading_sigma_deg`` 3,
-    ``pixel_sigma_px`` 1.5, ``initial_scale`` 3, ``min_inliers`` 8 and
-    ``max_position_sigma_m`` 3. ``sift.num_threads`` (1) stays the user's: more
+    ``pixel_sigma_px`` 1.5, ``initial_scale`` 3, ``min_inliers`` 8,
+    ``max_position_sigma_m`` 3 and ``scale_covariance`` on (the covariance weighs the
+    image observations with the noise their residuals show, the priors as given).
+    ``sift.num_threads`` (1) stays the user's: more
     threads cut the frame into strips, whose keypoints near a cut differ.
 
     Set per frame, and so refused in the nested options when they differ from the class

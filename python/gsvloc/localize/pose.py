@@ -122,7 +122,8 @@ def _solve_n(m: Tracks, options: LocalizeOptions, n_min: int, note: str = "", co
         position_covariance=solved.center_covariance.copy(), enu_origin=origin, method=options.method,
         min_common_panoramas=n_min, panoramas=tuple(uses), num_tracks=len(frame_ids),
         num_inliers=int(solved.num_inliers), rms_reprojection_px=float(solved.rms_reprojection_px),
-        timings_ms=dict(timings), pano_center_sensitivity=_sensitivity(solved, len(uses)))
+        timings_ms=dict(timings), pano_center_sensitivity=_sensitivity(solved, len(uses)),
+        variance_factor=float(getattr(solved, "variance_factor", math.nan)))
     if not (compete and options.competing_pose):
         return result
     return _with_competitor(m, options, n_min, result, frame_ids[~np.asarray(solved.inlier, bool)])

@@ -74,6 +74,11 @@ class FrameResult:
             (``method="fixed"``), the SciPy solver, no covariance, or a failed frame.
             Fixes that share a panorama share its metadata error through it
             (:meth:`gsvloc.InsEkf.update_streetview`).
+        variance_factor: the variance of unit weight of the pose's image observations,
+            from its inliers' residuals over the redundancy (1 when the noise is as
+            ``bundle.pixel_sigma_px`` says; ``gsvloc.BundleResult.variance_factor``). With
+            ``bundle.scale_covariance`` (the default) ``position_covariance`` weighs the
+            image observations by it; NaN for the SciPy solver or a failed frame.
     """
 
     status: str
@@ -99,6 +104,7 @@ class FrameResult:
     competing_center_enu: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, np.nan))
     competing_num_inliers: int = 0
     pano_center_sensitivity: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3, 3)))
+    variance_factor: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -176,13 +182,16 @@ class FrameResult:
             ValueError: a field is missing or unknown, or an array has the wrong shape.
         """
         names = [f.name for f in dataclasses.fields(cls)]
-        optional = {"skipped_panoramas", "competing_center_enu", "competing_num_inliers", "pano_center_sensitivity"}
+        optional = {"skipped_panoramas", "competing_center_enu", "competing_num_inliers", "pano_center_sensitivity",
+                    "variance_factor"}
         missing, unknown = set(names) - set(values) - optional, set(values) - set(names)
         if missing or unknown:
             raise ValueError(f"FrameResult.from_dict: missing fields {sorted(missing)}, unknown {sorted(unknown)}")
         out = dict(values)
-        for name in ("lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg", "rms_reprojection_px"):
-            out[name] = math.nan if out[name] is None else float(out[name])
+        for name in ("lat_deg", "lon_deg", "alt_m", "heading_deg", "pitch_deg", "roll_deg", "rms_reprojection_px",
+                     "variance_factor"):
+            if name in out:
+                out[name] = math.nan if out[name] is None else float(out[name])
         for name, shape in (("center_enu", (3,)), ("enu_from_cam", (3, 3)), ("position_covariance", (3, 3)),
                             ("competing_center_enu", (3,))):
             if name not in out:
