@@ -166,6 +166,28 @@ def test_correlated_fixes_are_weighed_as_fewer_independent_ones():
     assert a.position_m[1] == pytest.approx(0.8, abs=0.01) and b.position_m[1] == pytest.approx(0.5, abs=0.01)
 
 
+def test_a_fix_that_fits_badly_within_the_gate_pulls_less_under_student_t_noise():
+    # The same fix, Gaussian and Student-t (3 dof): where it fits (NIS within its dimension) the two updates are
+    # the same; a fix 4 m off, its sigma and the state's 1 m, passes the gate (NIS 8.0 < 16.3) but, with t noise,
+    # is weighed with its noise (3 + 8) / (3 + 3) times larger and moves the state less.
+    for offset, same in (([0.3, 0.4, 0.0], True), ([0.0, 4.0, 0.0], False)):
+        a, b = _filter_on_a_street(1.0), _filter_on_a_street(1.0)
+        ra = _fix(a, offset, 1.0)
+        rb = _fix(b, offset, 1.0, robust_dof=3.0)
+        assert ra.accepted and rb.accepted and rb.nis == ra.nis
+        if same:
+            assert ra.nis < 3 and np.array_equal(a.position_m, b.position_m)
+            assert np.array_equal(a.covariance, b.covariance)
+        else:
+            assert ra.nis == pytest.approx(8.0)
+            assert 0.0 < b.position_m[1] < a.position_m[1]
+            # 4 m times 1 / (1 + 1) of the way against 1 / (1 + 11 / 6)
+            assert a.position_m[1] == pytest.approx(2.0, abs=0.02) and b.position_m[1] == pytest.approx(24 / 17, abs=0.02)
+            assert np.linalg.eigvalsh(b.covariance[POSITION, POSITION] - a.covariance[POSITION, POSITION]).min() > 0
+    with pytest.raises(ValueError, match="robust_dof"):
+        _fix(_filter_on_a_street(1.0), [0.0, 0.0, 0.0], 1.0, robust_dof=-1.0)
+
+
 def test_consistency_of_the_updates_is_summarised_per_kind():
     # NIS values spread exactly as chi2(2) (its quantiles: -2 ln(1 - p)), then four times too large.
     chi2_2 = -2.0 * np.log(1.0 - (np.arange(400) + 0.5) / 400)

@@ -90,6 +90,10 @@ class SequenceOptions(Options):
     streetview_min_sigma_m: float = 0.3  # floor on a street-view fix's 1-sigma per axis
     streetview_heading_sigma_deg: float = 1.0  # 1-sigma of a street-view fix's heading; 0: no heading update
     streetview_track_gates: bool = True  # gate street-view fixes along and across the track too, each on its own
+    # Student-t street-view noise with this many degrees of freedom (0: Gaussian): a fix that passes the gates
+    # but fits worse than its dimension is weighed with a larger noise, (nu + NIS) / (nu + dof) times. Fixes
+    # through a panorama whose metadata is metres off make the errors heavy-tailed.
+    streetview_robust_dof: float = 3.0
     # Street-view fixes share panoramas (and their metadata errors) with the fixes just before them, and so
     # their errors: on the demo drive the correlation is 0.5 at 3-10 m, 0.3 at 10-15 m and 0.1 beyond 25 m. With
     # a length L > 0, a fix d metres after the last accepted one is weighed with its covariance times
@@ -151,6 +155,7 @@ class SequenceOptions(Options):
         check_number(self, "streetview_min_sigma_m", low=0.0, low_open=True)
         check_number(self, "streetview_heading_sigma_deg", low=0.0)
         check_number(self, "streetview_correlation_m", low=0.0)
+        check_number(self, "streetview_robust_dof", low=0.0)
         check_number(self, "streetview_pano_sigma_m", low=0.0, low_open=True)
         check_number(self, "prior_min_sigma_m", low=0.0, low_open=True)
         check_number(self, "prior_min_heading_sigma_deg", low=0.0, low_open=True)
@@ -477,7 +482,8 @@ class _Sequence:
                                        use_altitude=has_alt, heading_sigma_deg=options.streetview_heading_sigma_deg,
                                        track_gates=options.streetview_track_gates, inflation=inflation,
                                        panoramas=used, pano_sigma_m=options.streetview_pano_sigma_m,
-                                       fix_pano_sigma_m=options.localize.bundle.pano_position_sigma_m)
+                                       fix_pano_sigma_m=options.localize.bundle.pano_position_sigma_m,
+                                       robust_dof=options.streetview_robust_dof)
         if report.accepted:
             self.last_fix_m = ekf.position_m.copy()
         self.poses["streetview"].append((t, cam_sv.copy(), quat_wxyz_from_rotation(result.enu_from_cam)))

@@ -258,7 +258,7 @@ class InsEkf:
                           use_altitude: bool = True, heading_sigma_deg: float = 0.0,
                           track_gates: bool = False, inflation: float = 1.0,
                           panoramas=(), pano_sigma_m: float = 0.0,
-                          fix_pano_sigma_m: float | None = None) -> UpdateReport:
+                          fix_pano_sigma_m: float | None = None, robust_dof: float = 0.0) -> UpdateReport:
         """A street-view fix of the camera: the device's position and, once that is accepted, its heading.
 
         Fixes that share a panorama share its metadata error: with ``panoramas`` (and
@@ -288,6 +288,9 @@ class InsEkf:
                 solver that gave ``covariance_m2`` (its part, ``J s^2 J^T`` each, is taken out of the
                 fix's noise; :func:`gsvloc.fusion.measurements.streetview_position`), or None:
                 ``pano_sigma_m``.
+            robust_dof: > 0: the fix's noise is Student-t with this many degrees of freedom: a
+                fix that passes the gates but fits worse than its dimension is weighed with a
+                larger noise (:class:`gsvloc.fusion.update.Measurement`); 0: Gaussian.
 
         Raises:
             ValueError: a sensitivity that is not a finite (3, 3), a panorama named twice, or
@@ -315,8 +318,11 @@ class InsEkf:
         used = used[:self.options.max_panorama_states]
         added = self._add_panoramas([p for p, _ in used], pano_sigma_m)
         offsets = [(self.panorama_ids.index(p), j) for p, j in used]
+        if not (math.isfinite(robust_dof) and robust_dof >= 0):
+            raise ValueError(f"InsEkf.update_streetview: robust_dof must be finite and >= 0 (got {robust_dof!r})")
         report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude, track_gates,
-                                                              inflation, offsets, pano_sigma_m, fix_pano_sigma_m),
+                                                              inflation, offsets, pano_sigma_m, fix_pano_sigma_m,
+                                                              robust_dof),
                              position_fix=True)
         if report.accepted:
             for p, _ in used:

@@ -221,14 +221,16 @@ MIN_NOISE_M2 = 1e-6  # the smallest variance left of a fix's covariance once its
 
 def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, use_altitude: bool,
                         track_gates: bool = False, inflation: float = 1.0, panoramas=(),
-                        pano_sigma_m: float = 0.0, fix_pano_sigma_m: float | None = None) -> Measurement:
+                        pano_sigma_m: float = 0.0, fix_pano_sigma_m: float | None = None,
+                        robust_dof: float = 0.0) -> Measurement:
     """A street-view fix of the device's position: 3D, or east/north only when the fix has no altitude.
 
     With ``track_gates`` the fix is also gated along and across the track
     (:func:`track_axes`) on its own: a fix off by one facade bay along the street
     can pass a joint gate whose other axes it fits. ``inflation`` multiplies the
     noise the gain weighs with (:func:`correlation_inflation`); the gates test the
-    fix's own covariance.
+    fix's own covariance. ``robust_dof`` > 0 makes the fix's noise Student-t
+    (:class:`gsvloc.fusion.update.Measurement`).
 
     ``panoramas``: (i, (3, 3) J) of each panorama offset in the state that the fix
     depends on (i: its index in ``ekf.panorama_ids``; J: d centre / d metadata
@@ -262,7 +264,8 @@ def streetview_position(ekf, device_enu: np.ndarray, covariance_m2: np.ndarray, 
     if track_gates:
         along, cross = (np.concatenate([u, np.zeros(n - 2)]) for u in track_axes(ekf))
         gates = (("along-track", along), ("cross-track", cross))
-    return Measurement(m.kind, residual, jacobian, noise * float(inflation), gates, gate_noise=noise)
+    return Measurement(m.kind, residual, jacobian, noise * float(inflation), gates, gate_noise=noise,
+                       robust_dof=float(robust_dof))
 
 
 def streetview_heading(ekf, enu_from_device_fix: np.ndarray, sigma_deg: float) -> Measurement:

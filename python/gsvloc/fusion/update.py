@@ -9,7 +9,9 @@ into the nominal state. A rejected update is reported, not applied; so is one wh
 innovation, innovation covariance, gain or result is not finite. A measurement
 may add gates on single directions of its residual (``component_gates``: a
 street-view fix along and across the track), each a 1-dof test at the same
-probability. Position fixes go through :func:`update_position_fix`, which adds the reset after
+probability, and may have Student-t noise (``robust_dof``): an innovation that
+passes but fits worse than its dimension is weighed with a larger noise.
+Position fixes go through :func:`update_position_fix`, which adds the reset after
 repeated rejections.
 
 Convention:
@@ -52,6 +54,10 @@ class Measurement:
     # errors correlate with earlier fixes' is weighed with an inflated noise, but its innovation is still
     # distributed with its own (None: ``noise``).
     gate_noise: np.ndarray | None = None
+    # > 0: the noise is Student-t with this many degrees of freedom, not Gaussian. An innovation that passes
+    # the gates with a NIS d^2 above its dimension m is weighed with its noise times (nu + d^2) / (nu + m), the
+    # t likelihood's weight (one reweighting step): a fix that fits badly, yet within the gate, pulls less.
+    robust_dof: float = 0.0
 
 
 @dataclass
@@ -116,6 +122,16 @@ def gated_update(ekf, measurement: Measurement) -> UpdateReport:
             nis_u = float((u @ y) ** 2 / (u @ s_gate @ u))
         if not nis_u <= chi2_quantile(probability, 1):
             return refused(nis, f"{name} gate: nis {nis_u:.3g} > {chi2_quantile(probability, 1):.3g}")
+    if measurement.robust_dof > 0 and nis > dof:
+        nu = float(measurement.robust_dof)
+        r = r * ((nu + nis) / (nu + dof))
+        with np.errstate(over="ignore", invalid="ignore"):
+            s = hph + r
+            s = 0.5 * (s + s.T)
+        try:
+            s_inv = np.linalg.inv(s)
+        except np.linalg.LinAlgError:
+            return refused(math.inf, "singular innovation covariance")
     with np.errstate(over="ignore", invalid="ignore"):
         k = ekf.covariance @ h.T @ s_inv
         dx = k @ y
