@@ -184,8 +184,11 @@ def test_a_fix_that_fits_badly_within_the_gate_pulls_less_under_student_t_noise(
             # 4 m times 1 / (1 + 1) of the way against 1 / (1 + 11 / 6)
             assert a.position_m[1] == pytest.approx(2.0, abs=0.02) and b.position_m[1] == pytest.approx(24 / 17, abs=0.02)
             assert np.linalg.eigvalsh(b.covariance[POSITION, POSITION] - a.covariance[POSITION, POSITION]).min() > 0
+    # Refused before the fix touches the state: no panorama offset is added for it.
+    ekf = _filter_on_a_street(1.0)
     with pytest.raises(ValueError, match="robust_dof"):
-        _fix(_filter_on_a_street(1.0), [0.0, 0.0, 0.0], 1.0, robust_dof=-1.0)
+        _fix(ekf, [0.0, 0.0, 0.0], 1.0, robust_dof=-1.0, panoramas=(("a", np.eye(3)),), pano_sigma_m=0.5)
+    assert not ekf.panorama_ids
 
 
 def test_consistency_of_the_updates_is_summarised_per_kind():

@@ -315,11 +315,11 @@ class InsEkf:
         if used and fix_pano_sigma_m is not None and not (math.isfinite(fix_pano_sigma_m) and fix_pano_sigma_m > 0):
             raise ValueError(f"InsEkf.update_streetview: fix_pano_sigma_m must be None or finite and > 0 "
                              f"(got {fix_pano_sigma_m!r})")
+        if not (math.isfinite(robust_dof) and robust_dof >= 0):
+            raise ValueError(f"InsEkf.update_streetview: robust_dof must be finite and >= 0 (got {robust_dof!r})")
         used = used[:self.options.max_panorama_states]
         added = self._add_panoramas([p for p, _ in used], pano_sigma_m)
         offsets = [(self.panorama_ids.index(p), j) for p, j in used]
-        if not (math.isfinite(robust_dof) and robust_dof >= 0):
-            raise ValueError(f"InsEkf.update_streetview: robust_dof must be finite and >= 0 (got {robust_dof!r})")
         report = self.update(measurements.streetview_position(self, device, covariance_m2, use_altitude, track_gates,
                                                               inflation, offsets, pano_sigma_m, fix_pano_sigma_m,
                                                               robust_dof),
